@@ -1,0 +1,55 @@
+//! The `ibt` command line. Exit status: 0 on success, 2 on bad input
+//! (files, arguments), 1 on an internal failure (a computation or a
+//! certificate that failed).
+
+mod sets;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "ibt",
+    version,
+    about = "Explicit Interpolation-Based Tracking controllers for constrained linear systems",
+    long_about = "Explicit Interpolation-Based Tracking (Soyer, Olaru, Fang, ECC 2020).\n\
+                  From a system file (TOML) ibt computes the LQR gain K, the inner set \
+                  Ωo = O∞ and the outer set Ωv = C_N(Ωo), each checked by LP certificates.\n\n\
+                  Exit status: 0 success, 2 bad input, 1 internal failure."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compute and certify K, the inner set Ωo and the outer set Ωv.
+    Sets(sets::Args),
+}
+
+/// A failure with its exit status.
+pub enum Failure {
+    /// Bad input (exit 2).
+    Input(String),
+    /// Internal failure (exit 1).
+    Internal(String),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sets(args) => sets::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Internal(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(1)
+        }
+    }
+}

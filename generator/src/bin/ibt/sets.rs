@@ -1,0 +1,134 @@
+//! `ibt sets SYSTEM [--json]`.
+
+use crate::Failure;
+use ibt::design::Design;
+use ibt::polytope::Polytope;
+use ibt::system::System;
+use nalgebra::DMatrix;
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// System file (TOML), e.g. data/systems/double_integrator.toml
+    system: PathBuf,
+    /// Print one JSON object: keys K, inner and outer (each {"F", "g", …}),
+    /// certificates, timings_ms.
+    #[arg(long)]
+    json: bool,
+}
+
+struct SetSummary {
+    vertices: usize,
+    volume: f64,
+}
+
+fn summary(p: &Polytope) -> Result<SetSummary, Failure> {
+    let vertices = p
+        .vertices()
+        .map_err(|e| Failure::Internal(format!("vertex enumeration: {e}")))?;
+    let volume = p
+        .volume()
+        .map_err(|e| Failure::Internal(format!("volume: {e}")))?;
+    Ok(SetSummary {
+        vertices: vertices.len(),
+        volume,
+    })
+}
+
+fn rows(m: &DMatrix<f64>) -> Value {
+    json!((0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect::<Vec<f64>>())
+        .collect::<Vec<_>>())
+}
+
+fn set_json(p: &Polytope, s: &SetSummary) -> Value {
+    json!({
+        "F": rows(p.f()),
+        "g": p.g().iter().copied().collect::<Vec<f64>>(),
+        "facets": p.rows(),
+        "vertices": s.vertices,
+        "volume": s.volume,
+    })
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+pub fn run(args: &Args) -> Result<(), Failure> {
+    let sys = System::from_file(&args.system)
+        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let d = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    let (si, so) = (summary(&d.inner)?, summary(&d.outer)?);
+    if args.json {
+        let out = json!({
+            "system": sys.name,
+            "n": sys.n(),
+            "m": sys.m(),
+            "K": rows(&d.lqr.k),
+            "lqr": {"residual": d.lqr.residual, "closed_loop_radius": d.lqr.closed_loop_radius},
+            "inner": set_json(&d.inner, &si),
+            "outer": set_json(&d.outer, &so),
+            "inner_steps": d.inner_steps,
+            "outer_steps": d.outer_report.steps,
+            "outer_converged": d.outer_report.converged,
+            "certificates": d.certificates.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess})).collect::<Vec<_>>(),
+            "timings_ms": {
+                "lqr": ms(d.timings.lqr), "inner": ms(d.timings.inner),
+                "outer": ms(d.timings.outer), "certificates": ms(d.timings.certificates),
+            },
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("serializable")
+        );
+    } else {
+        println!("system {}: n = {}, m = {}", sys.name, sys.n(), sys.m());
+        println!(
+            "LQR gain K = {:?}  (DARE residual {:.1e}, closed-loop spectral radius {:.4})  [{:.2} ms]",
+            (0..d.lqr.k.nrows()).map(|i| d.lqr.k.row(i).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
+            d.lqr.residual,
+            d.lqr.closed_loop_radius,
+            ms(d.timings.lqr)
+        );
+        println!(
+            "inner set Ωo = O∞:     {:4} facets, {:4} vertices, volume {:.6}  (determined after {} steps)  [{:.2} ms]",
+            d.inner.rows(),
+            si.vertices,
+            si.volume,
+            d.inner_steps,
+            ms(d.timings.inner)
+        );
+        println!(
+            "outer set Ωv = C_{}(Ωo): {:4} facets, {:4} vertices, volume {:.6}  ({})  [{:.2} ms]",
+            sys.steps,
+            d.outer.rows(),
+            so.vertices,
+            so.volume,
+            if d.outer_report.converged {
+                format!(
+                    "converged after {} steps: maximal controlled invariant set",
+                    d.outer_report.steps
+                )
+            } else {
+                format!("{} steps, not yet converged", d.outer_report.steps)
+            },
+            ms(d.timings.outer)
+        );
+        println!("certificates  [{:.2} ms]:", ms(d.timings.certificates));
+        for c in &d.certificates {
+            println!(
+                "  {:4} {}  (worst excess {:.2e})",
+                if c.ok { "ok" } else { "FAIL" },
+                c.name,
+                c.excess
+            );
+        }
+    }
+    if !d.certified() {
+        return Err(Failure::Internal("a certificate failed".into()));
+    }
+    Ok(())
+}

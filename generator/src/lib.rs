@@ -1,0 +1,22 @@
+//! `ibt`: the offline side of Interpolation-Based Tracking (Soyer, Olaru,
+//! Fang, ECC 2020). From a system file it computes the LQR gain, the inner
+//! set `Ωo = O∞` and the outer set `Ωv = C_N(Ωo)` with certificates.
+//!
+//! Modules, bottom up:
+//! - [`simplex`], [`lp`]: our own dense simplex (exact bases) for every LP;
+//! - [`polytope`]: H-polytopes and their operations;
+//! - [`lqr`]: the DARE and the gain `K`;
+//! - [`invariant`]: `O∞` (Gilbert–Tan) and `C_N` (`Pre(·) ∩ X`);
+//! - [`certificate`]: the LP checks of invariance and inclusion;
+//! - [`system`]: system files; [`design`]: the whole offline design;
+//! - [`reference`]: clarabel, the independent solver used for cross-checks.
+
+pub mod certificate;
+pub mod design;
+pub mod invariant;
+pub mod lp;
+pub mod lqr;
+pub mod polytope;
+pub mod reference;
+pub mod simplex;
+pub mod system;

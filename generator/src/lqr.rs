@@ -1,0 +1,157 @@
+//! Discrete LQR gain from the DARE
+//! `P = Q + A'PA − A'PB (R + B'PB)⁻¹ B'PA`, `K = (R + B'PB)⁻¹ B'PA`,
+//! so that `u = −K x` (the paper's eq. 12).
+//!
+//! The DARE is solved by the structured doubling algorithm (quadratic
+//! convergence; Chu, Fan, Lin 2005), then the residual and the closed-loop
+//! spectral radius are checked.
+
+use nalgebra::{Complex, DMatrix};
+use thiserror::Error;
+
+/// Doubling stops when successive `P` differ by less than this, relative.
+pub const DARE_STEP_TOL: f64 = 1e-13;
+/// The DARE residual, relative to `‖P‖`, that we accept. Doubling reaches
+/// ~1e-14; anything above 1e-9 signals an ill-posed problem.
+pub const DARE_RESIDUAL_TOL: f64 = 1e-9;
+/// An eigenvalue with modulus above `1 − STABILITY_MARGIN` counts as
+/// not strictly stable (for the PBH test and the closed-loop check).
+pub const STABILITY_MARGIN: f64 = 1e-9;
+const MAX_DOUBLING: usize = 200;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum LqrError {
+    #[error(
+        "(A, B) is not stabilizable: the mode with eigenvalue {0} is uncontrollable and not stable"
+    )]
+    NotStabilizable(String),
+    #[error("the Riccati iteration did not converge (residual {0:.3e})")]
+    NoConvergence(f64),
+    #[error("matrix {0} is singular")]
+    Singular(&'static str),
+}
+
+#[derive(Debug, Clone)]
+pub struct Lqr {
+    pub k: DMatrix<f64>,
+    pub p: DMatrix<f64>,
+    /// `‖DARE(P)‖_F / ‖P‖_F`.
+    pub residual: f64,
+    /// Spectral radius of `A − B K`.
+    pub closed_loop_radius: f64,
+}
+
+/// The PBH test: every eigenvalue `λ` of `A` with `|λ| ≥ 1` must have
+/// `rank [A − λI, B] = n`.
+pub fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), LqrError> {
+    let n = a.nrows();
+    for lam in a.complex_eigenvalues().iter() {
+        if lam.norm() < 1.0 - STABILITY_MARGIN {
+            continue;
+        }
+        let mut m = DMatrix::<Complex<f64>>::zeros(n, n + b.ncols());
+        for i in 0..n {
+            for j in 0..n {
+                m[(i, j)] = Complex::new(a[(i, j)], 0.0)
+                    - if i == j { *lam } else { Complex::new(0.0, 0.0) };
+            }
+            for j in 0..b.ncols() {
+                m[(i, n + j)] = Complex::new(b[(i, j)], 0.0);
+            }
+        }
+        let sv = m.singular_values();
+        let scale = sv.max().max(1.0);
+        if sv.min() <= 1e-9 * scale {
+            return Err(LqrError::NotStabilizable(format!(
+                "{:.6}{:+.6}i",
+                lam.re, lam.im
+            )));
+        }
+    }
+    Ok(())
+}
+
+pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    m.complex_eigenvalues()
+        .iter()
+        .map(|l| l.norm())
+        .fold(0.0, f64::max)
+}
+
+/// Solves the DARE and returns the LQR gain. `q ≻ 0`, `r ≻ 0` are checked by
+/// the caller (the system file).
+pub fn lqr(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<Lqr, LqrError> {
+    check_stabilizable(a, b)?;
+    let n = a.nrows();
+    let r_inv = r.clone().try_inverse().ok_or(LqrError::Singular("R"))?;
+    let eye = DMatrix::<f64>::identity(n, n);
+    let (mut ak, mut gk, mut hk) = (a.clone(), b * &r_inv * b.transpose(), q.clone());
+    for _ in 0..MAX_DOUBLING {
+        let w = (&eye + &gk * &hk)
+            .try_inverse()
+            .ok_or(LqrError::Singular("I + G H"))?;
+        let a_next = &ak * &w * &ak;
+        let g_next = &gk + &ak * &w * &gk * ak.transpose();
+        let h_next = &hk + ak.transpose() * &hk * &w * &ak;
+        let step = (&h_next - &hk).norm() / h_next.norm().max(1.0);
+        ak = a_next;
+        gk = g_next;
+        hk = h_next;
+        if step < DARE_STEP_TOL {
+            break;
+        }
+    }
+    let p = (&hk + hk.transpose()) * 0.5;
+    let s = r + b.transpose() * &p * b;
+    let s_inv = s.try_inverse().ok_or(LqrError::Singular("R + B'PB"))?;
+    let k = &s_inv * b.transpose() * &p * a;
+    let res = q + a.transpose() * &p * a - a.transpose() * &p * b * &k - &p;
+    let residual = res.norm() / p.norm().max(1.0);
+    if !residual.is_finite() || residual > DARE_RESIDUAL_TOL {
+        return Err(LqrError::NoConvergence(residual));
+    }
+    let closed_loop_radius = spectral_radius(&(a - b * &k));
+    if closed_loop_radius >= 1.0 - STABILITY_MARGIN {
+        return Err(LqrError::NoConvergence(residual));
+    }
+    Ok(Lqr {
+        k,
+        p,
+        residual,
+        closed_loop_radius,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scalar_closed_form() {
+        // x+ = a x + b u: the scalar DARE b²p² + (r − a²r − q b²)p − q r = 0.
+        let (a, b, q, r) = (1.2, 0.5, 1.0, 0.3);
+        let c1 = b * b;
+        let c2 = r - a * a * r - q * b * b;
+        let c3 = -q * r;
+        let p = (-c2 + (c2 * c2 - 4.0 * c1 * c3).sqrt()) / (2.0 * c1);
+        let k = b * p * a / (r + b * b * p);
+        let m = |v: f64| DMatrix::from_element(1, 1, v);
+        let s = lqr(&m(a), &m(b), &m(q), &m(r)).unwrap();
+        assert!((s.p[(0, 0)] - p).abs() < 1e-10 && (s.k[(0, 0)] - k).abs() < 1e-10);
+    }
+
+    #[test]
+    fn unstabilizable_is_refused() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.1, 0.0, 0.0, 0.5]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        assert!(matches!(
+            check_stabilizable(&a, &b),
+            Err(LqrError::NotStabilizable(_))
+        ));
+    }
+}

@@ -1,0 +1,648 @@
+//! Polytopes in H-representation, `P = {x : F x ≤ g}`, and the set
+//! operations the paper's offline design needs: redundancy removal,
+//! normalization to `F x ≤ 1`, Chebyshev ball, emptiness and boundedness,
+//! containment, intersection, preimage under a linear map, projection
+//! (Fourier–Motzkin), vertex enumeration (double description) and volume.
+//!
+//! Every LP here is the support function `h_P(d) = max { d'x : x ∈ P }` or
+//! the Chebyshev-ball LP, solved by our own simplex ([`crate::lp`]).
+
+use crate::lp::{Lp, LpError, LpStatus};
+use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+/// Slack, in units of a row's norm, under which a row counts as implied
+/// (redundant) or a point as lying on a facet. Sets are O(1) in size (the
+/// system files' units), so 1e-9 is well above the LP's round-off (~1e-13)
+/// and well below any facet worth keeping.
+pub const SET_TOL: f64 = 1e-9;
+/// A Chebyshev radius below this means "not full-dimensional".
+pub const MIN_RADIUS: f64 = 1e-7;
+/// Relative size under which a coefficient is treated as zero in
+/// Fourier–Motzkin and double description.
+pub const ZERO_TOL: f64 = 1e-11;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PolytopeError {
+    #[error("the set is empty")]
+    Empty,
+    #[error("the set is unbounded")]
+    Unbounded,
+    #[error("the set is not full-dimensional (Chebyshev radius {0:.3e})")]
+    NotFullDimensional(f64),
+    #[error("the origin is not in the interior of the set (row {row} has g = {g:.3e})")]
+    OriginNotInterior { row: usize, g: f64 },
+    #[error("dimension mismatch: {0}")]
+    Shape(String),
+    #[error("{0}")]
+    Lp(#[from] LpError),
+}
+
+/// The value of a support function.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Support {
+    Finite(f64),
+    Unbounded,
+    Empty,
+}
+
+/// `{x ∈ Rⁿ : F x ≤ g}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Polytope {
+    f: DMatrix<f64>,
+    g: DVector<f64>,
+}
+
+impl Polytope {
+    pub fn new(f: DMatrix<f64>, g: DVector<f64>) -> Result<Polytope, PolytopeError> {
+        if f.nrows() != g.len() {
+            return Err(PolytopeError::Shape(format!(
+                "F has {} rows, g has {}",
+                f.nrows(),
+                g.len()
+            )));
+        }
+        Ok(Polytope { f, g })
+    }
+
+    /// The box `lower ≤ x ≤ upper`.
+    pub fn from_box(lower: &[f64], upper: &[f64]) -> Polytope {
+        let n = lower.len();
+        let mut f = DMatrix::zeros(2 * n, n);
+        let mut g = DVector::zeros(2 * n);
+        for i in 0..n {
+            f[(2 * i, i)] = 1.0;
+            g[2 * i] = upper[i];
+            f[(2 * i + 1, i)] = -1.0;
+            g[2 * i + 1] = -lower[i];
+        }
+        Polytope { f, g }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.f.ncols()
+    }
+    pub fn rows(&self) -> usize {
+        self.f.nrows()
+    }
+    pub fn f(&self) -> &DMatrix<f64> {
+        &self.f
+    }
+    pub fn g(&self) -> &DVector<f64> {
+        &self.g
+    }
+
+    /// `h_P(d) = max { d'x : x ∈ P }`.
+    pub fn support(&self, d: &DVector<f64>) -> Result<Support, PolytopeError> {
+        let lp = Lp::inequalities(-d, self.f.clone(), self.g.clone());
+        let s = lp.solve()?;
+        Ok(match s.status {
+            LpStatus::Optimal => Support::Finite(-s.objective),
+            LpStatus::Unbounded => Support::Unbounded,
+            LpStatus::Infeasible => Support::Empty,
+        })
+    }
+
+    /// The maximizer of `d'x` over `P`, when finite.
+    pub fn support_point(&self, d: &DVector<f64>) -> Result<Option<DVector<f64>>, PolytopeError> {
+        let s = Lp::inequalities(-d, self.f.clone(), self.g.clone()).solve()?;
+        Ok((s.status == LpStatus::Optimal).then_some(s.x))
+    }
+
+    /// Center and radius of the largest ball inside `P`; `Err(Empty)` when
+    /// `P` is empty, `Err(Unbounded)` when the radius is unbounded.
+    pub fn chebyshev_ball(&self) -> Result<(DVector<f64>, f64), PolytopeError> {
+        let n = self.dim();
+        let p = self.rows();
+        // max r  s.t.  f_i'x + ‖f_i‖ r ≤ g_i,  r ≥ -1 (keeps the LP bounded
+        // below for empty sets so that emptiness reads as r < 0).
+        let mut a = DMatrix::zeros(p + 1, n + 1);
+        let mut b = DVector::zeros(p + 1);
+        for i in 0..p {
+            for j in 0..n {
+                a[(i, j)] = self.f[(i, j)];
+            }
+            a[(i, n)] = self.f.row(i).norm();
+            b[i] = self.g[i];
+        }
+        a[(p, n)] = -1.0;
+        b[p] = 1.0;
+        let mut c = DVector::zeros(n + 1);
+        c[n] = -1.0;
+        let s = Lp::inequalities(c, a, b).solve()?;
+        match s.status {
+            LpStatus::Optimal => {
+                let r = s.x[n];
+                if r < -SET_TOL {
+                    Err(PolytopeError::Empty)
+                } else {
+                    Ok((s.x.rows(0, n).into_owned(), r.max(0.0)))
+                }
+            }
+            LpStatus::Unbounded => Err(PolytopeError::Unbounded),
+            LpStatus::Infeasible => Err(PolytopeError::Empty),
+        }
+    }
+
+    pub fn is_empty(&self) -> Result<bool, PolytopeError> {
+        match self.chebyshev_ball() {
+            Err(PolytopeError::Empty) => Ok(true),
+            Err(PolytopeError::Unbounded) | Ok(_) => Ok(false),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Bounded iff every coordinate is bounded above and below (2n LPs).
+    pub fn is_bounded(&self) -> Result<bool, PolytopeError> {
+        for i in 0..self.dim() {
+            for s in [1.0, -1.0] {
+                let mut d = DVector::zeros(self.dim());
+                d[i] = s;
+                if self.support(&d)? == Support::Unbounded {
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    /// The largest violation `max_i (f_i'x − g_i)/‖f_i‖` (≤ 0 inside).
+    pub fn violation(&self, x: &DVector<f64>) -> f64 {
+        (0..self.rows())
+            .map(|i| {
+                let fi = self.f.row(i);
+                (fi.dot(&x.transpose()) - self.g[i]) / fi.norm().max(f64::MIN_POSITIVE)
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    pub fn contains_point(&self, x: &DVector<f64>) -> bool {
+        self.violation(x) <= SET_TOL
+    }
+
+    /// `other ⊂ self`: `h_other(f_i) ≤ g_i` for every row of `self`.
+    /// Returns the largest excess (≤ tolerance means contained).
+    pub fn containment_excess(&self, other: &Polytope) -> Result<f64, PolytopeError> {
+        let mut worst = f64::NEG_INFINITY;
+        for i in 0..self.rows() {
+            let fi = self.f.row(i).transpose();
+            match other.support(&fi)? {
+                Support::Finite(h) => worst = worst.max((h - self.g[i]) / fi.norm()),
+                Support::Unbounded => return Ok(f64::INFINITY),
+                Support::Empty => return Ok(f64::NEG_INFINITY),
+            }
+        }
+        Ok(worst)
+    }
+
+    pub fn contains(&self, other: &Polytope) -> Result<bool, PolytopeError> {
+        Ok(self.containment_excess(other)? <= SET_TOL)
+    }
+
+    /// `P ∩ Q` (rows stacked; call [`Polytope::minimal`] to reduce).
+    pub fn intersect(&self, other: &Polytope) -> Result<Polytope, PolytopeError> {
+        if self.dim() != other.dim() {
+            return Err(PolytopeError::Shape(format!(
+                "intersection of sets in R^{} and R^{}",
+                self.dim(),
+                other.dim()
+            )));
+        }
+        let mut f = DMatrix::zeros(self.rows() + other.rows(), self.dim());
+        f.rows_mut(0, self.rows()).copy_from(&self.f);
+        f.rows_mut(self.rows(), other.rows()).copy_from(&other.f);
+        let mut g = DVector::zeros(self.rows() + other.rows());
+        g.rows_mut(0, self.rows()).copy_from(&self.g);
+        g.rows_mut(self.rows(), other.rows()).copy_from(&other.g);
+        Ok(Polytope { f, g })
+    }
+
+    /// `{x : M x ∈ P}`.
+    pub fn preimage(&self, m: &DMatrix<f64>) -> Result<Polytope, PolytopeError> {
+        if m.nrows() != self.dim() {
+            return Err(PolytopeError::Shape(format!(
+                "map with {} outputs into a set in R^{}",
+                m.nrows(),
+                self.dim()
+            )));
+        }
+        Ok(Polytope {
+            f: &self.f * m,
+            g: self.g.clone(),
+        })
+    }
+
+    /// Rows scaled to unit norm, zero rows dropped (an infeasible zero row,
+    /// `0 ≤ g < 0`, is kept so that emptiness is not lost).
+    fn row_scaled(&self) -> Polytope {
+        let n = self.dim();
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        for i in 0..self.rows() {
+            let fi = self.f.row(i).transpose();
+            let norm = fi.norm();
+            if norm <= ZERO_TOL * (1.0 + self.g[i].abs()) {
+                if self.g[i] < -SET_TOL {
+                    rows.push((DVector::zeros(n), -1.0));
+                }
+                continue;
+            }
+            rows.push((fi / norm, self.g[i] / norm));
+        }
+        from_rows(n, &rows)
+    }
+
+    /// The same set without redundant rows. Rows are scaled to unit norm,
+    /// exact duplicates dropped, then each row is tested by one LP against
+    /// the rows still kept: row i is redundant iff `h_{P∖i}(f_i) ≤ g_i`.
+    pub fn minimal(&self) -> Result<Polytope, PolytopeError> {
+        let n = self.dim();
+        let scaled = self.row_scaled();
+        if scaled.is_empty()? {
+            return Err(PolytopeError::Empty);
+        }
+        // Duplicates: same unit normal; keep the tightest.
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        'outer: for i in 0..scaled.rows() {
+            let fi = scaled.f.row(i).transpose();
+            let gi = scaled.g[i];
+            for r in rows.iter_mut() {
+                if (&r.0 - &fi).amax() <= SET_TOL {
+                    r.1 = r.1.min(gi);
+                    continue 'outer;
+                }
+            }
+            rows.push((fi, gi));
+        }
+        let mut keep = vec![true; rows.len()];
+        for i in 0..rows.len() {
+            keep[i] = false;
+            let others: Vec<(DVector<f64>, f64)> = rows
+                .iter()
+                .zip(&keep)
+                .filter(|(_, &k)| k)
+                .map(|(r, _)| r.clone())
+                .collect();
+            let rest = from_rows(n, &others);
+            keep[i] = match rest.support(&rows[i].0)? {
+                Support::Finite(h) => h > rows[i].1 + SET_TOL,
+                Support::Unbounded => true,
+                Support::Empty => return Err(PolytopeError::Empty),
+            };
+        }
+        let kept: Vec<(DVector<f64>, f64)> = rows
+            .into_iter()
+            .zip(keep)
+            .filter(|(_, k)| *k)
+            .map(|(r, _)| r)
+            .collect();
+        Ok(from_rows(n, &kept))
+    }
+
+    /// `{x : F̂ x ≤ 1}` with `F̂_i = F_i / g_i`; needs the origin in the
+    /// interior (every `g_i > 0`).
+    pub fn normalized(&self) -> Result<Polytope, PolytopeError> {
+        let mut f = self.f.clone();
+        for i in 0..self.rows() {
+            let gi = self.g[i];
+            if gi <= SET_TOL * self.f.row(i).norm().max(1.0) {
+                return Err(PolytopeError::OriginNotInterior { row: i, g: gi });
+            }
+            f.row_mut(i).scale_mut(1.0 / gi);
+        }
+        Ok(Polytope {
+            g: DVector::from_element(self.rows(), 1.0),
+            f,
+        })
+    }
+
+    /// Eliminates the last `k` coordinates: `{x : ∃y, (x, y) ∈ P}`, by
+    /// Fourier–Motzkin one coordinate at a time, with redundancy removal
+    /// after each so that the row count stays that of the true projection.
+    pub fn project_out(&self, k: usize) -> Result<Polytope, PolytopeError> {
+        if k > self.dim() {
+            return Err(PolytopeError::Shape(format!(
+                "cannot eliminate {k} of {} coordinates",
+                self.dim()
+            )));
+        }
+        let mut p = self.minimal()?;
+        for _ in 0..k {
+            p = p.eliminate_last()?.minimal()?;
+        }
+        Ok(p)
+    }
+
+    fn eliminate_last(&self) -> Result<Polytope, PolytopeError> {
+        let n = self.dim();
+        let last = n - 1;
+        let (mut pos, mut neg) = (Vec::new(), Vec::new());
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        for i in 0..self.rows() {
+            let fi = self.f.row(i);
+            let a = fi[last];
+            if a.abs() <= ZERO_TOL * fi.norm() {
+                rows.push((fi.columns(0, last).transpose(), self.g[i]));
+            } else if a > 0.0 {
+                pos.push(i);
+            } else {
+                neg.push(i);
+            }
+        }
+        // For p with a_p > 0 and q with a_q < 0, eliminate y between
+        // y ≤ (g_p − f_p x)/a_p and y ≥ (g_q − f_q x)/a_q.
+        for &ip in &pos {
+            for &iq in &neg {
+                let (ap, aq) = (self.f[(ip, last)], -self.f[(iq, last)]);
+                let fp = self.f.row(ip).columns(0, last).transpose() / ap;
+                let fq = self.f.row(iq).columns(0, last).transpose() / aq;
+                rows.push((fp + fq, self.g[ip] / ap + self.g[iq] / aq));
+            }
+        }
+        Ok(from_rows(last, &rows))
+    }
+
+    /// The vertices of a bounded, non-empty polytope, by the double
+    /// description method on the homogenized cone
+    /// `{(x, t) : F x − g t ≤ 0, t ≥ 0}`, whose extreme rays with `t > 0`
+    /// are the vertices `x/t`.
+    pub fn vertices(&self) -> Result<Vec<DVector<f64>>, PolytopeError> {
+        let p = self.minimal()?;
+        if !p.is_bounded()? {
+            return Err(PolytopeError::Unbounded);
+        }
+        let n = p.dim();
+        let mut cons: Vec<DVector<f64>> = Vec::with_capacity(p.rows() + 1);
+        let mut t_row = DVector::zeros(n + 1);
+        t_row[n] = -1.0;
+        cons.push(t_row);
+        for i in 0..p.rows() {
+            let mut a = DVector::zeros(n + 1);
+            a.rows_mut(0, n).copy_from(&p.f.row(i).transpose());
+            a[n] = -p.g[i];
+            cons.push(a);
+        }
+        let rays = double_description(&cons, n + 1)?;
+        let mut out: Vec<DVector<f64>> = Vec::new();
+        for r in rays {
+            let t = r[n];
+            if t <= ZERO_TOL * r.amax() {
+                return Err(PolytopeError::Unbounded);
+            }
+            let v = r.rows(0, n) / t;
+            if !out
+                .iter()
+                .any(|w| (w - &v).amax() <= 1e-9 * (1.0 + v.amax()))
+            {
+                out.push(v);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Volume (Lebesgue measure in Rⁿ), exact up to round-off in any
+    /// dimension: the pyramid decomposition `vol(G) = (1/d) Σ_S dist(c, S)
+    /// vol(S)` over the facets `S` of each face `G`, recursively, from the
+    /// vertex–facet incidence (a triangulation of the vertex set).
+    pub fn volume(&self) -> Result<f64, PolytopeError> {
+        let p = self.minimal()?;
+        let verts = p.vertices()?;
+        let n = p.dim();
+        if n == 0 {
+            return Ok(1.0);
+        }
+        let incidence: Vec<Vec<usize>> = (0..p.rows())
+            .map(|i| {
+                let fi = p.f.row(i).transpose();
+                (0..verts.len())
+                    .filter(|&v| (fi.dot(&verts[v]) - p.g[i]).abs() <= 1e-7 * fi.norm())
+                    .collect()
+            })
+            .collect();
+        let all: Vec<usize> = (0..verts.len()).collect();
+        Ok(face_volume(&verts, &all, n, &incidence))
+    }
+}
+
+fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
+    let mut f = DMatrix::zeros(rows.len(), n);
+    let mut g = DVector::zeros(rows.len());
+    for (i, (fi, gi)) in rows.iter().enumerate() {
+        f.row_mut(i).copy_from(&fi.transpose());
+        g[i] = *gi;
+    }
+    Polytope { f, g }
+}
+
+/// Orthonormal basis of `span{p − p0 : p ∈ pts}` (columns), by SVD.
+fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
+    let n = verts[face[0]].len();
+    if face.len() < 2 {
+        return DMatrix::zeros(n, 0);
+    }
+    let mut m = DMatrix::zeros(n, face.len() - 1);
+    for (j, &v) in face[1..].iter().enumerate() {
+        m.set_column(j, &(&verts[v] - &verts[face[0]]));
+    }
+    let scale = m.amax().max(1.0);
+    let svd = m.svd(true, false);
+    let u = svd.u.expect("u requested");
+    let cols: Vec<usize> = (0..svd.singular_values.len())
+        .filter(|&i| svd.singular_values[i] > 1e-9 * scale)
+        .collect();
+    DMatrix::from_fn(n, cols.len(), |r, c| u[(r, cols[c])])
+}
+
+fn face_volume(verts: &[DVector<f64>], face: &[usize], d: usize, incidence: &[Vec<usize>]) -> f64 {
+    if d == 0 {
+        return 1.0;
+    }
+    let n = verts[0].len();
+    let centre = face.iter().fold(DVector::zeros(n), |s, &v| s + &verts[v]) / face.len() as f64;
+    if d == 1 {
+        let basis = affine_basis(verts, face);
+        let dir = basis.column(0);
+        let ts: Vec<f64> = face.iter().map(|&v| dir.dot(&verts[v])).collect();
+        let (lo, hi) = ts
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &t| (a.min(t), b.max(t)));
+        return hi - lo;
+    }
+    let mut seen: Vec<Vec<usize>> = Vec::new();
+    let mut total = 0.0;
+    for inc in incidence {
+        let sub: Vec<usize> = face
+            .iter()
+            .copied()
+            .filter(|v| inc.binary_search(v).is_ok())
+            .collect();
+        if sub.len() < d || sub.len() == face.len() || seen.contains(&sub) {
+            continue;
+        }
+        let basis = affine_basis(verts, &sub);
+        if basis.ncols() != d - 1 {
+            continue;
+        }
+        let r = &centre - &verts[sub[0]];
+        let dist = (&r - &basis * (basis.transpose() * &r)).norm();
+        total += dist * face_volume(verts, &sub, d - 1, incidence) / d as f64;
+        seen.push(sub);
+    }
+    total
+}
+
+/// Extreme rays of the pointed cone `{y ∈ R^d : a_i'y ≤ 0}` by the double
+/// description method (Motzkin et al.) with the combinatorial adjacency test.
+fn double_description(cons: &[DVector<f64>], d: usize) -> Result<Vec<DVector<f64>>, PolytopeError> {
+    // Initial basis: d linearly independent constraints, greedily.
+    let mut chosen: Vec<usize> = Vec::new();
+    let mut q: Vec<DVector<f64>> = Vec::new(); // Gram–Schmidt of chosen rows
+    for (i, a) in cons.iter().enumerate() {
+        let mut v = a.clone();
+        for b in &q {
+            v -= b * b.dot(&v);
+        }
+        if v.norm() > 1e-8 * a.norm() {
+            q.push(v.normalize());
+            chosen.push(i);
+            if chosen.len() == d {
+                break;
+            }
+        }
+    }
+    if chosen.len() < d {
+        return Err(PolytopeError::Unbounded);
+    }
+    let a0 = DMatrix::from_fn(d, d, |r, c| cons[chosen[r]][c]);
+    let inv = a0.try_inverse().ok_or(PolytopeError::Unbounded)?;
+    let words = cons.len().div_ceil(64);
+    let mut rays: Vec<(DVector<f64>, Vec<u64>)> = Vec::new();
+    for j in 0..d {
+        // A0 r = −e_j: tight on every chosen row but j.
+        let r = -inv.column(j);
+        let mut z = vec![0u64; words];
+        for (k, &ci) in chosen.iter().enumerate() {
+            if k != j {
+                z[ci / 64] |= 1 << (ci % 64);
+            }
+        }
+        rays.push((r.normalize(), z));
+    }
+    for (i, a) in cons.iter().enumerate() {
+        if chosen.contains(&i) {
+            continue;
+        }
+        let vals: Vec<f64> = rays.iter().map(|(r, _)| a.dot(r)).collect();
+        let tol = ZERO_TOL.max(1e-10) * a.norm();
+        let pos: Vec<usize> = (0..rays.len()).filter(|&k| vals[k] > tol).collect();
+        if pos.is_empty() {
+            for (k, (_, z)) in rays.iter_mut().enumerate() {
+                if vals[k].abs() <= tol {
+                    z[i / 64] |= 1 << (i % 64);
+                }
+            }
+            continue;
+        }
+        let neg: Vec<usize> = (0..rays.len()).filter(|&k| vals[k] < -tol).collect();
+        let mut next: Vec<(DVector<f64>, Vec<u64>)> = Vec::new();
+        for &p in &pos {
+            for &m in &neg {
+                let common: Vec<u64> = rays[p]
+                    .1
+                    .iter()
+                    .zip(&rays[m].1)
+                    .map(|(x, y)| x & y)
+                    .collect();
+                let count: u32 = common.iter().map(|w| w.count_ones()).sum();
+                if (count as usize) + 2 < d {
+                    continue;
+                }
+                let adjacent = !rays.iter().enumerate().any(|(k, (_, z))| {
+                    k != p && k != m && common.iter().zip(z).all(|(c, zz)| c & !zz == 0)
+                });
+                if adjacent {
+                    let r = &rays[m].0 * vals[p] - &rays[p].0 * vals[m];
+                    let mut z = common;
+                    z[i / 64] |= 1 << (i % 64);
+                    next.push((r.normalize(), z));
+                }
+            }
+        }
+        for (k, ray) in rays.into_iter().enumerate() {
+            if vals[k] <= tol {
+                let mut ray = ray;
+                if vals[k].abs() <= tol {
+                    ray.1[i / 64] |= 1 << (i % 64);
+                }
+                next.push(ray);
+            }
+        }
+        rays = next;
+    }
+    Ok(rays.into_iter().map(|(r, _)| r).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box(n: usize) -> Polytope {
+        Polytope::from_box(&vec![-1.0; n], &vec![1.0; n])
+    }
+
+    #[test]
+    fn box_vertices_and_volume() {
+        for n in 1..=4 {
+            let b = unit_box(n);
+            assert_eq!(b.vertices().unwrap().len(), 1 << n);
+            let v = b.volume().unwrap();
+            assert!((v - (1 << n) as f64).abs() < 1e-9, "n={n} v={v}");
+        }
+    }
+
+    #[test]
+    fn simplex_volume_closed_form() {
+        // {x ≥ 0, Σx ≤ 1} has volume 1/n!.
+        for n in 2..=4 {
+            let mut f = DMatrix::zeros(n + 1, n);
+            let mut g = DVector::zeros(n + 1);
+            for i in 0..n {
+                f[(i, i)] = -1.0;
+                f[(n, i)] = 1.0;
+            }
+            g[n] = 1.0;
+            let p = Polytope::new(f, g).unwrap();
+            let fact: f64 = (1..=n).map(|k| k as f64).product();
+            assert!((p.volume().unwrap() - 1.0 / fact).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn redundancy_and_projection() {
+        // The box with an extra implied row x1 + x2 ≤ 3.
+        let b = unit_box(2);
+        let extra = Polytope::new(
+            DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+            DVector::from_element(1, 3.0),
+        )
+        .unwrap();
+        assert_eq!(b.intersect(&extra).unwrap().minimal().unwrap().rows(), 4);
+        // Projecting the 3-cube onto two coordinates gives the square.
+        let sq = unit_box(3).project_out(1).unwrap();
+        assert_eq!(sq.rows(), 4);
+        assert!(sq.contains(&unit_box(2)).unwrap() && unit_box(2).contains(&sq).unwrap());
+    }
+
+    #[test]
+    fn empty_and_unbounded() {
+        let f = DMatrix::from_row_slice(2, 1, &[1.0, -1.0]);
+        let empty = Polytope::new(f.clone(), DVector::from_vec(vec![-1.0, -1.0])).unwrap();
+        assert!(empty.is_empty().unwrap());
+        let half = Polytope::new(
+            DMatrix::from_row_slice(1, 1, &[1.0]),
+            DVector::from_element(1, 1.0),
+        )
+        .unwrap();
+        assert!(!half.is_bounded().unwrap());
+        assert!(unit_box(3).is_bounded().unwrap());
+    }
+}

@@ -1,0 +1,123 @@
+//! Clarabel, the independent reference solver: every LP and QP of ibt can
+//! also be solved here, by an interior-point method that shares no code
+//! with our simplex. Used by the tests and, later, by the fully online
+//! controller.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use nalgebra::{DMatrix, DVector};
+
+/// Clarabel's gap and feasibility tolerances. Tighter than its 1e-8
+/// defaults so that cross-checks at 1e-8 relative are meaningful.
+pub const REFERENCE_TOL: f64 = 1e-10;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RefStatus {
+    Optimal,
+    Infeasible,
+    Unbounded,
+    /// Anything else clarabel reports (iteration cap, numerical error).
+    Failed,
+}
+
+#[derive(Debug, Clone)]
+pub struct RefSolution {
+    pub status: RefStatus,
+    pub x: DVector<f64>,
+    pub objective: f64,
+}
+
+/// `min ½x'Px + q'x s.t. a x ≤ b, e x = f` (`p` symmetric PSD, or `None`
+/// for an LP).
+pub fn solve_qp(
+    p: Option<&DMatrix<f64>>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+) -> RefSolution {
+    let n = q.len();
+    let p_csc = match p {
+        Some(p) => dense_to_csc(&p.upper_triangle()),
+        None => CscMatrix::zeros((n, n)),
+    };
+    // Clarabel's rows: equalities (zero cone) first, then inequalities.
+    let mut stacked = DMatrix::zeros(e.nrows() + a.nrows(), n);
+    stacked.rows_mut(0, e.nrows()).copy_from(e);
+    stacked.rows_mut(e.nrows(), a.nrows()).copy_from(a);
+    let rhs: Vec<f64> = f.iter().chain(b.iter()).copied().collect();
+    let mut cones = Vec::new();
+    if e.nrows() > 0 {
+        cones.push(SupportedConeT::ZeroConeT(e.nrows()));
+    }
+    if a.nrows() > 0 {
+        cones.push(SupportedConeT::NonnegativeConeT(a.nrows()));
+    }
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(REFERENCE_TOL)
+        .tol_gap_rel(REFERENCE_TOL)
+        .tol_feas(REFERENCE_TOL)
+        .max_iter(400)
+        .build()
+        .expect("valid settings");
+    let failed = RefSolution {
+        status: RefStatus::Failed,
+        x: DVector::from_element(n, f64::NAN),
+        objective: f64::NAN,
+    };
+    let Ok(mut solver) = DefaultSolver::new(
+        &p_csc,
+        q.as_slice(),
+        &dense_to_csc(&stacked),
+        &rhs,
+        &cones,
+        settings,
+    ) else {
+        return failed;
+    };
+    solver.solve();
+    let sol = &solver.solution;
+    let status = match sol.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => RefStatus::Optimal,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            RefStatus::Infeasible
+        }
+        SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => RefStatus::Unbounded,
+        _ => RefStatus::Failed,
+    };
+    RefSolution {
+        status,
+        x: DVector::from_column_slice(&sol.x),
+        objective: sol.obj_val,
+    }
+}
+
+/// `min c'x s.t. a x ≤ b, e x = f`.
+pub fn solve_lp(
+    c: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+) -> RefSolution {
+    solve_qp(None, c, a, b, e, f)
+}
+
+fn dense_to_csc(m: &DMatrix<f64>) -> CscMatrix<f64> {
+    let mut colptr = vec![0];
+    let (mut rowval, mut nzval) = (Vec::new(), Vec::new());
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            if m[(i, j)] != 0.0 {
+                rowval.push(i);
+                nzval.push(m[(i, j)]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
+}

@@ -1,0 +1,323 @@
+//! System files (TOML, DESIGN.md §4): parsing and validation.
+//!
+//! Every refusal names the key at fault, e.g. ``state.lower: the set does not
+//! contain the origin in its interior``.
+
+use crate::lqr::{check_stabilizable, LqrError};
+use crate::polytope::{Polytope, PolytopeError};
+use nalgebra::DMatrix;
+use std::path::Path;
+use thiserror::Error;
+use toml::{Table, Value};
+
+/// Cholesky pivots below this (relative to the largest diagonal entry) mean
+/// "not positive definite": weights that close to singular make the DARE
+/// and the governor's Hessian ill-conditioned.
+pub const PD_TOL: f64 = 1e-12;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum SystemError {
+    #[error("cannot read {path}: {message}")]
+    Io { path: String, message: String },
+    #[error("not valid TOML: {0}")]
+    Toml(String),
+    #[error("{key}: {message}")]
+    Key { key: String, message: String },
+}
+
+fn key_err(key: &str, message: impl Into<String>) -> SystemError {
+    SystemError::Key {
+        key: key.to_string(),
+        message: message.into(),
+    }
+}
+
+/// A validated system: dynamics, constraint sets, weights, design options.
+#[derive(Debug, Clone)]
+pub struct System {
+    pub name: String,
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    /// `X = {x : Fx x ≤ gx}`.
+    pub state: Polytope,
+    /// `U = {u : Fu u ≤ gu}`.
+    pub input: Polytope,
+    pub q_lqr: DMatrix<f64>,
+    pub r_lqr: DMatrix<f64>,
+    /// `N` of `C_N(Ωo)`.
+    pub steps: usize,
+    /// The governor weight `Qg` (identity when absent).
+    pub q_gov: DMatrix<f64>,
+}
+
+impl System {
+    pub fn n(&self) -> usize {
+        self.a.nrows()
+    }
+    pub fn m(&self) -> usize {
+        self.b.ncols()
+    }
+
+    pub fn from_file(path: &Path) -> Result<System, SystemError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SystemError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let default_name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        System::from_toml(&text, &default_name)
+    }
+
+    pub fn from_toml(text: &str, default_name: &str) -> Result<System, SystemError> {
+        let root: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| SystemError::Toml(e.to_string()))?;
+        let name = match root.get("name") {
+            None => default_name.to_string(),
+            Some(Value::String(s)) => s.clone(),
+            Some(_) => return Err(key_err("name", "must be a string")),
+        };
+        let a = matrix(&root, "a", "a")?;
+        let n = a.nrows();
+        if n == 0 || a.ncols() != n {
+            return Err(key_err(
+                "a",
+                format!(
+                    "must be a square, non-empty matrix (got {}x{})",
+                    n,
+                    a.ncols()
+                ),
+            ));
+        }
+        let b = matrix(&root, "b", "b")?;
+        if b.nrows() != n || b.ncols() == 0 {
+            return Err(key_err(
+                "b",
+                format!("must be {n}xm with m ≥ 1 (got {}x{})", b.nrows(), b.ncols()),
+            ));
+        }
+        let m = b.ncols();
+        let state = set(&root, "state", n)?;
+        let input = set(&root, "input", m)?;
+        let lqr = table(&root, "lqr", "lqr")?;
+        let q_lqr = weight(lqr, "q", "lqr.q", n)?;
+        let r_lqr = weight(lqr, "r", "lqr.r", m)?;
+        let outer = table(&root, "outer", "outer")?;
+        let steps = match outer.get("steps") {
+            None => {
+                return Err(key_err(
+                    "outer.steps",
+                    "missing (the N of C_N, an integer ≥ 1)",
+                ))
+            }
+            Some(Value::Integer(s)) if *s >= 1 => *s as usize,
+            Some(Value::Integer(s)) => {
+                return Err(key_err("outer.steps", format!("must be ≥ 1 (got {s})")))
+            }
+            Some(_) => return Err(key_err("outer.steps", "must be an integer ≥ 1")),
+        };
+        let q_gov = match root.get("governor") {
+            None => DMatrix::identity(n, n),
+            Some(Value::Table(g)) if g.get("q").is_none() => DMatrix::identity(n, n),
+            Some(Value::Table(g)) => weight(g, "q", "governor.q", n)?,
+            Some(_) => return Err(key_err("governor", "must be a table")),
+        };
+        check_stabilizable(&a, &b).map_err(|e| match e {
+            LqrError::NotStabilizable(l) => key_err(
+                "a, b",
+                format!("(A, B) is not stabilizable: the mode with eigenvalue {l} is uncontrollable and not stable"),
+            ),
+            other => key_err("a, b", other.to_string()),
+        })?;
+        Ok(System {
+            name,
+            a,
+            b,
+            state,
+            input,
+            q_lqr,
+            r_lqr,
+            steps,
+            q_gov,
+        })
+    }
+}
+
+fn table<'a>(root: &'a Table, name: &str, key: &str) -> Result<&'a Table, SystemError> {
+    match root.get(name) {
+        Some(Value::Table(t)) => Ok(t),
+        Some(_) => Err(key_err(key, "must be a table")),
+        None => Err(key_err(key, "missing")),
+    }
+}
+
+fn number(v: &Value, key: &str) -> Result<f64, SystemError> {
+    let x = match v {
+        Value::Float(x) => *x,
+        Value::Integer(i) => *i as f64,
+        _ => return Err(key_err(key, "must contain numbers")),
+    };
+    if !x.is_finite() {
+        return Err(key_err(key, format!("contains a non-finite number ({x})")));
+    }
+    Ok(x)
+}
+
+fn vector_of(v: &Value, key: &str) -> Result<Vec<f64>, SystemError> {
+    match v {
+        Value::Array(xs) => xs.iter().map(|x| number(x, key)).collect(),
+        _ => Err(key_err(key, "must be an array of numbers")),
+    }
+}
+
+fn vector(t: &Table, name: &str, key: &str) -> Result<Vec<f64>, SystemError> {
+    vector_of(t.get(name).ok_or_else(|| key_err(key, "missing"))?, key)
+}
+
+fn matrix(t: &Table, name: &str, key: &str) -> Result<DMatrix<f64>, SystemError> {
+    let rows = match t.get(name) {
+        Some(Value::Array(rows)) => rows,
+        Some(_) => return Err(key_err(key, "must be an array of rows")),
+        None => return Err(key_err(key, "missing")),
+    };
+    let rows: Vec<Vec<f64>> = rows
+        .iter()
+        .map(|r| vector_of(r, key))
+        .collect::<Result<_, _>>()?;
+    let cols = rows.first().map_or(0, |r| r.len());
+    if let Some(i) = rows.iter().position(|r| r.len() != cols) {
+        return Err(key_err(
+            key,
+            format!(
+                "row {} has {} entries, row 1 has {cols}",
+                i + 1,
+                rows[i].len()
+            ),
+        ));
+    }
+    Ok(DMatrix::from_fn(rows.len(), cols, |i, j| rows[i][j]))
+}
+
+/// A symmetric positive definite `dim × dim` weight.
+fn weight(t: &Table, name: &str, key: &str, dim: usize) -> Result<DMatrix<f64>, SystemError> {
+    let w = matrix(t, name, key)?;
+    if w.nrows() != dim || w.ncols() != dim {
+        return Err(key_err(
+            key,
+            format!("must be {dim}x{dim} (got {}x{})", w.nrows(), w.ncols()),
+        ));
+    }
+    let asym = (&w - w.transpose()).amax();
+    if asym > 1e-12 * w.amax().max(1.0) {
+        return Err(key_err(
+            key,
+            format!("must be symmetric (asymmetry {asym:.3e})"),
+        ));
+    }
+    let scale = w.diagonal().amax().max(f64::MIN_POSITIVE);
+    let pd = w
+        .clone()
+        .cholesky()
+        .is_some_and(|c| c.l().diagonal().iter().all(|d| d * d > PD_TOL * scale));
+    if !pd {
+        return Err(key_err(key, "must be positive definite"));
+    }
+    Ok(w)
+}
+
+/// `[state]` or `[input]`: `lower`/`upper` (a box) or `f`/`g` (a polytope);
+/// must be non-empty, bounded, with the origin in its interior.
+fn set(root: &Table, name: &str, dim: usize) -> Result<Polytope, SystemError> {
+    let t = table(root, name, name)?;
+    let has = |k: &str| t.contains_key(k);
+    let (p, key) = if has("lower") || has("upper") {
+        if has("f") || has("g") {
+            return Err(key_err(
+                name,
+                "give either lower/upper (a box) or f/g (a polytope), not both",
+            ));
+        }
+        let (kl, ku) = (format!("{name}.lower"), format!("{name}.upper"));
+        let lower = vector(t, "lower", &kl)?;
+        let upper = vector(t, "upper", &ku)?;
+        for (k, v) in [(&kl, &lower), (&ku, &upper)] {
+            if v.len() != dim {
+                return Err(key_err(
+                    k,
+                    format!("must have {dim} entries (got {})", v.len()),
+                ));
+            }
+        }
+        if let Some(i) = (0..dim).find(|&i| lower[i] > upper[i]) {
+            return Err(key_err(
+                &kl,
+                format!(
+                    "the set is empty: lower[{i}] = {} > upper[{i}] = {}",
+                    lower[i], upper[i]
+                ),
+            ));
+        }
+        if let Some(i) = (0..dim).find(|&i| !(lower[i] < 0.0 && 0.0 < upper[i])) {
+            return Err(key_err(
+                &kl,
+                format!(
+                    "the set does not contain the origin in its interior (entry {i}: [{}, {}])",
+                    lower[i], upper[i]
+                ),
+            ));
+        }
+        (Polytope::from_box(&lower, &upper), kl)
+    } else {
+        let (kf, kg) = (format!("{name}.f"), format!("{name}.g"));
+        if !has("f") && !has("g") {
+            return Err(key_err(
+                name,
+                "needs lower/upper (a box) or f/g (a polytope)",
+            ));
+        }
+        let f = matrix(t, "f", &kf)?;
+        let g = vector(t, "g", &kg)?;
+        if f.ncols() != dim {
+            return Err(key_err(
+                &kf,
+                format!("must have {dim} columns (got {})", f.ncols()),
+            ));
+        }
+        if g.len() != f.nrows() {
+            return Err(key_err(
+                &kg,
+                format!(
+                    "must have one entry per row of f ({}, got {})",
+                    f.nrows(),
+                    g.len()
+                ),
+            ));
+        }
+        let p = Polytope::new(f, nalgebra::DVector::from_vec(g))
+            .map_err(|e| key_err(&kf, e.to_string()))?;
+        (p, kf)
+    };
+    let lp = |e: PolytopeError| key_err(&key, e.to_string());
+    if p.is_empty().map_err(lp)? {
+        return Err(key_err(&key, "the set is empty"));
+    }
+    if !p.is_bounded().map_err(lp)? {
+        return Err(key_err(&key, "the set is unbounded"));
+    }
+    // The origin is interior iff every row holds strictly at 0 (g_i > 0);
+    // a row with g_i ≤ 0 puts the origin on or outside the boundary (an
+    // all-zero row `0 ≤ g` is vacuous when g ≥ 0).
+    if let Some(i) = (0..p.rows()).find(|&i| p.g()[i] <= 0.0 && p.f().row(i).amax() > 0.0) {
+        return Err(key_err(
+            &key,
+            format!(
+                "the set does not contain the origin in its interior (row {} has g = {})",
+                i + 1,
+                p.g()[i]
+            ),
+        ));
+    }
+    Ok(p)
+}

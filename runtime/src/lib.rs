@@ -1,0 +1,19 @@
+//! `ibt-runtime`: the deployable side of ibt.
+//!
+//! `no_std`; `alloc` is used only when data are loaded, never inside a
+//! control step. This crate holds what a controller needs at run time — the
+//! system data (A, B, K, the normalized outer and inner sets, the input set,
+//! the governor weight) — and the assembly of the online problems, written
+//! once so that the runtime's own solver and the generator's reference
+//! solver solve the very same problem.
+#![no_std]
+
+extern crate alloc;
+
+pub mod controller;
+pub mod matrix;
+pub mod polytope;
+
+pub use controller::{ControllerData, DataError};
+pub use matrix::Matrix;
+pub use polytope::NormalizedPolytope;

@@ -1,0 +1,53 @@
+//! Polytopes in normalized H-form `{x : F x ≤ 1}` (origin interior), the
+//! form in which the runtime stores the outer set `Ωv` and the inner set
+//! `Ωo` (DESIGN.md §1.4). Scaling is then a gauge: `x ∈ αΩ ⟺ γ_Ω(x) ≤ α`.
+
+use crate::matrix::{dot, Matrix};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalizedPolytope {
+    f: Matrix,
+}
+
+impl NormalizedPolytope {
+    pub fn new(f: Matrix) -> NormalizedPolytope {
+        NormalizedPolytope { f }
+    }
+    pub fn f(&self) -> &Matrix {
+        &self.f
+    }
+    pub fn dim(&self) -> usize {
+        self.f.cols()
+    }
+    pub fn facets(&self) -> usize {
+        self.f.rows()
+    }
+    /// The gauge `γ(x) = max(0, maxᵢ Fᵢ x)`: the smallest `α ≥ 0` with
+    /// `x ∈ αΩ`.
+    pub fn gauge(&self, x: &[f64]) -> f64 {
+        (0..self.f.rows())
+            .map(|i| dot(self.f.row(i), x))
+            .fold(0.0, f64::max)
+    }
+    pub fn contains(&self, x: &[f64], tol: f64) -> bool {
+        self.gauge(x) <= 1.0 + tol
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    #[test]
+    fn gauge_of_a_square() {
+        // |x1| ≤ 2, |x2| ≤ 1 normalized.
+        let f =
+            Matrix::from_row_major(4, 2, vec![0.5, 0.0, -0.5, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap();
+        let p = NormalizedPolytope::new(f);
+        assert_eq!(p.gauge(&[1.0, 0.25]), 0.5);
+        assert_eq!(p.gauge(&[0.0, -2.0]), 2.0);
+        assert_eq!(p.gauge(&[0.0, 0.0]), 0.0);
+        assert!(p.contains(&[2.0, 1.0], 0.0) && !p.contains(&[2.1, 0.0], 0.0));
+    }
+}
