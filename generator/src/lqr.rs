@@ -134,7 +134,7 @@ mod tests {
     #[test]
     fn scalar_closed_form() {
         // x+ = a x + b u: the scalar DARE b²p² + (r − a²r − q b²)p − q r = 0.
-        let (a, b, q, r) = (1.2, 0.5, 1.0, 0.3);
+        let (a, b, q, r): (f64, f64, f64, f64) = (1.2, 0.5, 1.0, 0.3);
         let c1 = b * b;
         let c2 = r - a * a * r - q * b * b;
         let c3 = -q * r;

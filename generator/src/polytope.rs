@@ -251,28 +251,143 @@ impl Polytope {
         from_rows(n, &rows)
     }
 
-    /// The same set without redundant rows. Rows are scaled to unit norm,
-    /// exact duplicates dropped, then each row is tested by one LP against
-    /// the rows still kept: row i is redundant iff `h_{P∖i}(f_i) ≤ g_i`.
+    /// The same set without redundant rows (rows scaled to unit norm).
+    ///
+    /// Clarkson's output-sensitive method: from an interior point `c`, row
+    /// `i` is tested by one LP over the rows already certified (`K`), with
+    /// row `i` itself relaxed to bound the LP. If the optimum satisfies row
+    /// `i`, the row is implied by a subset, hence redundant. Otherwise the
+    /// ray from `c` to the optimum leaves the set through a facet: the first
+    /// row it crosses is irredundant and joins `K`. Every LP has `|K| + 1`
+    /// rows instead of all of them, which matters after Fourier–Motzkin.
     pub fn minimal(&self) -> Result<Polytope, PolytopeError> {
         let n = self.dim();
-        let scaled = self.row_scaled();
-        if scaled.is_empty()? {
-            return Err(PolytopeError::Empty);
+        let scaled = self.row_scaled().without_duplicates();
+        let (centre, radius) = match scaled.chebyshev_ball() {
+            Ok(b) => b,
+            // Unbounded radius: a polyhedron containing arbitrarily large
+            // balls (a slab, a cone). Any feasible point with slack works
+            // as the ray origin, found with the radius capped.
+            Err(PolytopeError::Unbounded) => scaled.capped_chebyshev_ball()?,
+            Err(e) => return Err(e),
+        };
+        if radius < MIN_RADIUS {
+            return scaled.minimal_sequential();
         }
-        // Duplicates: same unit normal; keep the tightest.
-        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
-        'outer: for i in 0..scaled.rows() {
+        // Translate so that the interior point is the origin: slack s_i > 0.
+        let slack: Vec<f64> = (0..scaled.rows())
+            .map(|i| scaled.g[i] - scaled.f.row(i).transpose().dot(&centre))
+            .collect();
+        let p = scaled.rows();
+        let mut in_k = vec![false; p];
+        let mut k_rows: Vec<usize> = Vec::new();
+        for i in 0..p {
+            if in_k[i] {
+                continue;
+            }
             let fi = scaled.f.row(i).transpose();
-            let gi = scaled.g[i];
-            for r in rows.iter_mut() {
-                if (&r.0 - &fi).amax() <= SET_TOL {
-                    r.1 = r.1.min(gi);
-                    continue 'outer;
+            loop {
+                let mut rows: Vec<(DVector<f64>, f64)> =
+                    k_rows.iter().map(|&j| (scaled.f.row(j).transpose(), slack[j])).collect();
+                // Relaxed copy of row i keeps the LP bounded.
+                rows.push((fi.clone(), slack[i] + 1.0));
+                let x = match from_rows(n, &rows).support_point(&fi)? {
+                    Some(x) => x,
+                    None => return scaled.minimal_sequential(),
+                };
+                if fi.dot(&x) <= slack[i] + SET_TOL {
+                    break; // implied by K: redundant
+                }
+                match first_crossing(&scaled.f, &slack, &x) {
+                    Some(j) if !in_k[j] => {
+                        in_k[j] = true;
+                        k_rows.push(j);
+                        if j == i {
+                            break;
+                        }
+                    }
+                    // A tie at a lower-dimensional face, or numerical
+                    // trouble: decide this row by the exact test.
+                    _ => {
+                        let others: Vec<(DVector<f64>, f64)> = (0..p)
+                            .filter(|&j| j != i)
+                            .map(|j| (scaled.f.row(j).transpose(), slack[j]))
+                            .collect();
+                        if let Support::Finite(h) = from_rows(n, &others).support(&fi)? {
+                            if h <= slack[i] + SET_TOL {
+                                break;
+                            }
+                        }
+                        in_k[i] = true;
+                        k_rows.push(i);
+                        break;
+                    }
                 }
             }
-            rows.push((fi, gi));
         }
+        k_rows.sort_unstable();
+        let kept: Vec<(DVector<f64>, f64)> =
+            k_rows.iter().map(|&j| (scaled.f.row(j).transpose(), scaled.g[j])).collect();
+        Ok(from_rows(n, &kept))
+    }
+
+    /// A point with positive slack in every row, for unbounded polyhedra:
+    /// the Chebyshev LP with the radius capped at 1.
+    fn capped_chebyshev_ball(&self) -> Result<(DVector<f64>, f64), PolytopeError> {
+        let n = self.dim();
+        let mut capped = self.clone();
+        let mut row = DMatrix::zeros(1, n + 1);
+        row[(0, n)] = 1.0;
+        let lifted = Polytope::new(
+            DMatrix::from_fn(self.rows(), n + 1, |i, j| {
+                if j < n {
+                    self.f[(i, j)]
+                } else {
+                    self.f.row(i).norm()
+                }
+            }),
+            self.g.clone(),
+        )?
+        .intersect(&Polytope::new(row, DVector::from_element(1, 1.0))?)?;
+        let mut d = DVector::zeros(n + 1);
+        d[n] = 1.0;
+        let x = lifted.support_point(&d)?.ok_or(PolytopeError::Empty)?;
+        capped.g = self.g.clone();
+        Ok((x.rows(0, n).into_owned(), x[n]))
+    }
+
+    /// Rows with the same unit normal merged (the tightest kept). Sorting
+    /// by the first coordinate keeps this near-linear.
+    fn without_duplicates(&self) -> Polytope {
+        let n = self.dim();
+        let mut order: Vec<usize> = (0..self.rows()).collect();
+        let key = |i: usize| if n > 0 { self.f[(i, 0)] } else { 0.0 };
+        order.sort_by(|&a, &b| key(a).total_cmp(&key(b)));
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        let mut window_start = 0;
+        for &i in &order {
+            let fi = self.f.row(i).transpose();
+            while window_start < rows.len() && rows[window_start].0[0] < fi[0] - SET_TOL {
+                window_start += 1;
+            }
+            if let Some(r) = rows[window_start..].iter_mut().find(|r| (&r.0 - &fi).amax() <= SET_TOL) {
+                r.1 = r.1.min(self.g[i]);
+            } else {
+                rows.push((fi, self.g[i]));
+            }
+        }
+        from_rows(n, &rows)
+    }
+
+    /// The plain method, one LP per row against all rows still kept; used
+    /// for sets that are not full-dimensional.
+    fn minimal_sequential(&self) -> Result<Polytope, PolytopeError> {
+        let n = self.dim();
+        if self.is_empty()? {
+            return Err(PolytopeError::Empty);
+        }
+        let rows: Vec<(DVector<f64>, f64)> =
+            (0..self.rows()).map(|i| (self.f.row(i).transpose(), self.g[i])).collect();
         let mut keep = vec![true; rows.len()];
         for i in 0..rows.len() {
             keep[i] = false;
@@ -282,19 +397,13 @@ impl Polytope {
                 .filter(|(_, &k)| k)
                 .map(|(r, _)| r.clone())
                 .collect();
-            let rest = from_rows(n, &others);
-            keep[i] = match rest.support(&rows[i].0)? {
+            keep[i] = match from_rows(n, &others).support(&rows[i].0)? {
                 Support::Finite(h) => h > rows[i].1 + SET_TOL,
                 Support::Unbounded => true,
                 Support::Empty => return Err(PolytopeError::Empty),
             };
         }
-        let kept: Vec<(DVector<f64>, f64)> = rows
-            .into_iter()
-            .zip(keep)
-            .filter(|(_, k)| *k)
-            .map(|(r, _)| r)
-            .collect();
+        let kept: Vec<(DVector<f64>, f64)> = rows.into_iter().zip(keep).filter(|(_, k)| *k).map(|(r, _)| r).collect();
         Ok(from_rows(n, &kept))
     }
 
@@ -423,6 +532,35 @@ impl Polytope {
     }
 }
 
+/// Ray shooting from the origin (interior: every `slack > 0`) towards `x`:
+/// the row first crossed, if it is unique. A tie means the ray meets a
+/// lower-dimensional face, where the crossing row is not certainly a facet.
+fn first_crossing(f: &DMatrix<f64>, slack: &[f64], x: &DVector<f64>) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    let mut tied = false;
+    for j in 0..f.nrows() {
+        let rate = f.row(j).transpose().dot(x);
+        if rate <= 0.0 {
+            continue;
+        }
+        let t = slack[j] / rate;
+        match best {
+            None => best = Some((j, t)),
+            Some((_, bt)) if t < bt * (1.0 - 1e-9) => {
+                best = Some((j, t));
+                tied = false;
+            }
+            Some((_, bt)) if t <= bt * (1.0 + 1e-9) => tied = true,
+            _ => {}
+        }
+    }
+    if tied {
+        None
+    } else {
+        best.map(|(j, _)| j)
+    }
+}
+
 fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
     let mut f = DMatrix::zeros(rows.len(), n);
     let mut g = DVector::zeros(rows.len());
@@ -433,23 +571,43 @@ fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
     Polytope { f, g }
 }
 
-/// Orthonormal basis of `span{p − p0 : p ∈ pts}` (columns), by SVD.
+/// Orthonormal basis of `span{p − p0 : p ∈ face}` (columns) by
+/// column-pivoted modified Gram–Schmidt, orthogonalized twice: a
+/// rank-revealing QR whose basis stays orthonormal to machine precision even
+/// for sliver faces (nalgebra's SVD vectors lose accuracy there).
 fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
     let n = verts[face[0]].len();
-    if face.len() < 2 {
-        return DMatrix::zeros(n, 0);
+    let mut rest: Vec<DVector<f64>> = face[1..].iter().map(|&v| &verts[v] - &verts[face[0]]).collect();
+    let scale = rest.iter().map(|v| v.norm()).fold(1.0, f64::max);
+    let mut basis: Vec<DVector<f64>> = Vec::new();
+    while basis.len() < n {
+        let Some((k, norm)) = rest
+            .iter()
+            .enumerate()
+            .map(|(k, v)| (k, v.norm()))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            break;
+        };
+        if norm <= 1e-9 * scale {
+            break;
+        }
+        let mut q = rest.swap_remove(k) / norm;
+        for _ in 0..2 {
+            for b in &basis {
+                q -= b * b.dot(&q);
+            }
+            q = q.normalize();
+        }
+        for v in rest.iter_mut() {
+            for _ in 0..2 {
+                let c = q.dot(v);
+                *v -= &q * c;
+            }
+        }
+        basis.push(q);
     }
-    let mut m = DMatrix::zeros(n, face.len() - 1);
-    for (j, &v) in face[1..].iter().enumerate() {
-        m.set_column(j, &(&verts[v] - &verts[face[0]]));
-    }
-    let scale = m.amax().max(1.0);
-    let svd = m.svd(true, false);
-    let u = svd.u.expect("u requested");
-    let cols: Vec<usize> = (0..svd.singular_values.len())
-        .filter(|&i| svd.singular_values[i] > 1e-9 * scale)
-        .collect();
-    DMatrix::from_fn(n, cols.len(), |r, c| u[(r, cols[c])])
+    DMatrix::from_fn(n, basis.len(), |r, c| basis[c][r])
 }
 
 fn face_volume(verts: &[DVector<f64>], face: &[usize], d: usize, incidence: &[Vec<usize>]) -> f64 {

@@ -1,4 +1,4 @@
-//! A dense two-phase tableau simplex for LPs in standard form
+//! A dense two-phase revised simplex for LPs in standard form
 //!
 //! ```text
 //!     minimize c'x   subject to   A x = b,   x ≥ 0.
@@ -7,8 +7,8 @@
 //! Why our own: parametric analysis needs exact optimal *bases*, which an
 //! interior-point solver does not give. The engine is small on purpose; the
 //! front end in [`crate::lp`] solves every inequality-form LP of the project
-//! through its dual, so the tableau has one row per primal variable and stays
-//! tiny (a few rows, a few hundred columns).
+//! through its dual, so the basis has one row per primal variable and stays
+//! tiny (a few rows, up to very many columns).
 //!
 //! Pivoting: Dantzig's rule (most negative reduced cost) while pivots make
 //! progress; any pivot whose step would be zero (a degenerate pivot) is chosen
@@ -36,6 +36,8 @@ pub enum StdStatus {
     IterationLimit,
 }
 
+use nalgebra::{DMatrix, DVector};
+
 /// The result of [`solve_standard`].
 #[derive(Debug, Clone)]
 pub struct StdSolution {
@@ -52,75 +54,72 @@ pub struct StdSolution {
     pub ray: Option<Vec<f64>>,
 }
 
-/// Tableau `[B⁻¹A | B⁻¹ | B⁻¹b]` with a reduced-cost row. Artificial columns
-/// are kept to the end so that `π = −(reduced costs of the artificials)`.
-struct Tableau {
+/// Revised simplex state. The problem always has few rows (one per primal
+/// variable of the front end) and many columns, so the `rows × rows` basis
+/// is refactored from the original data at every iteration: nothing
+/// accumulates round-off, and an iteration costs `O(rows · cols)` for pricing,
+/// the same as a tableau pivot.
+struct Revised<'a> {
     rows: usize,
-    cols: usize, // structural columns
-    width: usize,
-    t: Vec<f64>,
-    obj: Vec<f64>,
-    basis: Vec<usize>,
+    cols: usize,
+    /// Row-major `rows × cols`, rows already sign-adjusted so that `b ≥ 0`.
+    a: &'a [f64],
+    b: &'a [f64],
+    basis: Vec<usize>, // column index; `cols + i` is the artificial of row i
 }
 
-impl Tableau {
-    fn at(&self, i: usize, j: usize) -> f64 {
-        self.t[i * self.width + j]
-    }
-    fn rhs(&self, i: usize) -> f64 {
-        self.t[i * self.width + self.width - 1]
-    }
-    fn is_artificial(&self, j: usize) -> bool {
-        j >= self.cols && j < self.cols + self.rows
+/// Basis quantities at one iteration.
+struct Point {
+    lu: nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>,
+    x_b: DVector<f64>,
+    y: DVector<f64>,
+}
+
+impl Revised<'_> {
+    fn column(&self, j: usize) -> DVector<f64> {
+        if j >= self.cols {
+            let mut e = DVector::zeros(self.rows);
+            e[j - self.cols] = 1.0;
+            e
+        } else {
+            DVector::from_fn(self.rows, |i, _| self.a[i * self.cols + j])
+        }
     }
 
-    fn pivot(&mut self, r: usize, q: usize) {
-        let w = self.width;
-        let p = self.t[r * w + q];
-        for v in &mut self.t[r * w..(r + 1) * w] {
-            *v /= p;
+    fn dot_column(&self, y: &DVector<f64>, j: usize) -> f64 {
+        if j >= self.cols {
+            y[j - self.cols]
+        } else {
+            (0..self.rows).map(|i| y[i] * self.a[i * self.cols + j]).sum()
         }
-        let (before, rest) = self.t.split_at_mut(r * w);
-        let (prow, after) = rest.split_at_mut(w);
-        for row in before.chunks_mut(w).chain(after.chunks_mut(w)) {
-            let f = row[q];
-            if f != 0.0 {
-                for (v, pv) in row.iter_mut().zip(prow.iter()) {
-                    *v -= f * pv;
-                }
-                row[q] = 0.0;
-            }
-        }
-        let f = self.obj[q];
-        if f != 0.0 {
-            for (v, pv) in self.obj.iter_mut().zip(prow.iter()) {
-                *v -= f * pv;
-            }
-            self.obj[q] = 0.0;
-        }
-        // Round-off may push a zero right-hand side slightly negative.
-        let last = w - 1;
-        for i in 0..self.rows {
-            if self.t[i * w + last] < 0.0 && self.t[i * w + last] > -FEAS_TOL {
-                self.t[i * w + last] = 0.0;
-            }
-        }
-        self.basis[r] = q;
     }
 
-    /// Ratio test for entering column `q`: the row with the smallest ratio,
-    /// ties broken by the smallest basic index (Bland).
-    fn leaving_row(&self, q: usize) -> Option<(usize, f64)> {
+    fn factor(&self, cost: &dyn Fn(usize) -> f64) -> Option<Point> {
+        let m = self.rows;
+        let mut bm = DMatrix::zeros(m, m);
+        for (k, &j) in self.basis.iter().enumerate() {
+            bm.set_column(k, &self.column(j));
+        }
+        let lu = bm.clone().lu();
+        let x_b = lu.solve(&DVector::from_column_slice(self.b))?;
+        let c_b = DVector::from_iterator(m, self.basis.iter().map(|&j| cost(j)));
+        let y = bm.transpose().lu().solve(&c_b)?;
+        Some(Point { lu, x_b, y })
+    }
+
+    /// Ratio test for entering column `q`: the position with the smallest
+    /// ratio, ties broken by the smallest basic index (Bland).
+    fn leaving(&self, pt: &Point, q: usize) -> Option<(usize, f64, DVector<f64>)> {
+        let w = pt.lu.solve(&self.column(q))?;
         let mut best: Option<(usize, f64)> = None;
         for i in 0..self.rows {
-            let a = self.at(i, q);
-            if a > PIVOT_TOL {
-                let ratio = self.rhs(i).max(0.0) / a;
+            if w[i] > PIVOT_TOL {
+                let ratio = pt.x_b[i].max(0.0) / w[i];
                 best = match best {
                     None => Some((i, ratio)),
                     Some((bi, br)) => {
                         let tie = (ratio - br).abs() <= 1e-12 * (1.0 + br.abs());
-                        if ratio < br && !tie || tie && self.basis[i] < self.basis[bi] {
+                        if (ratio < br && !tie) || (tie && self.basis[i] < self.basis[bi]) {
                             Some((i, ratio))
                         } else {
                             Some((bi, br))
@@ -129,67 +128,59 @@ impl Tableau {
                 };
             }
         }
-        best
+        best.map(|(i, r)| (i, r, w))
     }
 
-    /// Runs simplex iterations on the current objective row. `allowed`
-    /// decides which columns may enter. Returns the entering column of an
-    /// unbounded direction, if one is found.
+    /// Simplex iterations for `cost` over the columns `allowed` admits.
     fn iterate(
         &mut self,
+        cost: &dyn Fn(usize) -> f64,
         allowed: &dyn Fn(usize) -> bool,
         budget: &mut usize,
-    ) -> Result<(), IterEnd> {
+    ) -> Result<Point, IterEnd> {
         let ncand = self.cols + self.rows;
         loop {
+            let pt = self.factor(cost).ok_or(IterEnd::Singular)?;
+            let mut in_basis = vec![false; ncand];
+            for &j in &self.basis {
+                in_basis[j] = true;
+            }
+            let reduced = |j: usize| cost(j) - self.dot_column(&pt.y, j);
             // Dantzig's candidate.
             let mut q = None;
             let mut best = -OPT_TOL;
-            for j in 0..ncand {
-                if allowed(j) && self.obj[j] < best {
-                    best = self.obj[j];
+            for j in (0..ncand).filter(|&j| allowed(j) && !in_basis[j]) {
+                let d = reduced(j);
+                if d < best {
+                    best = d;
                     q = Some(j);
                 }
             }
-            let Some(mut q) = q else { return Ok(()) };
-            let mut leave = self.leaving_row(q);
-            if matches!(leave, Some((_, ratio)) if ratio <= FEAS_TOL) {
+            let Some(mut q) = q else { return Ok(pt) };
+            let mut leave = self.leaving(&pt, q);
+            if matches!(leave, Some((_, ratio, _)) if ratio <= FEAS_TOL) {
                 // Degenerate step: choose by Bland's rule (anti-cycling).
                 q = (0..ncand)
-                    .find(|&j| allowed(j) && self.obj[j] < -OPT_TOL)
+                    .find(|&j| allowed(j) && !in_basis[j] && reduced(j) < -OPT_TOL)
                     .expect("a candidate exists");
-                leave = self.leaving_row(q);
+                leave = self.leaving(&pt, q);
             }
-            let Some((r, _)) = leave else {
-                return Err(IterEnd::Unbounded(q));
+            let Some((r, _, _)) = leave else {
+                return Err(IterEnd::Unbounded(q, pt));
             };
             if *budget == 0 {
                 return Err(IterEnd::Limit);
             }
             *budget -= 1;
-            self.pivot(r, q);
-        }
-    }
-
-    fn set_objective(&mut self, cost: &dyn Fn(usize) -> f64) {
-        let w = self.width;
-        for j in 0..w {
-            self.obj[j] = if j < w - 1 { cost(j) } else { 0.0 };
-        }
-        for i in 0..self.rows {
-            let cb = cost(self.basis[i]);
-            if cb != 0.0 {
-                for j in 0..w {
-                    self.obj[j] -= cb * self.t[i * w + j];
-                }
-            }
+            self.basis[r] = q;
         }
     }
 }
 
 enum IterEnd {
-    Unbounded(usize),
+    Unbounded(usize, Point),
     Limit,
+    Singular,
 }
 
 /// Solves `min c'x s.t. A x = b, x ≥ 0`; `a` is row-major `rows × cols`.
@@ -197,27 +188,21 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
     let rows = b.len();
     let cols = c.len();
     assert_eq!(a.len(), rows * cols, "matrix size");
-    let width = cols + rows + 1;
     // Rows with negative right-hand side are negated so that the artificial
     // basis is feasible; `sign` remembers it for the multipliers.
-    let sign: Vec<f64> = b
-        .iter()
-        .map(|&v| if v < 0.0 { -1.0 } else { 1.0 })
-        .collect();
-    let mut t = vec![0.0; rows * width];
+    let sign: Vec<f64> = b.iter().map(|&v| if v < 0.0 { -1.0 } else { 1.0 }).collect();
+    let mut sa = a.to_vec();
     for i in 0..rows {
-        for j in 0..cols {
-            t[i * width + j] = sign[i] * a[i * cols + j];
+        for v in &mut sa[i * cols..(i + 1) * cols] {
+            *v *= sign[i];
         }
-        t[i * width + cols + i] = 1.0;
-        t[i * width + width - 1] = sign[i] * b[i];
     }
-    let mut tab = Tableau {
+    let sb: Vec<f64> = b.iter().zip(&sign).map(|(v, s)| v * s).collect();
+    let mut lp = Revised {
         rows,
         cols,
-        width,
-        t,
-        obj: vec![0.0; width],
+        a: &sa,
+        b: &sb,
         basis: (cols..cols + rows).collect(),
     };
     let mut budget = 50 * (rows + cols) + 1000;
@@ -231,76 +216,90 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
     };
 
     // Phase one: minimize the sum of the artificials.
-    tab.set_objective(&|j| if j >= cols { 1.0 } else { 0.0 });
-    match tab.iterate(&|j| j < cols, &mut budget) {
-        Ok(()) => {}
-        Err(IterEnd::Limit) => return fail(StdStatus::IterationLimit),
-        // Phase one is bounded below by zero.
-        Err(IterEnd::Unbounded(_)) => return fail(StdStatus::IterationLimit),
-    }
+    let phase1 = |j: usize| if j >= cols { 1.0 } else { 0.0 };
+    let pt = match lp.iterate(&phase1, &|j| j < cols, &mut budget) {
+        Ok(pt) => pt,
+        // Phase one is bounded below by zero: anything else is numerical.
+        Err(_) => return fail(StdStatus::IterationLimit),
+    };
     let bscale = 1.0 + b.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-    if -tab.obj[width - 1] > FEAS_TOL * bscale {
+    let infeas: f64 = lp.basis.iter().zip(pt.x_b.iter()).filter(|(&j, _)| j >= cols).map(|(_, v)| v.max(0.0)).sum();
+    if infeas > FEAS_TOL * bscale {
         return fail(StdStatus::Infeasible);
     }
-    // Drive the artificials out of the basis; a row with no structural entry
-    // left is linearly dependent and keeps its artificial at zero for good
-    // (pivots elsewhere never change a row whose entering entry is zero).
-    for i in 0..rows {
-        if tab.is_artificial(tab.basis[i]) {
-            let mut best = (PIVOT_TOL, None);
-            for j in 0..cols {
-                if tab.at(i, j).abs() > best.0 {
-                    best = (tab.at(i, j).abs(), Some(j));
-                }
+    // Drive the artificials out of the basis; a row of B⁻¹A with no
+    // structural entry left is linearly dependent, and its artificial stays
+    // basic at zero for good (no entering column touches that row).
+    for r in 0..rows {
+        if lp.basis[r] < cols {
+            continue;
+        }
+        let mut e = DVector::zeros(rows);
+        e[r] = 1.0;
+        // Row r of B⁻¹: solve B' z = e_r.
+        let mut bm = DMatrix::zeros(rows, rows);
+        for (k, &j) in lp.basis.iter().enumerate() {
+            bm.set_column(k, &lp.column(j));
+        }
+        let Some(z) = bm.transpose().lu().solve(&e) else {
+            return fail(StdStatus::IterationLimit);
+        };
+        let mut best = (PIVOT_TOL, None);
+        for j in (0..cols).filter(|j| !lp.basis.contains(j)) {
+            let v = lp.dot_column(&z, j).abs();
+            if v > best.0 {
+                best = (v, Some(j));
             }
-            if let Some(j) = best.1 {
-                tab.pivot(i, j);
-            }
+        }
+        if let Some(j) = best.1 {
+            lp.basis[r] = j;
         }
     }
 
     // Phase two on the true costs; artificials may not re-enter.
-    tab.set_objective(&|j| if j < cols { c[j] } else { 0.0 });
-    let end = tab.iterate(&|j| j < cols, &mut budget);
-    let mut x = vec![0.0; cols];
-    for i in 0..rows {
-        if tab.basis[i] < cols {
-            x[tab.basis[i]] = tab.rhs(i).max(0.0);
+    let phase2 = |j: usize| if j < cols { c[j] } else { 0.0 };
+    let end = lp.iterate(&phase2, &|j| j < cols, &mut budget);
+    let basis: Vec<Option<usize>> = lp.basis.iter().map(|&j| (j < cols).then_some(j)).collect();
+    let primal = |pt: &Point| {
+        let mut x = vec![0.0; cols];
+        for (k, &j) in lp.basis.iter().enumerate() {
+            if j < cols {
+                x[j] = pt.x_b[k].max(0.0);
+            }
         }
-    }
-    let pi: Vec<f64> = (0..rows).map(|i| -tab.obj[cols + i] * sign[i]).collect();
-    let basis = tab
-        .basis
-        .iter()
-        .map(|&j| if j < cols { Some(j) } else { None })
-        .collect();
+        x
+    };
     match end {
-        Ok(()) => StdSolution {
-            status: StdStatus::Optimal,
-            objective: x.iter().zip(c).map(|(a, b)| a * b).sum(),
-            x,
-            pi,
-            basis,
-            ray: None,
-        },
-        Err(IterEnd::Limit) => fail(StdStatus::IterationLimit),
-        Err(IterEnd::Unbounded(q)) => {
+        Ok(pt) => {
+            let x = primal(&pt);
+            StdSolution {
+                status: StdStatus::Optimal,
+                objective: x.iter().zip(c).map(|(a, b)| a * b).sum(),
+                pi: (0..rows).map(|i| pt.y[i] * sign[i]).collect(),
+                x,
+                basis,
+                ray: None,
+            }
+        }
+        Err(IterEnd::Unbounded(q, pt)) => {
+            let w = pt.lu.solve(&lp.column(q)).unwrap_or_else(|| DVector::zeros(rows));
             let mut d = vec![0.0; cols];
             d[q] = 1.0;
-            for i in 0..rows {
-                if tab.basis[i] < cols {
-                    d[tab.basis[i]] = -tab.at(i, q);
+            for (k, &j) in lp.basis.iter().enumerate() {
+                if j < cols {
+                    d[j] = -w[k];
                 }
             }
             StdSolution {
                 status: StdStatus::Unbounded,
-                x,
-                pi,
+                x: primal(&pt),
+                pi: (0..rows).map(|i| pt.y[i] * sign[i]).collect(),
                 basis,
                 objective: f64::NEG_INFINITY,
                 ray: Some(d),
             }
         }
+        Err(_) => fail(StdStatus::IterationLimit),
     }
 }
 

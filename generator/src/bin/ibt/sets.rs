@@ -20,7 +20,7 @@ pub struct Args {
 }
 
 struct SetSummary {
-    vertices: usize,
+    vertices: Vec<nalgebra::DVector<f64>>,
     volume: f64,
 }
 
@@ -32,7 +32,7 @@ fn summary(p: &Polytope) -> Result<SetSummary, Failure> {
         .volume()
         .map_err(|e| Failure::Internal(format!("volume: {e}")))?;
     Ok(SetSummary {
-        vertices: vertices.len(),
+        vertices,
         volume,
     })
 }
@@ -44,13 +44,18 @@ fn rows(m: &DMatrix<f64>) -> Value {
 }
 
 fn set_json(p: &Polytope, s: &SetSummary) -> Value {
-    json!({
+    let mut v = json!({
         "F": rows(p.f()),
         "g": p.g().iter().copied().collect::<Vec<f64>>(),
         "facets": p.rows(),
-        "vertices": s.vertices,
+        "vertices": s.vertices.len(),
         "volume": s.volume,
-    })
+    });
+    // Vertex coordinates for pictures and checks (DESIGN.md §4: 2-D/3-D).
+    if p.dim() <= 3 {
+        v["V"] = json!(s.vertices.iter().map(|x| x.iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>());
+    }
+    v
 }
 
 fn ms(d: Duration) -> f64 {
@@ -96,7 +101,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         println!(
             "inner set Ωo = O∞:     {:4} facets, {:4} vertices, volume {:.6}  (determined after {} steps)  [{:.2} ms]",
             d.inner.rows(),
-            si.vertices,
+            si.vertices.len(),
             si.volume,
             d.inner_steps,
             ms(d.timings.inner)
@@ -105,7 +110,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "outer set Ωv = C_{}(Ωo): {:4} facets, {:4} vertices, volume {:.6}  ({})  [{:.2} ms]",
             sys.steps,
             d.outer.rows(),
-            so.vertices,
+            so.vertices.len(),
             so.volume,
             if d.outer_report.converged {
                 format!(
