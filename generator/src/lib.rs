@@ -11,6 +11,9 @@
 //! - [`system`]: system files; [`design`]: the whole offline design;
 //! - [`reference`]: clarabel, the independent solver used for cross-checks.
 
+// Index loops mirror the equations (rows i, columns j) in numerical code.
+#![allow(clippy::needless_range_loop)]
+
 pub mod certificate;
 pub mod design;
 pub mod invariant;

@@ -287,8 +287,10 @@ impl Polytope {
             }
             let fi = scaled.f.row(i).transpose();
             loop {
-                let mut rows: Vec<(DVector<f64>, f64)> =
-                    k_rows.iter().map(|&j| (scaled.f.row(j).transpose(), slack[j])).collect();
+                let mut rows: Vec<(DVector<f64>, f64)> = k_rows
+                    .iter()
+                    .map(|&j| (scaled.f.row(j).transpose(), slack[j]))
+                    .collect();
                 // Relaxed copy of row i keeps the LP bounded.
                 rows.push((fi.clone(), slack[i] + 1.0));
                 let x = match from_rows(n, &rows).support_point(&fi)? {
@@ -326,8 +328,10 @@ impl Polytope {
             }
         }
         k_rows.sort_unstable();
-        let kept: Vec<(DVector<f64>, f64)> =
-            k_rows.iter().map(|&j| (scaled.f.row(j).transpose(), scaled.g[j])).collect();
+        let kept: Vec<(DVector<f64>, f64)> = k_rows
+            .iter()
+            .map(|&j| (scaled.f.row(j).transpose(), scaled.g[j]))
+            .collect();
         Ok(from_rows(n, &kept))
     }
 
@@ -370,7 +374,10 @@ impl Polytope {
             while window_start < rows.len() && rows[window_start].0[0] < fi[0] - SET_TOL {
                 window_start += 1;
             }
-            if let Some(r) = rows[window_start..].iter_mut().find(|r| (&r.0 - &fi).amax() <= SET_TOL) {
+            if let Some(r) = rows[window_start..]
+                .iter_mut()
+                .find(|r| (&r.0 - &fi).amax() <= SET_TOL)
+            {
                 r.1 = r.1.min(self.g[i]);
             } else {
                 rows.push((fi, self.g[i]));
@@ -386,8 +393,9 @@ impl Polytope {
         if self.is_empty()? {
             return Err(PolytopeError::Empty);
         }
-        let rows: Vec<(DVector<f64>, f64)> =
-            (0..self.rows()).map(|i| (self.f.row(i).transpose(), self.g[i])).collect();
+        let rows: Vec<(DVector<f64>, f64)> = (0..self.rows())
+            .map(|i| (self.f.row(i).transpose(), self.g[i]))
+            .collect();
         let mut keep = vec![true; rows.len()];
         for i in 0..rows.len() {
             keep[i] = false;
@@ -403,7 +411,12 @@ impl Polytope {
                 Support::Empty => return Err(PolytopeError::Empty),
             };
         }
-        let kept: Vec<(DVector<f64>, f64)> = rows.into_iter().zip(keep).filter(|(_, k)| *k).map(|(r, _)| r).collect();
+        let kept: Vec<(DVector<f64>, f64)> = rows
+            .into_iter()
+            .zip(keep)
+            .filter(|(_, k)| *k)
+            .map(|(r, _)| r)
+            .collect();
         Ok(from_rows(n, &kept))
     }
 
@@ -577,7 +590,10 @@ fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
 /// for sliver faces (nalgebra's SVD vectors lose accuracy there).
 fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
     let n = verts[face[0]].len();
-    let mut rest: Vec<DVector<f64>> = face[1..].iter().map(|&v| &verts[v] - &verts[face[0]]).collect();
+    let mut rest: Vec<DVector<f64>> = face[1..]
+        .iter()
+        .map(|&v| &verts[v] - &verts[face[0]])
+        .collect();
     let scale = rest.iter().map(|v| v.norm()).fold(1.0, f64::max);
     let mut basis: Vec<DVector<f64>> = Vec::new();
     while basis.len() < n {

@@ -90,7 +90,9 @@ impl Revised<'_> {
         if j >= self.cols {
             y[j - self.cols]
         } else {
-            (0..self.rows).map(|i| y[i] * self.a[i * self.cols + j]).sum()
+            (0..self.rows)
+                .map(|i| y[i] * self.a[i * self.cols + j])
+                .sum()
         }
     }
 
@@ -166,7 +168,7 @@ impl Revised<'_> {
                 leave = self.leaving(&pt, q);
             }
             let Some((r, _, _)) = leave else {
-                return Err(IterEnd::Unbounded(q, pt));
+                return Err(IterEnd::Unbounded(q, Box::new(pt)));
             };
             if *budget == 0 {
                 return Err(IterEnd::Limit);
@@ -178,7 +180,7 @@ impl Revised<'_> {
 }
 
 enum IterEnd {
-    Unbounded(usize, Point),
+    Unbounded(usize, Box<Point>),
     Limit,
     Singular,
 }
@@ -190,7 +192,10 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
     assert_eq!(a.len(), rows * cols, "matrix size");
     // Rows with negative right-hand side are negated so that the artificial
     // basis is feasible; `sign` remembers it for the multipliers.
-    let sign: Vec<f64> = b.iter().map(|&v| if v < 0.0 { -1.0 } else { 1.0 }).collect();
+    let sign: Vec<f64> = b
+        .iter()
+        .map(|&v| if v < 0.0 { -1.0 } else { 1.0 })
+        .collect();
     let mut sa = a.to_vec();
     for i in 0..rows {
         for v in &mut sa[i * cols..(i + 1) * cols] {
@@ -223,7 +228,13 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
         Err(_) => return fail(StdStatus::IterationLimit),
     };
     let bscale = 1.0 + b.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-    let infeas: f64 = lp.basis.iter().zip(pt.x_b.iter()).filter(|(&j, _)| j >= cols).map(|(_, v)| v.max(0.0)).sum();
+    let infeas: f64 = lp
+        .basis
+        .iter()
+        .zip(pt.x_b.iter())
+        .filter(|(&j, _)| j >= cols)
+        .map(|(_, v)| v.max(0.0))
+        .sum();
     if infeas > FEAS_TOL * bscale {
         return fail(StdStatus::Infeasible);
     }
@@ -282,7 +293,10 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
             }
         }
         Err(IterEnd::Unbounded(q, pt)) => {
-            let w = pt.lu.solve(&lp.column(q)).unwrap_or_else(|| DVector::zeros(rows));
+            let w = pt
+                .lu
+                .solve(&lp.column(q))
+                .unwrap_or_else(|| DVector::zeros(rows));
             let mut d = vec![0.0; cols];
             d[q] = 1.0;
             for (k, &j) in lp.basis.iter().enumerate() {

@@ -1,1 +1,89 @@
+//! Helpers for the cross-crate tests: a small deterministic PRNG (no extra
+//! dependency), the shipped systems, and sampling.
 
+#![allow(clippy::needless_range_loop)]
+
+pub mod bad_systems;
+
+use ibt::system::System;
+use nalgebra::{DMatrix, DVector};
+use std::path::PathBuf;
+
+/// xorshift64*: deterministic, good enough for test data.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+    pub fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| self.normal())
+    }
+    pub fn vector(&mut self, n: usize) -> DVector<f64> {
+        DVector::from_fn(n, |_, _| self.normal())
+    }
+}
+
+pub fn data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data")
+}
+
+/// Every system file shipped under data/systems, by name.
+pub fn shipped_systems() -> Vec<(String, System)> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(data_dir().join("systems"))
+        .expect("data/systems exists")
+        .map(|e| e.expect("readable").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    paths.sort();
+    paths
+        .into_iter()
+        .map(|p| {
+            let sys = System::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (sys.name.clone(), sys)
+        })
+        .collect()
+}
+
+/// Axis-aligned bounding box of a bounded polytope, by 2n support LPs.
+pub fn bounding_box(p: &ibt::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
+    use ibt::polytope::Support;
+    let n = p.dim();
+    let (mut lo, mut hi) = (vec![0.0; n], vec![0.0; n]);
+    for i in 0..n {
+        let mut d = DVector::zeros(n);
+        d[i] = 1.0;
+        let Support::Finite(h) = p.support(&d).unwrap() else {
+            panic!("unbounded")
+        };
+        hi[i] = h;
+        d[i] = -1.0;
+        let Support::Finite(h) = p.support(&d).unwrap() else {
+            panic!("unbounded")
+        };
+        lo[i] = -h;
+    }
+    (lo, hi)
+}

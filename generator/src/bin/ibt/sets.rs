@@ -31,10 +31,7 @@ fn summary(p: &Polytope) -> Result<SetSummary, Failure> {
     let volume = p
         .volume()
         .map_err(|e| Failure::Internal(format!("volume: {e}")))?;
-    Ok(SetSummary {
-        vertices,
-        volume,
-    })
+    Ok(SetSummary { vertices, volume })
 }
 
 fn rows(m: &DMatrix<f64>) -> Value {
@@ -53,7 +50,11 @@ fn set_json(p: &Polytope, s: &SetSummary) -> Value {
     });
     // Vertex coordinates for pictures and checks (DESIGN.md §4: 2-D/3-D).
     if p.dim() <= 3 {
-        v["V"] = json!(s.vertices.iter().map(|x| x.iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>());
+        v["V"] = json!(s
+            .vertices
+            .iter()
+            .map(|x| x.iter().copied().collect::<Vec<f64>>())
+            .collect::<Vec<_>>());
     }
     v
 }

@@ -1,0 +1,120 @@
+//! The `ibt` binary: exit statuses, `--help`, and machine output.
+
+#![allow(clippy::needless_range_loop)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn ibt() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ibt"))
+}
+
+fn data(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../data")
+        .join(path)
+}
+
+#[test]
+fn help_for_every_command() {
+    for args in [vec!["--help"], vec!["sets", "--help"]] {
+        let out = ibt().args(&args).output().unwrap();
+        assert!(out.status.success(), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
+    }
+}
+
+#[test]
+fn sets_json_has_the_documented_keys() {
+    let out = ibt()
+        .args(["sets"])
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(v["K"].as_array().unwrap().len(), 1);
+    for set in ["inner", "outer"] {
+        let f = v[set]["F"].as_array().unwrap();
+        let g = v[set]["g"].as_array().unwrap();
+        assert_eq!(f.len(), g.len());
+        assert!(f.iter().all(|r| r.as_array().unwrap().len() == 2));
+    }
+    assert!(v["certificates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|c| c["ok"] == true));
+}
+
+#[test]
+fn sets_text_reports_ok_certificates() {
+    let out = ibt()
+        .args(["sets"])
+        .arg(data("systems/double_integrator.toml"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.matches("  ok ").count(), 4, "{text}");
+    assert!(!text.contains("FAIL"));
+}
+
+#[test]
+fn bad_input_exits_2_without_panicking() {
+    let dir = std::env::temp_dir().join(format!("ibt-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = ibt_cases();
+    let mut files = vec![(dir.join("missing.toml"), None)];
+    for (i, (what, from, to, key)) in cases.iter().enumerate() {
+        let p = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&p, good().replacen(from, to, 1)).unwrap();
+        files.push((p, Some((what, key))));
+    }
+    for (p, case) in files {
+        let out = ibt().arg("sets").arg(&p).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{case:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        if let Some((_, key)) = case {
+            assert!(err.contains(&format!("{key}:")), "{case:?}: {err}");
+        }
+    }
+    // Unknown command or flag: clap's usage error, also status 2.
+    assert_eq!(
+        ibt().arg("frobnicate").output().unwrap().status.code(),
+        Some(2)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+// A few cases, kept local so this package does not depend on the tests crate.
+fn good() -> String {
+    std::fs::read_to_string(data("systems/double_integrator.toml")).unwrap()
+}
+fn ibt_cases() -> Vec<(&'static str, &'static str, &'static str, &'static str)> {
+    vec![
+        (
+            "ragged a",
+            "a = [[1.0, 0.08], [0.0, 1.0]]",
+            "a = [[1.0, 0.08], [0.0]]",
+            "a",
+        ),
+        ("nan", "b = [[0.0032], [0.08]]", "b = [[nan], [0.08]]", "b"),
+        (
+            "empty input",
+            "upper = [5.0]",
+            "upper = [-6.0]",
+            "input.lower",
+        ),
+        (
+            "unstabilizable",
+            "b = [[0.0032], [0.08]]",
+            "b = [[0.0], [0.0]]",
+            "a, b",
+        ),
+        ("steps 0", "steps = 10 ", "steps = 0 ", "outer.steps"),
+        ("not toml", "[state]", "[state", "not valid TOML"),
+    ]
+}

@@ -1,0 +1,180 @@
+//! Our simplex against clarabel on random LPs — feasible, infeasible,
+//! unbounded, degenerate — and its own optimality certificate (KKT).
+
+#![allow(clippy::needless_range_loop)]
+
+use ibt::lp::{Lp, LpStatus};
+use ibt::reference::{solve_lp, RefStatus};
+use ibt_tests::Rng;
+use nalgebra::{DMatrix, DVector};
+
+#[derive(Clone, Copy, Debug)]
+enum Kind {
+    Bounded,
+    Degenerate,
+    Infeasible,
+    Unbounded,
+    WithEqualities,
+}
+
+/// A random LP of the given kind, with its expected status.
+fn random_lp(rng: &mut Rng, kind: Kind) -> (Lp, LpStatus) {
+    let n = 1 + rng.below(6);
+    let p = n + 1 + rng.below(12);
+    let x0 = rng.vector(n);
+    let mut a = rng.matrix(p, n);
+    let mut slack = DVector::from_fn(p, |_, _| rng.uniform());
+    if let Kind::Degenerate = kind {
+        // Many rows active at x0, and duplicated rows: a degenerate vertex.
+        for i in 0..p.min(n + 3) {
+            slack[i] = 0.0;
+        }
+        if p > n + 4 {
+            let r = a.row(0).into_owned();
+            a.row_mut(p - 1).copy_from(&r);
+            slack[p - 1] = 0.0;
+        }
+    }
+    let mut b = &a * &x0 + slack;
+    // c = −A'y with y ≥ 0 makes the LP bounded below (−c in the row cone).
+    let y = DVector::from_fn(p, |i, _| {
+        if i % 2 == 0 || rng.uniform() < 0.3 {
+            rng.uniform()
+        } else {
+            0.0
+        }
+    });
+    let mut c = -(a.transpose() * &y);
+    let (mut e, mut f) = (DMatrix::zeros(0, n), DVector::zeros(0));
+    let expected = match kind {
+        Kind::Bounded | Kind::Degenerate => LpStatus::Optimal,
+        Kind::WithEqualities => {
+            e = rng.matrix(1, n);
+            f = &e * &x0;
+            LpStatus::Optimal
+        }
+        Kind::Infeasible => {
+            // Append d'x ≤ d'x0 − 1 and −d'x ≤ −d'x0 − 1 … contradictory with
+            // d'x ≥ d'x0 + 1 implied by nothing: use a pair that excludes all x.
+            let d = rng.vector(n);
+            let v = d.dot(&x0);
+            a = a.insert_rows(p, 2, 0.0);
+            a.row_mut(p).copy_from(&d.transpose());
+            a.row_mut(p + 1).copy_from(&(-d.transpose()));
+            b = b.insert_rows(p, 2, 0.0);
+            b[p] = v - 0.5;
+            b[p + 1] = -v - 0.5;
+            LpStatus::Infeasible
+        }
+        Kind::Unbounded => {
+            // A recession direction r with A r ≤ 0 and c'r < 0: the rows are
+            // replaced by rows whose normals all satisfy a_i'r ≤ 0.
+            let r = rng.vector(n);
+            for i in 0..p {
+                let mut ai = a.row(i).transpose();
+                let s = ai.dot(&r);
+                if s > 0.0 {
+                    ai -= &r * (2.0 * s / r.norm_squared());
+                }
+                a.row_mut(i).copy_from(&ai.transpose());
+            }
+            b = &a * &x0 + DVector::from_fn(p, |_, _| rng.uniform());
+            c = -&r;
+            LpStatus::Unbounded
+        }
+    };
+    (Lp { c, a, b, e, f }, expected)
+}
+
+#[test]
+fn simplex_agrees_with_clarabel_on_random_lps() {
+    let mut rng = Rng::new(2026);
+    let kinds = [
+        Kind::Bounded,
+        Kind::Degenerate,
+        Kind::Infeasible,
+        Kind::Unbounded,
+        Kind::WithEqualities,
+    ];
+    let mut counts = [0usize; 5];
+    for t in 0..1500 {
+        let k = t % kinds.len();
+        let (lp, expected) = random_lp(&mut rng, kinds[k]);
+        let ours = lp.solve().expect("no numerical failure");
+        assert_eq!(ours.status, expected, "LP {t} ({:?})", kinds[k]);
+        let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
+        let their_status = match theirs.status {
+            RefStatus::Optimal => LpStatus::Optimal,
+            RefStatus::Infeasible => LpStatus::Infeasible,
+            RefStatus::Unbounded => LpStatus::Unbounded,
+            RefStatus::Failed => panic!("clarabel failed on LP {t}"),
+        };
+        assert_eq!(ours.status, their_status, "LP {t} ({:?}): status", kinds[k]);
+        if ours.status == LpStatus::Optimal {
+            let rel = (ours.objective - theirs.objective).abs() / ours.objective.abs().max(1.0);
+            assert!(
+                rel <= 1e-8,
+                "LP {t}: ours {} clarabel {}",
+                ours.objective,
+                theirs.objective
+            );
+            check_kkt(&lp, &ours);
+        }
+        counts[k] += 1;
+    }
+    assert!(counts.iter().all(|&c| c >= 300));
+}
+
+/// Primal and dual feasibility, stationarity, complementary slackness, and
+/// the returned active set holding with equality.
+fn check_kkt(lp: &Lp, s: &ibt::lp::LpSolution) {
+    let tol = 1e-9 * (1.0 + lp.b.amax() + lp.c.amax());
+    let slack = &lp.b - &lp.a * &s.x;
+    assert!(slack.min() >= -tol, "primal infeasible by {}", -slack.min());
+    if lp.e.nrows() > 0 {
+        assert!((&lp.e * &s.x - &lp.f).amax() <= tol);
+    }
+    assert!(s.y.min() >= -tol, "negative multiplier");
+    let stationarity = &lp.c + lp.a.transpose() * &s.y + lp.e.transpose() * &s.z;
+    assert!(
+        stationarity.amax() <= tol,
+        "stationarity {}",
+        stationarity.amax()
+    );
+    let gap: f64 =
+        s.y.iter()
+            .zip(slack.iter())
+            .map(|(y, sl)| (y * sl).abs())
+            .sum();
+    assert!(gap <= tol * (1.0 + s.y.amax()), "complementarity {gap}");
+    for &i in &s.active {
+        assert!(
+            slack[i].abs() <= tol,
+            "active row {i} has slack {}",
+            slack[i]
+        );
+    }
+}
+
+#[test]
+fn fully_degenerate_vertex() {
+    // The apex of a pyramid with 12 facets through the optimum: a maximally
+    // degenerate vertex (12 active rows in R³), minimized in the axis
+    // direction. The optimum is the apex, objective 0 (closed form).
+    let k = 12;
+    let mut a = DMatrix::zeros(k + 1, 3);
+    let mut b = DVector::zeros(k + 1);
+    for i in 0..k {
+        let t = 2.0 * std::f64::consts::PI * i as f64 / k as f64;
+        a[(i, 0)] = t.cos();
+        a[(i, 1)] = t.sin();
+        a[(i, 2)] = -1.0; // cos t x + sin t y ≤ z
+    }
+    a[(k, 2)] = 1.0;
+    b[k] = 1.0;
+    let mut c = DVector::zeros(3);
+    c[2] = 1.0;
+    let s = Lp::inequalities(c, a, b).solve().unwrap();
+    assert_eq!(s.status, LpStatus::Optimal);
+    assert!(s.objective.abs() < 1e-12 && s.x.amax() < 1e-12);
+}

@@ -1,0 +1,306 @@
+//! The inner and outer sets of every shipped system: certificates, and
+//! comparisons with computations that share no set operation with ours.
+
+#![allow(clippy::needless_range_loop)]
+
+use ibt::design::Design;
+use ibt::invariant::pre;
+use ibt::polytope::Polytope;
+use ibt::reference::{solve_lp, RefStatus};
+use ibt::system::System;
+use ibt_tests::{bounding_box, shipped_systems, Rng};
+use nalgebra::{DMatrix, DVector};
+
+/// Points within this gauge distance of a set's boundary are skipped in
+/// membership comparisons: there, the answer depends on tolerances only.
+const BOUNDARY_BAND: f64 = 1e-5;
+
+fn designs() -> Vec<(String, System, Design)> {
+    shipped_systems()
+        .into_iter()
+        .map(|(name, sys)| {
+            let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{name}: {e}"));
+            (name, sys, d)
+        })
+        .collect()
+}
+
+fn gauge(p: &Polytope, x: &DVector<f64>) -> f64 {
+    (p.f() * x).max().max(0.0)
+}
+
+#[test]
+fn certificates_hold_on_every_shipped_system() {
+    let all = designs();
+    assert!(all.len() >= 5);
+    for (name, sys, d) in &all {
+        for c in &d.certificates {
+            assert!(c.ok, "{name}: {} (excess {})", c.name, c.excess);
+        }
+        assert!(d.outer.contains(&d.inner).unwrap() && sys.state.contains(&d.outer).unwrap());
+    }
+    // The shipped set covers what the issue asks for.
+    assert!(all.iter().any(|(_, s, _)| s.n() >= 3));
+    assert!(all.iter().any(|(_, s, _)| s.n() >= 4));
+    assert!(all.iter().any(|(_, s, _)| s.m() >= 2));
+    assert!(all
+        .iter()
+        .any(|(_, s, _)| ibt::lqr::spectral_radius(&s.a) > 1.0));
+}
+
+/// The paper's example: `C_10` has converged to the maximal controlled
+/// invariant set (the recursion reached its fixed point).
+#[test]
+fn double_integrator_outer_set_has_converged() {
+    let sys = shipped_systems()
+        .into_iter()
+        .find(|(n, _)| n == "double_integrator")
+        .unwrap()
+        .1;
+    let d = Design::compute(&sys).unwrap();
+    assert!(d.outer_report.converged);
+}
+
+/// Monte Carlo volume in the bounding box; the tolerance is 5 standard
+/// errors of the estimate.
+#[test]
+fn volumes_match_monte_carlo() {
+    let mut rng = Rng::new(7);
+    for (name, _, d) in designs() {
+        for (which, set) in [("inner", &d.inner), ("outer", &d.outer)] {
+            let (lo, hi) = bounding_box(set);
+            let box_vol: f64 = lo.iter().zip(&hi).map(|(l, h)| h - l).product();
+            let samples = 200_000;
+            let mut inside = 0usize;
+            let mut x = DVector::zeros(set.dim());
+            for _ in 0..samples {
+                for i in 0..set.dim() {
+                    x[i] = rng.range(lo[i], hi[i]);
+                }
+                if gauge(set, &x) <= 1.0 {
+                    inside += 1;
+                }
+            }
+            let frac = inside as f64 / samples as f64;
+            let estimate = frac * box_vol;
+            let sigma = box_vol * (frac * (1.0 - frac) / samples as f64).sqrt();
+            let exact = set.volume().unwrap();
+            assert!(
+                (exact - estimate).abs() <= 5.0 * sigma,
+                "{name} {which}: volume {exact} vs MC {estimate} ± {sigma}"
+            );
+        }
+    }
+}
+
+/// `O∞` by simulation: a point is in `O∞` iff its closed-loop trajectory
+/// stays admissible (checked over a horizon after which `(A−BK)^t` is
+/// negligible).
+#[test]
+fn inner_set_matches_closed_loop_simulation() {
+    let mut rng = Rng::new(11);
+    for (name, sys, d) in designs() {
+        let ak = &sys.a - &sys.b * &d.lqr.k;
+        let horizon = (30.0_f64.ln() / (1.0 - d.lqr.closed_loop_radius)).ceil() as usize * 20;
+        let (lo, hi) = bounding_box(&sys.state);
+        let mut compared = 0;
+        while compared < 1000 {
+            let x0 = DVector::from_fn(sys.n(), |i, _| rng.range(lo[i], hi[i]));
+            let g = gauge(&d.inner, &x0);
+            if (g - 1.0).abs() < BOUNDARY_BAND || g > 3.0 {
+                continue;
+            }
+            let mut x = x0.clone();
+            let mut admissible = true;
+            for _ in 0..horizon {
+                let u = -(&d.lqr.k * &x);
+                if sys.state.violation(&x) > 1e-12 || sys.input.violation(&u) > 1e-12 {
+                    admissible = false;
+                    break;
+                }
+                x = &ak * x;
+            }
+            assert_eq!(g <= 1.0, admissible, "{name}: x0 = {x0:?}, gauge {g}");
+            compared += 1;
+        }
+    }
+}
+
+/// `C_N(Ωo)` membership by one LP in the input sequence (clarabel): `x0`
+/// belongs iff some admissible inputs keep `x_1..x_N` in X and put `x_N`
+/// in `Ωo`. No projection, no set recursion.
+#[test]
+fn outer_set_matches_direct_n_step_lp() {
+    let mut rng = Rng::new(13);
+    for (name, sys, d) in designs() {
+        let (n, m, big_n) = (sys.n(), sys.m(), d.outer_report.steps);
+        let (lo, hi) = bounding_box(&sys.state);
+        let mut compared = 0;
+        while compared < 200 {
+            let x0 = DVector::from_fn(n, |i, _| rng.range(lo[i], hi[i]));
+            let g = gauge(&d.outer, &x0);
+            if (g - 1.0).abs() < BOUNDARY_BAND {
+                continue;
+            }
+            // Stack: x_k = A^k x0 + Σ_j A^{k−1−j} B u_j.
+            let (px, pu, po) = (sys.state.rows(), sys.input.rows(), d.inner.rows());
+            let rows = big_n * pu + (big_n - 1) * px + po + px;
+            let mut a = DMatrix::zeros(rows, big_n * m);
+            let mut b = DVector::zeros(rows);
+            let mut r = 0;
+            for k in 0..big_n {
+                a.view_mut((r, k * m), (pu, m)).copy_from(sys.input.f());
+                b.rows_mut(r, pu).copy_from(sys.input.g());
+                r += pu;
+            }
+            let mut ak_x0 = x0.clone();
+            let mut blocks: Vec<DMatrix<f64>> = Vec::new(); // A^{k-1-j} B
+            for k in 1..=big_n {
+                ak_x0 = &sys.a * ak_x0;
+                blocks.iter_mut().for_each(|blk| *blk = &sys.a * &*blk);
+                blocks.push(sys.b.clone());
+                let set = if k == big_n { &d.inner } else { &sys.state };
+                let rows_k = set.rows();
+                for (j, blk) in blocks.iter().enumerate() {
+                    a.view_mut((r, j * m), (rows_k, m))
+                        .copy_from(&(set.f() * blk));
+                }
+                b.rows_mut(r, rows_k)
+                    .copy_from(&(set.g() - set.f() * &ak_x0));
+                r += rows_k;
+                if k == big_n {
+                    // x_N ∈ X as well (implied by Ωo ⊂ X; kept for symmetry).
+                    for (j, blk) in blocks.iter().enumerate() {
+                        a.view_mut((r, j * m), (px, m))
+                            .copy_from(&(sys.state.f() * blk));
+                    }
+                    b.rows_mut(r, px)
+                        .copy_from(&(sys.state.g() - sys.state.f() * &ak_x0));
+                    r += px;
+                }
+            }
+            assert_eq!(r, rows);
+            let in_x = sys.state.violation(&x0) <= 0.0;
+            let s = solve_lp(
+                &DVector::zeros(big_n * m),
+                &a,
+                &b,
+                &DMatrix::zeros(0, big_n * m),
+                &DVector::zeros(0),
+            );
+            let reachable = in_x && s.status == RefStatus::Optimal;
+            assert!(
+                matches!(s.status, RefStatus::Optimal | RefStatus::Infeasible),
+                "{name}: clarabel {:?}",
+                s.status
+            );
+            assert_eq!(g <= 1.0, reachable, "{name}: x0 = {x0:?}, gauge {g}");
+            compared += 1;
+        }
+    }
+}
+
+/// All vertices of `{x : F x ≤ g}` by brute force over n-subsets of rows.
+fn brute_force_vertices(p: &Polytope) -> Vec<DVector<f64>> {
+    let (rows, n) = (p.rows(), p.dim());
+    let mut out: Vec<DVector<f64>> = Vec::new();
+    let mut idx: Vec<usize> = (0..n).collect();
+    loop {
+        let a = DMatrix::from_fn(n, n, |r, c| p.f()[(idx[r], c)]);
+        let b = DVector::from_fn(n, |r, _| p.g()[idx[r]]);
+        if let Some(x) = a.lu().solve(&b) {
+            if p.violation(&x) <= 1e-9 && !out.iter().any(|v| (v - &x).amax() < 1e-7) {
+                out.push(x);
+            }
+        }
+        // Next combination.
+        let mut i = n;
+        while i > 0 && idx[i - 1] == rows - n + i - 1 {
+            i -= 1;
+        }
+        if i == 0 {
+            return out;
+        }
+        idx[i - 1] += 1;
+        for j in i..n {
+            idx[j] = idx[j - 1] + 1;
+        }
+    }
+}
+
+/// `Pre(Ωo) ∩ X` against the projection of the lifted polytope's vertices
+/// (found by brute force): the vertices of a projection are projections of
+/// vertices, so our vertices must be among them and all of them inside.
+#[test]
+fn pre_matches_projection_of_lifted_vertices() {
+    for (name, sys, d) in designs().into_iter().filter(|(_, s, _)| s.n() + s.m() <= 4) {
+        let ours = pre(&d.inner, &sys.a, &sys.b, &sys.input)
+            .unwrap()
+            .intersect(&sys.state)
+            .unwrap();
+        let ours_v = ours.vertices().unwrap();
+        let (n, m) = (sys.n(), sys.m());
+        // Lifted: F_S(Ax + Bu) ≤ g_S, F_u u ≤ g_u, F_x x ≤ g_x.
+        let (ps, pu, px) = (d.inner.rows(), sys.input.rows(), sys.state.rows());
+        let mut f = DMatrix::zeros(ps + pu + px, n + m);
+        f.view_mut((0, 0), (ps, n))
+            .copy_from(&(d.inner.f() * &sys.a));
+        f.view_mut((0, n), (ps, m))
+            .copy_from(&(d.inner.f() * &sys.b));
+        f.view_mut((ps, n), (pu, m)).copy_from(sys.input.f());
+        f.view_mut((ps + pu, 0), (px, n)).copy_from(sys.state.f());
+        let g = DVector::from_iterator(
+            ps + pu + px,
+            d.inner
+                .g()
+                .iter()
+                .chain(sys.input.g().iter())
+                .chain(sys.state.g().iter())
+                .copied(),
+        );
+        let lifted = Polytope::new(f, g).unwrap();
+        let projected: Vec<DVector<f64>> = brute_force_vertices(&lifted)
+            .iter()
+            .map(|v| v.rows(0, n).into_owned())
+            .collect();
+        for v in &ours_v {
+            assert!(
+                projected.iter().any(|w| (w - v).amax() < 1e-6),
+                "{name}: vertex {v:?} is not a projected vertex"
+            );
+        }
+        for w in &projected {
+            assert!(
+                ours.violation(w) <= 1e-7,
+                "{name}: projected vertex {w:?} outside Pre ∩ X"
+            );
+        }
+    }
+}
+
+/// Random polytopes in 2–4 dimensions: double-description vertices equal
+/// the brute-force ones.
+#[test]
+fn vertex_enumeration_matches_brute_force() {
+    let mut rng = Rng::new(5);
+    for t in 0..60 {
+        let n = 2 + t % 3;
+        let rows = n + 2 + rng.below(10);
+        // Rows around the origin with g > 0: bounded once normals surround 0.
+        let mut f = rng.matrix(rows, n);
+        let mut g = DVector::from_fn(rows, |_, _| 0.5 + rng.uniform());
+        // Guarantee boundedness with a box.
+        let b = Polytope::from_box(&vec![-2.0; n], &vec![2.0; n]);
+        f = f.insert_rows(rows, 2 * n, 0.0);
+        f.view_mut((rows, 0), (2 * n, n)).copy_from(b.f());
+        g = g.insert_rows(rows, 2 * n, 0.0);
+        g.rows_mut(rows, 2 * n).copy_from(b.g());
+        let p = Polytope::new(f, g).unwrap();
+        let ours = p.vertices().unwrap();
+        let brute = brute_force_vertices(&p);
+        assert_eq!(ours.len(), brute.len(), "polytope {t}");
+        for v in &ours {
+            assert!(brute.iter().any(|w| (w - v).amax() < 1e-7), "polytope {t}");
+        }
+    }
+}
