@@ -39,6 +39,27 @@ pub fn solve_qp(
     e: &DMatrix<f64>,
     f: &DVector<f64>,
 ) -> RefSolution {
+    let s = solve_qp_tol(p, q, a, b, e, f, REFERENCE_TOL);
+    if s.status != RefStatus::Failed {
+        return s;
+    }
+    // Degenerate problems (no strict interior) can stall at the tight
+    // tolerance; clarabel's defaults still certify them.
+    solve_qp_tol(p, q, a, b, e, f, FALLBACK_TOL)
+}
+
+/// Clarabel's default gap and feasibility tolerance, the fallback.
+pub const FALLBACK_TOL: f64 = 1e-8;
+
+fn solve_qp_tol(
+    p: Option<&DMatrix<f64>>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+    tol: f64,
+) -> RefSolution {
     let n = q.len();
     let p_csc = match p {
         Some(p) => dense_to_csc(&p.upper_triangle()),
@@ -58,9 +79,9 @@ pub fn solve_qp(
     }
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
-        .tol_gap_abs(REFERENCE_TOL)
-        .tol_gap_rel(REFERENCE_TOL)
-        .tol_feas(REFERENCE_TOL)
+        .tol_gap_abs(tol)
+        .tol_gap_rel(tol)
+        .tol_feas(tol)
         .max_iter(400)
         .build()
         .expect("valid settings");

@@ -13,6 +13,7 @@ extern crate alloc;
 pub mod controller;
 pub mod matrix;
 pub mod polytope;
+pub mod problem;
 
 pub use controller::{ControllerData, DataError};
 pub use matrix::Matrix;

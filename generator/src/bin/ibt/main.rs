@@ -3,6 +3,7 @@
 //! certificate that failed).
 
 mod sets;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Compute and certify K, the inner set Ωo and the outer set Ωv.
     Sets(sets::Args),
+    /// Simulate IBT in closed loop on a scenario (summary on stdout, CSV with -o).
+    Simulate(simulate::Args),
 }
 
 /// A failure with its exit status.
@@ -40,6 +43,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sets(args) => sets::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,160 @@
+//! `ibt simulate SYSTEM --scenario S --mode standard|extended --solver online [-o CSV]`.
+
+use crate::Failure;
+use ibt::design::Design;
+use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::scenario::Scenario;
+use ibt::simulate::{simulate, Row, SimError};
+use ibt::system::System;
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum ModeArg {
+    /// IBT (7): the virtual state follows x̃+ = A x̃ + B ũ.
+    Standard,
+    /// Extended IBT (11): the virtual state is re-optimized at every step.
+    Extended,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Every problem solved at every step by clarabel.
+    Online,
+    /// The explicit table (not available yet).
+    Explicit,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum PolicyArg {
+    /// α = γ_Ωv(x − x̃), the smallest optimal α.
+    Smallest,
+    /// The largest optimal α.
+    Largest,
+    /// The optimal α nearest γ_Ωo(x − x̃) (error kept in αΩo when affordable).
+    NearestInner,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// System file (TOML).
+    system: PathBuf,
+    /// Scenario file (TOML), e.g. data/scenarios/paper.toml.
+    #[arg(long)]
+    scenario: PathBuf,
+    #[arg(long, value_enum, default_value = "standard")]
+    mode: ModeArg,
+    #[arg(long, value_enum, default_value = "online")]
+    solver: SolverArg,
+    /// Table file, for --solver explicit.
+    #[arg(long)]
+    table: Option<PathBuf>,
+    /// Which optimal α the governor takes.
+    #[arg(long, value_enum, default_value = "nearest-inner")]
+    alpha_policy: PolicyArg,
+    /// Write the trajectory as CSV: k,x1..xn,xt1..xtn,xref1..xrefn,u1..um,ut1..utm,alpha,c.
+    #[arg(short = 'o', long)]
+    output: Option<PathBuf>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn policy(p: PolicyArg) -> AlphaPolicy {
+    match p {
+        PolicyArg::Smallest => AlphaPolicy::Smallest,
+        PolicyArg::Largest => AlphaPolicy::Largest,
+        PolicyArg::NearestInner => AlphaPolicy::NearestInner,
+    }
+}
+
+fn write_csv(path: &Path, rows: &[Row], n: usize, m: usize) -> std::io::Result<()> {
+    let tmp = path.with_extension("csv.tmp");
+    {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        let mut head = vec!["k".to_string()];
+        for p in ["x", "xt", "xref"] {
+            head.extend((1..=n).map(|i| format!("{p}{i}")));
+        }
+        for p in ["u", "ut"] {
+            head.extend((1..=m).map(|i| format!("{p}{i}")));
+        }
+        head.extend(["alpha".into(), "c".into()]);
+        writeln!(f, "{}", head.join(","))?;
+        for r in rows {
+            let mut line = vec![r.k.to_string()];
+            for v in [&r.x, &r.xt, &r.xref, &r.u, &r.ut] {
+                line.extend(v.iter().map(|x| format!("{x:.12e}")));
+            }
+            line.push(format!("{:.12e}", r.alpha));
+            line.push(format!("{:.12e}", r.c));
+            writeln!(f, "{}", line.join(","))?;
+        }
+        f.flush()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+pub fn run(args: &Args) -> Result<(), Failure> {
+    let sys = System::from_file(&args.system)
+        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    if let SolverArg::Explicit = args.solver {
+        return Err(Failure::Input("--solver explicit needs the explicit table, which this version cannot generate yet; use --solver online".into()));
+    }
+    let _ = &args.table;
+    let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
+        .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
+    let design = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    let mode = match args.mode {
+        ModeArg::Standard => Mode::Standard,
+        ModeArg::Extended => Mode::Extended,
+    };
+    let ctl = OnlineController::new(
+        design.controller_data(&sys),
+        mode,
+        policy(args.alpha_policy),
+    );
+    let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| match e {
+        SimError::Start(_) => Failure::Input(format!("{}: {e}", args.scenario.display())),
+        SimError::Step(..) => Failure::Internal(e.to_string()),
+    })?;
+    if let Some(out) = &args.output {
+        write_csv(out, &rows, sys.n(), sys.m())
+            .map_err(|e| Failure::Input(format!("cannot write {}: {e}", out.display())))?;
+    }
+    let violation = s.max_violation.max(0.0);
+    if args.json {
+        let v = json!({
+            "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": "online",
+            "steps": s.steps, "tracking_cost": s.cost, "max_violation": violation,
+            "max_error_excess": s.max_error_excess.max(0.0), "mean_alpha": s.mean_alpha,
+            "step_time_us": s.time_per_step.as_secs_f64() * 1e6,
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&v).expect("serializable")
+        );
+    } else {
+        println!(
+            "system {}, scenario {}, mode {}, α policy {}, solver online",
+            sys.name,
+            args.scenario.display(),
+            mode.name(),
+            ctl.policy.name()
+        );
+        println!("steps                      {}", s.steps);
+        println!("tracking cost Σ‖x_k−xref_k‖² {:.6}", s.cost);
+        println!("max constraint violation   {violation:.3e}");
+        println!(
+            "max γ_Ωv(x−x̃) − α          {:.3e}",
+            s.max_error_excess.max(0.0)
+        );
+        println!("mean α                     {:.6}", s.mean_alpha);
+        println!(
+            "time per step              {:.1} µs",
+            s.time_per_step.as_secs_f64() * 1e6
+        );
+    }
+    Ok(())
+}

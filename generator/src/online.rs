@@ -1,0 +1,416 @@
+//! The fully online IBT controller (DESIGN.md §2–3): every problem solved at
+//! every step with clarabel, on the matrices assembled by
+//! `ibt_runtime::problem`. This is the reference the explicit table must
+//! agree with.
+//!
+//! Selections (DESIGN.md §3), the same everywhere:
+//! - IBC LP (10): `c*` first, then `ρ` minimizing `½‖ρ‖²` over the optimal
+//!   face; vertex LP (17): `λ*` first, then `w` minimizing `½‖w‖²`.
+//! - Standard governor (7): the strictly convex QP in `ũ` at
+//!   `α_lo = γ_Ωv(x − x̃)`, then `α` from `[α_lo, α_hi]` by the policy.
+//! - Extended governor (11): `x̃+ = A x̃ + B ũ` is unique, the split is
+//!   not; the objective gets `μ(‖x̃ − x̃_pred‖² + ‖ũ‖²)` (`μ = 1e-6`,
+//!   nearest the previous prediction), then `α` by the policy.
+
+use crate::reference::{solve_qp, RefSolution, RefStatus};
+use ibt_runtime::problem::{self, Dims, QpBuffers};
+use ibt_runtime::ControllerData;
+use nalgebra::{DMatrix, DVector};
+use std::fmt;
+
+/// Relaxation of an optimal face in a second stage: clarabel's optimum is
+/// accurate to ~1e-10 (`REFERENCE_TOL`), so the face `c ≤ c* + LEX_TOL`
+/// contains the true optimal face and is no wider than the accuracy the
+/// equivalence tests need (1e-7).
+pub const LEX_TOL: f64 = 1e-9;
+/// `α` below this counts as zero: the error is then zero and the
+/// regulation term vanishes (θ = ε/α is undefined).
+pub const ALPHA_ZERO: f64 = 1e-12;
+/// Room given to the rows of (11) for clarabel (see `governor_extended`):
+/// below the 1e-9 constraint tolerance of the closed loop, above clarabel's
+/// 1e-10 accuracy… barely; the violation this allows is reported by the
+/// simulator.
+pub const INTERIOR_RELAX: f64 = 1e-10;
+/// Weight of the split tie-break in the extended governor: small enough
+/// that the tracking cost moves by O(1e-6), large enough to keep the QP
+/// well conditioned for clarabel.
+pub const SPLIT_WEIGHT: f64 = 1e-6;
+/// Slack allowed on (7c)/(7d) when the data are checked for feasibility.
+pub const FEAS_SLACK: f64 = 1e-9;
+
+/// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlphaPolicy {
+    /// `α_lo = γ_Ωv(x − x̃)`: the governor gets the most authority.
+    Smallest,
+    /// `α_hi`: the regulation gets the most authority.
+    Largest,
+    /// The point nearest `γ_Ωo(ε)`: the error sits in `αΩo` (pure LQR on
+    /// the error) whenever the governor can afford it.
+    NearestInner,
+}
+
+impl AlphaPolicy {
+    pub const ALL: [AlphaPolicy; 3] = [
+        AlphaPolicy::Smallest,
+        AlphaPolicy::Largest,
+        AlphaPolicy::NearestInner,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            AlphaPolicy::Smallest => "smallest",
+            AlphaPolicy::Largest => "largest",
+            AlphaPolicy::NearestInner => "nearest-inner",
+        }
+    }
+    pub fn parse(s: &str) -> Option<AlphaPolicy> {
+        AlphaPolicy::ALL.into_iter().find(|p| p.name() == s)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// IBT (7): `x̃+ = A x̃ + B ũ`.
+    Standard,
+    /// Extended IBT (11): `x̃` re-optimized at every step.
+    Extended,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Standard => "standard",
+            Mode::Extended => "extended",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepError {
+    NonFinite(&'static str),
+    /// `x − x̃ ∉ Ωv` or `x̃ ∉ Ωv`: (7c)/(7d) cannot hold for any `α ≤ 1`.
+    OutsideOuter {
+        gauge: f64,
+    },
+    GovernorInfeasible,
+    Solver(&'static str, RefStatus),
+}
+
+impl fmt::Display for StepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StepError::NonFinite(what) => write!(f, "non-finite {what}"),
+            StepError::OutsideOuter { gauge } => {
+                write!(
+                    f,
+                    "state outside the outer set: γ_Ωv(x − x̃) + γ_Ωv(x̃) = {gauge:.6} > 1"
+                )
+            }
+            StepError::GovernorInfeasible => write!(f, "the reference governor is infeasible"),
+            StepError::Solver(p, s) => write!(f, "clarabel failed on the {p}: {s:?}"),
+        }
+    }
+}
+
+/// Everything one control step decided.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The virtual state used at this step (`x̃_k|k`).
+    pub xt: DVector<f64>,
+    pub ut: DVector<f64>,
+    pub alpha: f64,
+    pub alpha_interval: (f64, f64),
+    pub c: f64,
+    pub theta: DVector<f64>,
+    pub rho: DVector<f64>,
+    /// `κ(θ)`; the applied input is `u = ũ + α κ`.
+    pub kappa: DVector<f64>,
+    pub u: DVector<f64>,
+    /// `x̃_{k+1} = A x̃ + B ũ`.
+    pub xt_next: DVector<f64>,
+}
+
+/// Owned buffers for one assembled problem.
+struct Assembled {
+    dims: Dims,
+    hess: Vec<f64>,
+    lin: Vec<f64>,
+    g: Vec<f64>,
+    h: Vec<f64>,
+}
+
+impl Assembled {
+    fn new(dims: Dims) -> Assembled {
+        Assembled {
+            dims,
+            hess: vec![0.0; dims.vars * dims.vars],
+            lin: vec![0.0; dims.vars],
+            g: vec![0.0; dims.rows * dims.vars],
+            h: vec![0.0; dims.rows],
+        }
+    }
+    fn buffers(&mut self) -> QpBuffers<'_> {
+        QpBuffers {
+            hess: &mut self.hess,
+            lin: &mut self.lin,
+            g: &mut self.g,
+            h: &mut self.h,
+        }
+    }
+    fn g_matrix(&self) -> DMatrix<f64> {
+        DMatrix::from_row_slice(self.dims.rows, self.dims.vars, &self.g)
+    }
+    fn h_vector(&self) -> DVector<f64> {
+        DVector::from_column_slice(&self.h)
+    }
+    /// Solves with the assembled objective, or with `hess`/`lin` replaced.
+    fn solve_with(
+        &self,
+        hess: Option<&DMatrix<f64>>,
+        lin: &DVector<f64>,
+        extra: Option<(&DMatrix<f64>, &DVector<f64>)>,
+        eq: Option<(&DMatrix<f64>, &DVector<f64>)>,
+    ) -> RefSolution {
+        let v = self.dims.vars;
+        let (mut g, mut h) = (self.g_matrix(), self.h_vector());
+        if let Some((ge, he)) = extra {
+            let r = g.nrows();
+            g = g.insert_rows(r, ge.nrows(), 0.0);
+            g.rows_mut(r, ge.nrows()).copy_from(ge);
+            h = h.insert_rows(r, he.len(), 0.0);
+            h.rows_mut(r, he.len()).copy_from(he);
+        }
+        let (e, f) = match eq {
+            Some((e, f)) => (e.clone(), f.clone()),
+            None => (DMatrix::zeros(0, v), DVector::zeros(0)),
+        };
+        solve_qp(hess, lin, &g, &h, &e, &f)
+    }
+    fn solve(&self) -> RefSolution {
+        let hess = DMatrix::from_row_slice(self.dims.vars, self.dims.vars, &self.hess);
+        let lin = DVector::from_column_slice(&self.lin);
+        let p = (hess.amax() > 0.0).then_some(&hess);
+        self.solve_with(p, &lin, None, None)
+    }
+}
+
+fn ok(s: RefSolution, what: &'static str) -> Result<RefSolution, StepError> {
+    match s.status {
+        RefStatus::Optimal => Ok(s),
+        RefStatus::Infeasible if what.ends_with("governor QP") => {
+            Err(StepError::GovernorInfeasible)
+        }
+        st => Err(StepError::Solver(what, st)),
+    }
+}
+
+/// The online controller: system data plus the two choices.
+pub struct OnlineController {
+    pub data: ControllerData,
+    pub mode: Mode,
+    pub policy: AlphaPolicy,
+    k: DMatrix<f64>,
+}
+
+impl OnlineController {
+    pub fn new(data: ControllerData, mode: Mode, policy: AlphaPolicy) -> OnlineController {
+        let k = DMatrix::from_row_slice(data.k.rows(), data.k.cols(), data.k.data());
+        OnlineController {
+            data,
+            mode,
+            policy,
+            k,
+        }
+    }
+
+    /// One step at state `x`, virtual state `xt` (standard: `x̃_k`;
+    /// extended: the previous prediction, used for the tie-break) and
+    /// reference `r = xref_{k+1}`.
+    pub fn step(
+        &self,
+        x: &DVector<f64>,
+        xt: &DVector<f64>,
+        r: &DVector<f64>,
+    ) -> Result<Step, StepError> {
+        for (v, what) in [(x, "state"), (xt, "virtual state"), (r, "reference")] {
+            if !v.iter().all(|a| a.is_finite()) {
+                return Err(StepError::NonFinite(what));
+            }
+        }
+        let (xt, ut) = match self.mode {
+            Mode::Standard => (xt.clone(), self.governor_standard(x, xt, r)?),
+            Mode::Extended => self.governor_extended(x, xt, r)?,
+        };
+        let n = self.data.n();
+        let mut scratch = vec![0.0; n];
+        let interval = problem::alpha_interval(
+            &self.data,
+            x.as_slice(),
+            xt.as_slice(),
+            ut.as_slice(),
+            &mut scratch,
+        );
+        let alpha = self.select_alpha(interval, &(x - &xt));
+        let eps = x - &xt;
+        let (theta, c, rho, kappa) = if alpha <= ALPHA_ZERO {
+            (
+                DVector::zeros(n),
+                0.0,
+                DVector::zeros(n),
+                DVector::zeros(self.data.m()),
+            )
+        } else {
+            // α ≥ γ_Ωv(ε) by the interval, so θ ∈ Ωv up to rounding.
+            let theta = &eps / alpha;
+            let theta = &theta / self.data.outer.gauge(theta.as_slice()).max(1.0);
+            let (c, rho) = self.ibc(&theta)?;
+            let kappa = self.kappa(&theta, c, &rho)?;
+            (theta, c, rho, kappa)
+        };
+        let u = &ut + &kappa * alpha;
+        let mut xt_next = vec![0.0; n];
+        problem::predict(&self.data, xt.as_slice(), ut.as_slice(), &mut xt_next);
+        Ok(Step {
+            xt,
+            ut,
+            alpha,
+            alpha_interval: interval,
+            c,
+            theta,
+            rho,
+            kappa,
+            u,
+            xt_next: DVector::from_vec(xt_next),
+        })
+    }
+
+    fn select_alpha(&self, (lo, hi): (f64, f64), eps: &DVector<f64>) -> f64 {
+        let hi = hi.max(lo);
+        match self.policy {
+            AlphaPolicy::Smallest => lo,
+            AlphaPolicy::Largest => hi,
+            AlphaPolicy::NearestInner => self.data.inner.gauge(eps.as_slice()).clamp(lo, hi),
+        }
+    }
+
+    /// (7) as the QP in `ũ` at `α_lo` (DESIGN.md §3).
+    pub fn governor_standard(
+        &self,
+        x: &DVector<f64>,
+        xt: &DVector<f64>,
+        r: &DVector<f64>,
+    ) -> Result<DVector<f64>, StepError> {
+        let d = &self.data;
+        let lo = d.outer.gauge((x - xt).as_slice());
+        let total = lo + d.outer.gauge(xt.as_slice());
+        if total > 1.0 + FEAS_SLACK {
+            return Err(StepError::OutsideOuter { gauge: total });
+        }
+        let mut a = Assembled::new(problem::governor_reduced_dims(d));
+        problem::governor_reduced(
+            d,
+            xt.as_slice(),
+            r.as_slice(),
+            lo.min(1.0),
+            &mut a.buffers(),
+        );
+        // As α_lo → 1 the feasible set shrinks to a point (Prop. III.1
+        // guarantees one); the rows get INTERIOR_RELAX of room so that the
+        // interior-point method does not call it infeasible.
+        a.h.iter_mut().for_each(|h| *h += INTERIOR_RELAX);
+        Ok(ok(a.solve(), "governor QP")?.x)
+    }
+
+    /// (11) with the tie-break for the split of `x̃+` into `(x̃, ũ)` folded
+    /// in: `‖r − A x̃ − B ũ‖²_Qg + μ(‖x̃ − x̃_pred‖² + ‖ũ‖²)`, `μ =
+    /// SPLIT_WEIGHT`. Strictly convex, so the optimizer is unique and
+    /// piecewise affine in the data; it is within O(μ) of the set of
+    /// optimizers of (11), at the one nearest the previous prediction.
+    fn governor_extended(
+        &self,
+        x: &DVector<f64>,
+        xt_pred: &DVector<f64>,
+        r: &DVector<f64>,
+    ) -> Result<(DVector<f64>, DVector<f64>), StepError> {
+        let d = &self.data;
+        let (n, m) = (d.n(), d.m());
+        let mut a = Assembled::new(problem::governor_extended_dims(d));
+        problem::governor_extended(d, x.as_slice(), r.as_slice(), &mut a.buffers());
+        // On the boundary of Ωv the feasible set of (11) has no interior
+        // (x̃ is pinned), which an interior-point method reports as
+        // infeasible: the rows get INTERIOR_RELAX of room.
+        a.h.iter_mut().for_each(|h| *h += INTERIOR_RELAX);
+        let v = a.dims.vars;
+        for i in 0..n + m {
+            a.hess[i * v + i] += 2.0 * SPLIT_WEIGHT;
+        }
+        for i in 0..n {
+            a.lin[i] -= 2.0 * SPLIT_WEIGHT * xt_pred[i];
+        }
+        let s = ok(a.solve(), "extended governor QP")?;
+        Ok((s.x.rows(0, n).into_owned(), s.x.rows(n, m).into_owned()))
+    }
+
+    /// (10) and its second stage: `(c*, ρ)`.
+    pub fn ibc(&self, theta: &DVector<f64>) -> Result<(f64, DVector<f64>), StepError> {
+        let n = self.data.n();
+        let mut a = Assembled::new(problem::ibc_dims(&self.data));
+        problem::ibc_lp(&self.data, theta.as_slice(), &mut a.buffers());
+        let c_star = ok(a.solve(), "IBC LP")?.x[n].clamp(0.0, 1.0);
+        let mut cap = DMatrix::zeros(1, n + 1);
+        cap[(0, n)] = 1.0;
+        let mut hess = DMatrix::identity(n + 1, n + 1);
+        hess[(n, n)] = 0.0;
+        let second = ok(
+            a.solve_with(
+                Some(&hess),
+                &DVector::zeros(n + 1),
+                Some((&cap, &DVector::from_element(1, c_star + LEX_TOL))),
+                None,
+            ),
+            "IBC LP",
+        )?;
+        Ok((c_star, second.x.rows(0, n).into_owned()))
+    }
+
+    /// (17) at `y` and its second stage: `w`.
+    pub fn vertex_input(&self, y: &DVector<f64>) -> Result<DVector<f64>, StepError> {
+        let d = &self.data;
+        let m = d.m();
+        let mut a = Assembled::new(problem::vertex_dims(d));
+        problem::vertex_lp(d, y.as_slice(), &mut a.buffers());
+        let lambda = ok(a.solve(), "vertex LP")?.x[m].clamp(0.0, 1.0);
+        let mut cap = DMatrix::zeros(1, m + 1);
+        cap[(0, m)] = 1.0;
+        let mut hess = DMatrix::identity(m + 1, m + 1);
+        hess[(m, m)] = 0.0;
+        let second = ok(
+            a.solve_with(
+                Some(&hess),
+                &DVector::zeros(m + 1),
+                Some((&cap, &DVector::from_element(1, lambda + LEX_TOL))),
+                None,
+            ),
+            "vertex LP",
+        )?;
+        Ok(second.x.rows(0, m).into_owned())
+    }
+
+    /// `κ(θ) = c·w(ρ/c) − K(θ − ρ)`, and `−Kθ` where `c = 0` (eq. 9).
+    pub fn kappa(
+        &self,
+        theta: &DVector<f64>,
+        c: f64,
+        rho: &DVector<f64>,
+    ) -> Result<DVector<f64>, StepError> {
+        let lqr_part = -(&self.k * (theta - rho));
+        if c <= ALPHA_ZERO {
+            return Ok(-(&self.k * theta));
+        }
+        // θv = ρ/c ∈ Ωv by (10b); division by a small c amplifies the LP's
+        // round-off, so y is pulled back onto Ωv where it overshoots.
+        let y = rho / c;
+        let y = &y / self.data.outer.gauge(y.as_slice()).max(1.0);
+        Ok(self.vertex_input(&y)? * c + lqr_part)
+    }
+}

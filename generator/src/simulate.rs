@@ -1,0 +1,111 @@
+//! Closed-loop simulation of IBT with the online controller, and the
+//! checks of Propositions III.1–III.4 at every step: `u ∈ U`, `x ∈ X`,
+//! `x − x̃ ∈ αΩv`, every problem feasible.
+
+use crate::online::{OnlineController, StepError};
+use crate::polytope::Polytope;
+use crate::scenario::{Scenario, Virtual0};
+use nalgebra::DVector;
+use std::time::{Duration, Instant};
+
+/// One row of the trajectory (the CSV of `ibt simulate -o`).
+#[derive(Debug, Clone)]
+pub struct Row {
+    pub k: usize,
+    pub x: DVector<f64>,
+    pub xt: DVector<f64>,
+    pub xref: DVector<f64>,
+    pub u: DVector<f64>,
+    pub ut: DVector<f64>,
+    pub alpha: f64,
+    pub c: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// `Σ_{k=1..steps} ‖x_k − xref_k‖²`.
+    pub cost: f64,
+    /// Largest normalized violation of `x ∈ X`, `u ∈ U` (≤ 0 when none).
+    pub max_violation: f64,
+    /// Largest `γ_Ωv(x − x̃) − α` (≤ 0 when (7c) holds).
+    pub max_error_excess: f64,
+    pub mean_alpha: f64,
+    pub steps: usize,
+    pub time_per_step: Duration,
+}
+
+#[derive(Debug)]
+pub enum SimError {
+    /// Bad start (state outside Ωv, governor infeasible at step 0).
+    Start(StepError),
+    /// A failure after the start: a violation of recursive feasibility.
+    Step(usize, StepError),
+}
+
+impl std::fmt::Display for SimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SimError::Start(e) => write!(f, "at the initial state: {e}"),
+            SimError::Step(k, e) => write!(f, "at step {k}: {e}"),
+        }
+    }
+}
+
+pub fn simulate(
+    ctl: &OnlineController,
+    state: &Polytope,
+    input: &Polytope,
+    sc: &Scenario,
+) -> Result<(Vec<Row>, Summary), SimError> {
+    let d = &ctl.data;
+    let (n, m) = (d.n(), d.m());
+    let a = nalgebra::DMatrix::from_row_slice(n, n, d.a.data());
+    let b = nalgebra::DMatrix::from_row_slice(n, m, d.b.data());
+    let mut x = sc.x0.clone();
+    let mut xt = match sc.virtual0 {
+        Virtual0::Origin => DVector::zeros(n),
+        Virtual0::State => sc.x0.clone(),
+    };
+    let mut rows = Vec::with_capacity(sc.steps + 1);
+    let (mut cost, mut viol, mut err_excess, mut alpha_sum) =
+        (0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
+    let start = Instant::now();
+    for k in 0..sc.steps {
+        let s = ctl.step(&x, &xt, &sc.reference[k + 1]).map_err(|e| {
+            if k == 0 {
+                SimError::Start(e)
+            } else {
+                SimError::Step(k, e)
+            }
+        })?;
+        viol = viol.max(state.violation(&x)).max(input.violation(&s.u));
+        err_excess = err_excess.max(d.outer.gauge((&x - &s.xt).as_slice()) - s.alpha);
+        alpha_sum += s.alpha;
+        rows.push(Row {
+            k,
+            x: x.clone(),
+            xt: s.xt.clone(),
+            xref: sc.reference[k].clone(),
+            u: s.u.clone(),
+            ut: s.ut.clone(),
+            alpha: s.alpha,
+            c: s.c,
+        });
+        x = &a * &x + &b * &s.u;
+        xt = s.xt_next;
+        cost += (&x - &sc.reference[k + 1]).norm_squared();
+    }
+    let elapsed = start.elapsed();
+    viol = viol.max(state.violation(&x));
+    Ok((
+        rows,
+        Summary {
+            cost,
+            max_violation: viol,
+            max_error_excess: err_excess,
+            mean_alpha: alpha_sum / sc.steps as f64,
+            steps: sc.steps,
+            time_per_step: elapsed / sc.steps as u32,
+        },
+    ))
+}

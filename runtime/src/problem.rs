@@ -1,0 +1,370 @@
+//! Assembly of the online problems from the controller data (DESIGN.md §2),
+//! written once so that every solver — the runtime's own and the
+//! generator's clarabel reference — solves the very same problem.
+//!
+//! Every problem is `min ½ z'Hz + q'z s.t. G z ≤ h` (some with equalities
+//! listed separately), with the matrices written row-major into buffers the
+//! caller owns: nothing here allocates. Sizes are given by the `*_dims`
+//! functions.
+//!
+//! Variable orders:
+//! - governor (7), reduced: `ũ` (m); full: `(ũ, α)` (m + 1);
+//! - extended governor (11): `(x̃, ũ, α)` (n + m + 1);
+//! - IBC LP (10): `(ρ, c)` (n + 1);
+//! - vertex LP (17): `(w, λ)` (m + 1).
+
+// Index loops mirror the equations (rows i, columns j).
+#![allow(clippy::needless_range_loop)]
+
+use crate::controller::ControllerData;
+use crate::matrix::dot;
+
+/// Shapes of one problem: variables, inequality rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    pub vars: usize,
+    pub rows: usize,
+}
+
+/// A problem written into caller buffers: `hess` (vars²), `lin` (vars),
+/// `g` (rows × vars), `h` (rows).
+pub struct QpBuffers<'a> {
+    pub hess: &'a mut [f64],
+    pub lin: &'a mut [f64],
+    pub g: &'a mut [f64],
+    pub h: &'a mut [f64],
+}
+
+impl QpBuffers<'_> {
+    fn clear(&mut self) {
+        self.hess.fill(0.0);
+        self.lin.fill(0.0);
+        self.g.fill(0.0);
+        self.h.fill(0.0);
+    }
+}
+
+/// `out = A x̃ + B ũ` (n).
+pub fn predict(d: &ControllerData, x: &[f64], u: &[f64], out: &mut [f64]) {
+    let (n, m) = (d.n(), d.m());
+    for i in 0..n {
+        out[i] = dot(d.a.row(i), &x[..n]) + dot(d.b.row(i), &u[..m]);
+    }
+}
+
+/// The governor objective `‖r − A x̃ − B ũ‖²_Qg` as `½ ũ'Hũ + q'ũ + const`
+/// in `ũ` at offset `off` of a problem with `vars` variables: `H = 2 B'QgB`,
+/// `q = −2 B'Qg (r − A x̃)`.
+fn governor_objective(
+    d: &ControllerData,
+    xt: &[f64],
+    r: &[f64],
+    vars: usize,
+    off: usize,
+    b: &mut QpBuffers<'_>,
+) {
+    let (n, m) = (d.n(), d.m());
+    for i in 0..m {
+        for j in 0..m {
+            let mut s = 0.0;
+            for k in 0..n {
+                for l in 0..n {
+                    s += d.b.get(k, i) * d.qg.get(k, l) * d.b.get(l, j);
+                }
+            }
+            b.hess[(off + i) * vars + off + j] = 2.0 * s;
+        }
+    }
+    for i in 0..m {
+        let mut s = 0.0;
+        for k in 0..n {
+            let ek = r[k] - dot(d.a.row(k), &xt[..n]);
+            for l in 0..n {
+                s += d.b.get(l, i) * d.qg.get(l, k) * ek;
+            }
+        }
+        b.lin[off + i] = -2.0 * s;
+    }
+}
+
+pub fn governor_reduced_dims(d: &ControllerData) -> Dims {
+    Dims {
+        vars: d.m(),
+        rows: d.gu.len() + d.outer.facets(),
+    }
+}
+
+/// The governor (7) at fixed `α` — by DESIGN.md §3 the optimum is attained
+/// at `α = γ_Ωv(x − x̃)`, so (7) is this strictly convex QP in `ũ`:
+///
+/// ```text
+///   min ‖r − A x̃ − B ũ‖²_Qg  s.t.  Fu ũ ≤ (1 − α) gu            (7e)
+///                                 Fv B ũ ≤ (1 − α)·1 − Fv A x̃   (7f)
+/// ```
+///
+/// (7c) and (7d) do not involve `ũ`; the caller checks them.
+pub fn governor_reduced(
+    d: &ControllerData,
+    xt: &[f64],
+    r: &[f64],
+    alpha: f64,
+    b: &mut QpBuffers<'_>,
+) {
+    let (n, m) = (d.n(), d.m());
+    let dims = governor_reduced_dims(d);
+    b.clear();
+    governor_objective(d, xt, r, dims.vars, 0, b);
+    let pu = d.gu.len();
+    for i in 0..pu {
+        b.g[i * m..(i + 1) * m].copy_from_slice(d.fu.row(i));
+        b.h[i] = (1.0 - alpha) * d.gu[i];
+    }
+    for i in 0..d.outer.facets() {
+        let fv = d.outer.f().row(i);
+        let row = pu + i;
+        for j in 0..m {
+            b.g[row * m + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
+        }
+        let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
+        b.h[row] = (1.0 - alpha) - fax;
+    }
+}
+
+pub fn governor_full_dims(d: &ControllerData) -> Dims {
+    Dims {
+        vars: d.m() + 1,
+        rows: 2 * d.outer.facets() + d.gu.len() + d.outer.facets() + 2,
+    }
+}
+
+/// The full governor (7) in `(ũ, α)`; its Hessian is singular in `α`.
+pub fn governor_full(d: &ControllerData, x: &[f64], xt: &[f64], r: &[f64], b: &mut QpBuffers<'_>) {
+    let (n, m) = (d.n(), d.m());
+    let vars = m + 1;
+    b.clear();
+    governor_objective(d, xt, r, vars, 0, b);
+    let pv = d.outer.facets();
+    let mut row = 0;
+    // (7c) Fv (x − x̃) ≤ α.
+    for i in 0..pv {
+        let fv = d.outer.f().row(i);
+        b.g[row * vars + m] = -1.0;
+        b.h[row] = -(0..n).map(|k| fv[k] * (x[k] - xt[k])).sum::<f64>();
+        row += 1;
+    }
+    // (7d) Fv x̃ ≤ 1 − α.
+    for i in 0..pv {
+        b.g[row * vars + m] = 1.0;
+        b.h[row] = 1.0 - dot(d.outer.f().row(i), &xt[..n]);
+        row += 1;
+    }
+    // (7e) Fu ũ + α gu ≤ gu.
+    for i in 0..d.gu.len() {
+        b.g[row * vars..row * vars + m].copy_from_slice(d.fu.row(i));
+        b.g[row * vars + m] = d.gu[i];
+        b.h[row] = d.gu[i];
+        row += 1;
+    }
+    // (7f) Fv B ũ + α ≤ 1 − Fv A x̃.
+    for i in 0..pv {
+        let fv = d.outer.f().row(i);
+        for j in 0..m {
+            b.g[row * vars + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
+        }
+        b.g[row * vars + m] = 1.0;
+        b.h[row] = 1.0
+            - (0..n)
+                .map(|k| fv[k] * dot(d.a.row(k), &xt[..n]))
+                .sum::<f64>();
+        row += 1;
+    }
+    // 0 ≤ α ≤ 1.
+    b.g[row * vars + m] = -1.0;
+    b.h[row] = 0.0;
+    b.g[(row + 1) * vars + m] = 1.0;
+    b.h[row + 1] = 1.0;
+}
+
+pub fn governor_extended_dims(d: &ControllerData) -> Dims {
+    Dims {
+        vars: d.n() + d.m() + 1,
+        rows: 3 * d.outer.facets() + d.gu.len() + 2,
+    }
+}
+
+/// The extended governor (11) in `(x̃, ũ, α)`: (7) with `x̃` free.
+/// Objective `‖r − A x̃ − B ũ‖²_Qg`; Hessian singular (rank ≤ n).
+pub fn governor_extended(d: &ControllerData, x: &[f64], r: &[f64], b: &mut QpBuffers<'_>) {
+    let (n, m) = (d.n(), d.m());
+    let vars = n + m + 1;
+    let al = n + m;
+    b.clear();
+    // Objective in z = (x̃, ũ): ‖r − M z‖²_Qg with M = [A B].
+    let mcol = |k: usize, j: usize| {
+        if j < n {
+            d.a.get(k, j)
+        } else {
+            d.b.get(k, j - n)
+        }
+    };
+    for i in 0..n + m {
+        for j in 0..n + m {
+            let mut s = 0.0;
+            for k in 0..n {
+                for l in 0..n {
+                    s += mcol(k, i) * d.qg.get(k, l) * mcol(l, j);
+                }
+            }
+            b.hess[i * vars + j] = 2.0 * s;
+        }
+        let mut s = 0.0;
+        for k in 0..n {
+            for l in 0..n {
+                s += mcol(l, i) * d.qg.get(l, k) * r[k];
+            }
+        }
+        b.lin[i] = -2.0 * s;
+    }
+    let pv = d.outer.facets();
+    let mut row = 0;
+    // (11c) −Fv x̃ − α ≤ −Fv x.
+    for i in 0..pv {
+        let fv = d.outer.f().row(i);
+        for k in 0..n {
+            b.g[row * vars + k] = -fv[k];
+        }
+        b.g[row * vars + al] = -1.0;
+        b.h[row] = -dot(fv, &x[..n]);
+        row += 1;
+    }
+    // (11d) Fv x̃ + α ≤ 1.
+    for i in 0..pv {
+        let fv = d.outer.f().row(i);
+        b.g[row * vars..row * vars + n].copy_from_slice(fv);
+        b.g[row * vars + al] = 1.0;
+        b.h[row] = 1.0;
+        row += 1;
+    }
+    // (11e) Fu ũ + α gu ≤ gu.
+    for i in 0..d.gu.len() {
+        b.g[row * vars + n..row * vars + n + m].copy_from_slice(d.fu.row(i));
+        b.g[row * vars + al] = d.gu[i];
+        b.h[row] = d.gu[i];
+        row += 1;
+    }
+    // (11f) Fv (A x̃ + B ũ) + α ≤ 1.
+    for i in 0..pv {
+        let fv = d.outer.f().row(i);
+        for j in 0..n + m {
+            b.g[row * vars + j] = (0..n).map(|k| fv[k] * mcol(k, j)).sum();
+        }
+        b.g[row * vars + al] = 1.0;
+        b.h[row] = 1.0;
+        row += 1;
+    }
+    b.g[row * vars + al] = -1.0;
+    b.g[(row + 1) * vars + al] = 1.0;
+    b.h[row + 1] = 1.0;
+}
+
+pub fn ibc_dims(d: &ControllerData) -> Dims {
+    Dims {
+        vars: d.n() + 1,
+        rows: d.outer.facets() + d.inner.facets() + 2,
+    }
+}
+
+/// The IBC LP (10) in normalized coordinates `θ = ε/α ∈ Ωv`:
+///
+/// ```text
+///   min c  s.t.  Fv ρ − c·1 ≤ 0,  −Fo ρ + c·1 ≤ 1 − Fo θ,  0 ≤ c ≤ 1.
+/// ```
+pub fn ibc_lp(d: &ControllerData, theta: &[f64], b: &mut QpBuffers<'_>) {
+    let n = d.n();
+    let vars = n + 1;
+    b.clear();
+    b.lin[n] = 1.0;
+    let mut row = 0;
+    for i in 0..d.outer.facets() {
+        b.g[row * vars..row * vars + n].copy_from_slice(d.outer.f().row(i));
+        b.g[row * vars + n] = -1.0;
+        row += 1;
+    }
+    for i in 0..d.inner.facets() {
+        let fo = d.inner.f().row(i);
+        for k in 0..n {
+            b.g[row * vars + k] = -fo[k];
+        }
+        b.g[row * vars + n] = 1.0;
+        b.h[row] = 1.0 - dot(fo, &theta[..n]);
+        row += 1;
+    }
+    b.g[row * vars + n] = -1.0;
+    b.g[(row + 1) * vars + n] = 1.0;
+    b.h[row + 1] = 1.0;
+}
+
+pub fn vertex_dims(d: &ControllerData) -> Dims {
+    Dims {
+        vars: d.m() + 1,
+        rows: d.outer.facets() + d.gu.len() + 2,
+    }
+}
+
+/// The vertex-control LP (17) at `y ∈ Ωv`:
+///
+/// ```text
+///   min λ  s.t.  Fv B w − λ·1 ≤ −Fv A y,  Fu w ≤ gu,  0 ≤ λ ≤ 1.
+/// ```
+pub fn vertex_lp(d: &ControllerData, y: &[f64], b: &mut QpBuffers<'_>) {
+    let (n, m) = (d.n(), d.m());
+    let vars = m + 1;
+    b.clear();
+    b.lin[m] = 1.0;
+    let mut row = 0;
+    for i in 0..d.outer.facets() {
+        let fv = d.outer.f().row(i);
+        for j in 0..m {
+            b.g[row * vars + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
+        }
+        b.g[row * vars + m] = -1.0;
+        b.h[row] = -(0..n)
+            .map(|k| fv[k] * dot(d.a.row(k), &y[..n]))
+            .sum::<f64>();
+        row += 1;
+    }
+    for i in 0..d.gu.len() {
+        b.g[row * vars..row * vars + m].copy_from_slice(d.fu.row(i));
+        b.h[row] = d.gu[i];
+        row += 1;
+    }
+    b.g[row * vars + m] = -1.0;
+    b.g[(row + 1) * vars + m] = 1.0;
+    b.h[row + 1] = 1.0;
+}
+
+/// The interval `[α_lo, α_hi]` of optimal `α` given the optimal `ũ`
+/// (DESIGN.md §3), in closed form from (7c)–(7f):
+/// `α_lo = γ_Ωv(x − x̃)`; `α_hi = 1 − max(maxᵢ Fv,ᵢ x̃, maxᵢ Fu,ᵢ ũ / gu,ᵢ,
+/// maxᵢ Fv,ᵢ (A x̃ + B ũ), 0)`. `scratch` holds n values. Empty (lo > hi)
+/// when the data are infeasible.
+pub fn alpha_interval(
+    d: &ControllerData,
+    x: &[f64],
+    xt: &[f64],
+    ut: &[f64],
+    scratch: &mut [f64],
+) -> (f64, f64) {
+    let n = d.n();
+    for k in 0..n {
+        scratch[k] = x[k] - xt[k];
+    }
+    let lo = d.outer.gauge(&scratch[..n]);
+    let mut worst = d.outer.gauge(&xt[..n]);
+    for i in 0..d.gu.len() {
+        worst = worst.max(dot(d.fu.row(i), ut) / d.gu[i]);
+    }
+    predict(d, xt, ut, scratch);
+    worst = worst.max(d.outer.gauge(&scratch[..n]));
+    (lo, 1.0 - worst)
+}
