@@ -21,6 +21,7 @@ pub mod lp;
 pub mod lqr;
 pub mod online;
 pub mod polytope;
+pub mod qp;
 pub mod reference;
 pub mod scenario;
 pub mod simplex;

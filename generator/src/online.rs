@@ -18,25 +18,23 @@ use ibt_runtime::ControllerData;
 use nalgebra::{DMatrix, DVector};
 use std::fmt;
 
-/// Relaxation of an optimal face in a second stage: clarabel's optimum is
-/// accurate to ~1e-10 (`REFERENCE_TOL`), so the face `c ≤ c* + LEX_TOL`
-/// contains the true optimal face and is no wider than the accuracy the
-/// equivalence tests need (1e-7).
-pub const LEX_TOL: f64 = 1e-9;
+/// Relaxation of an optimal face in a second stage. Zero: the LP stage
+/// comes from our exact simplex and restoration absorbs its round-off. Any
+/// positive value lets the vertex input leave Ωv by that much at every
+/// step, and on the boundary of the maximal controlled invariant set
+/// (nothing contracts there) it accumulates.
+pub const LEX_TOL: f64 = 0.0;
 /// `α` below this counts as zero: the error is then zero and the
 /// regulation term vanishes (θ = ε/α is undefined).
 pub const ALPHA_ZERO: f64 = 1e-12;
-/// Room given to the rows of (11) for clarabel (see `governor_extended`):
-/// below the 1e-9 constraint tolerance of the closed loop, above clarabel's
-/// 1e-10 accuracy… barely; the violation this allows is reported by the
-/// simulator.
-pub const INTERIOR_RELAX: f64 = 1e-10;
+/// The largest relaxation restoration may apply before the governor is
+/// declared infeasible: round-off of a few steps (1e-10 each), far below any
+/// real infeasibility (a state outside Ωv by a visible amount).
+pub const RESTORE_TOL: f64 = 1e-8;
 /// Weight of the split tie-break in the extended governor: small enough
 /// that the tracking cost moves by O(1e-6), large enough to keep the QP
 /// well conditioned for clarabel.
 pub const SPLIT_WEIGHT: f64 = 1e-6;
-/// Slack allowed on (7c)/(7d) when the data are checked for feasibility.
-pub const FEAS_SLACK: f64 = 1e-9;
 
 /// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -163,34 +161,97 @@ impl Assembled {
     fn h_vector(&self) -> DVector<f64> {
         DVector::from_column_slice(&self.h)
     }
-    /// Solves with the assembled objective, or with `hess`/`lin` replaced.
-    fn solve_with(
-        &self,
-        hess: Option<&DMatrix<f64>>,
-        lin: &DVector<f64>,
-        extra: Option<(&DMatrix<f64>, &DVector<f64>)>,
-        eq: Option<(&DMatrix<f64>, &DVector<f64>)>,
-    ) -> RefSolution {
+    /// Solves with the assembled objective, or with `hess`/`lin` replaced:
+    /// clarabel first, kept when polished to a verified KKT point; else our
+    /// exact active-set method (feasible sets without interior, where
+    /// clarabel stalls); clarabel's unpolished point only as a last resort.
+    /// Exactness matters: on the boundary of the maximal controlled
+    /// invariant set nothing contracts, so per-step errors add up.
+    fn solve_with(&self, hess: Option<&DMatrix<f64>>, lin: &DVector<f64>) -> RefSolution {
         let v = self.dims.vars;
-        let (mut g, mut h) = (self.g_matrix(), self.h_vector());
-        if let Some((ge, he)) = extra {
-            let r = g.nrows();
-            g = g.insert_rows(r, ge.nrows(), 0.0);
-            g.rows_mut(r, ge.nrows()).copy_from(ge);
-            h = h.insert_rows(r, he.len(), 0.0);
-            h.rows_mut(r, he.len()).copy_from(he);
+        let (g, h) = (self.g_matrix(), self.h_vector());
+        let s = solve_qp(hess, lin, &g, &h, &DMatrix::zeros(0, v), &DVector::zeros(0));
+        if s.status == RefStatus::Optimal && s.polished {
+            return s;
         }
-        let (e, f) = match eq {
-            Some((e, f)) => (e.clone(), f.clone()),
-            None => (DMatrix::zeros(0, v), DVector::zeros(0)),
-        };
-        solve_qp(hess, lin, &g, &h, &e, &f)
+        let zero = DMatrix::zeros(v, v);
+        let (status, x) = crate::qp::solve(hess.unwrap_or(&zero), lin, &g, &h);
+        if status == crate::qp::QpStatus::Optimal {
+            let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
+            return RefSolution {
+                status: RefStatus::Optimal,
+                x,
+                objective,
+                polished: true,
+            };
+        }
+        s
     }
+
     fn solve(&self) -> RefSolution {
         let hess = DMatrix::from_row_slice(self.dims.vars, self.dims.vars, &self.hess);
         let lin = DVector::from_column_slice(&self.lin);
         let p = (hess.amax() > 0.0).then_some(&hess);
-        self.solve_with(p, &lin, None, None)
+        self.solve_with(p, &lin)
+    }
+
+    /// Appends the row `row·z ≤ rhs`.
+    fn push_row(&mut self, row: &[f64], rhs: f64) {
+        self.g.extend_from_slice(row);
+        self.h.push(rhs);
+        self.dims.rows += 1;
+    }
+
+    /// The LP `min lin'z s.t. G z ≤ h` by our exact simplex. An LP stage
+    /// goes here rather than to clarabel: whenever α = α_lo, θ lies on ∂Ωv
+    /// and the IBC LP's feasible set is the single point (ρ = θ, c = 1),
+    /// on which an interior-point method reports infeasibility.
+    fn solve_lp_exact(&self, what: &'static str) -> Result<DVector<f64>, StepError> {
+        let lp = crate::lp::Lp::inequalities(
+            DVector::from_column_slice(&self.lin),
+            self.g_matrix(),
+            self.h_vector(),
+        );
+        match lp.solve() {
+            Ok(s) if s.status == crate::lp::LpStatus::Optimal => Ok(s.x),
+            Ok(_) => Err(StepError::Solver(what, RefStatus::Infeasible)),
+            Err(_) => Err(StepError::Solver(what, RefStatus::Failed)),
+        }
+    }
+
+    /// Feasibility restoration. On the boundary of the maximal controlled
+    /// invariant set the governor's feasible set is a single point
+    /// (Prop. III.1 guarantees it exists), and the previous step's round-off
+    /// can leave it empty by ~1e-10. Our exact simplex finds the smallest
+    /// uniform relaxation `s*` (`G z ≤ h + s*`); the rows are relaxed by
+    /// `max(0, s*)`. A relaxation above `RESTORE_TOL` is a genuine
+    /// infeasibility.
+    fn restore(&mut self) -> Result<f64, StepError> {
+        let (r, v) = (self.dims.rows, self.dims.vars);
+        let mut g = DMatrix::zeros(r + 1, v + 1);
+        g.view_mut((0, 0), (r, v)).copy_from(&self.g_matrix());
+        for i in 0..r {
+            g[(i, v)] = -1.0;
+        }
+        g[(r, v)] = -1.0; // s ≥ −1 keeps the LP bounded
+        let mut h = DVector::zeros(r + 1);
+        h.rows_mut(0, r).copy_from(&self.h_vector());
+        h[r] = 1.0;
+        let mut c = DVector::zeros(v + 1);
+        c[v] = 1.0;
+        let s = crate::lp::Lp::inequalities(c, g, h)
+            .solve()
+            .map_err(|_| StepError::Solver("feasibility restoration", RefStatus::Failed))?;
+        let s_star = match s.status {
+            crate::lp::LpStatus::Optimal => s.x[v],
+            _ => return Err(StepError::GovernorInfeasible),
+        };
+        if s_star > RESTORE_TOL {
+            return Err(StepError::GovernorInfeasible);
+        }
+        let relax = s_star.max(0.0);
+        self.h.iter_mut().for_each(|h| *h += relax);
+        Ok(s_star)
     }
 }
 
@@ -303,7 +364,8 @@ impl OnlineController {
         let d = &self.data;
         let lo = d.outer.gauge((x - xt).as_slice());
         let total = lo + d.outer.gauge(xt.as_slice());
-        if total > 1.0 + FEAS_SLACK {
+        // Up to RESTORE_TOL of round-off is absorbed by restoration below.
+        if total > 1.0 + RESTORE_TOL {
             return Err(StepError::OutsideOuter { gauge: total });
         }
         let mut a = Assembled::new(problem::governor_reduced_dims(d));
@@ -314,10 +376,7 @@ impl OnlineController {
             lo.min(1.0),
             &mut a.buffers(),
         );
-        // As α_lo → 1 the feasible set shrinks to a point (Prop. III.1
-        // guarantees one); the rows get INTERIOR_RELAX of room so that the
-        // interior-point method does not call it infeasible.
-        a.h.iter_mut().for_each(|h| *h += INTERIOR_RELAX);
+        a.restore()?;
         Ok(ok(a.solve(), "governor QP")?.x)
     }
 
@@ -336,10 +395,7 @@ impl OnlineController {
         let (n, m) = (d.n(), d.m());
         let mut a = Assembled::new(problem::governor_extended_dims(d));
         problem::governor_extended(d, x.as_slice(), r.as_slice(), &mut a.buffers());
-        // On the boundary of Ωv the feasible set of (11) has no interior
-        // (x̃ is pinned), which an interior-point method reports as
-        // infeasible: the rows get INTERIOR_RELAX of room.
-        a.h.iter_mut().for_each(|h| *h += INTERIOR_RELAX);
+        a.restore()?;
         let v = a.dims.vars;
         for i in 0..n + m {
             a.hess[i * v + i] += 2.0 * SPLIT_WEIGHT;
@@ -356,44 +412,40 @@ impl OnlineController {
         let n = self.data.n();
         let mut a = Assembled::new(problem::ibc_dims(&self.data));
         problem::ibc_lp(&self.data, theta.as_slice(), &mut a.buffers());
-        let c_star = ok(a.solve(), "IBC LP")?.x[n].clamp(0.0, 1.0);
-        let mut cap = DMatrix::zeros(1, n + 1);
-        cap[(0, n)] = 1.0;
-        let mut hess = DMatrix::identity(n + 1, n + 1);
-        hess[(n, n)] = 0.0;
-        let second = ok(
-            a.solve_with(
-                Some(&hess),
-                &DVector::zeros(n + 1),
-                Some((&cap, &DVector::from_element(1, c_star + LEX_TOL))),
-                None,
-            ),
-            "IBC LP",
-        )?;
-        Ok((c_star, second.x.rows(0, n).into_owned()))
+        a.restore()?;
+        let c_star = a.solve_lp_exact("IBC LP")?[n].clamp(0.0, 1.0);
+        let rho = self.second_stage(a, n, c_star, "IBC second stage")?;
+        Ok((c_star, rho))
     }
 
     /// (17) at `y` and its second stage: `w`.
     pub fn vertex_input(&self, y: &DVector<f64>) -> Result<DVector<f64>, StepError> {
-        let d = &self.data;
-        let m = d.m();
-        let mut a = Assembled::new(problem::vertex_dims(d));
-        problem::vertex_lp(d, y.as_slice(), &mut a.buffers());
-        let lambda = ok(a.solve(), "vertex LP")?.x[m].clamp(0.0, 1.0);
-        let mut cap = DMatrix::zeros(1, m + 1);
-        cap[(0, m)] = 1.0;
-        let mut hess = DMatrix::identity(m + 1, m + 1);
-        hess[(m, m)] = 0.0;
-        let second = ok(
-            a.solve_with(
-                Some(&hess),
-                &DVector::zeros(m + 1),
-                Some((&cap, &DVector::from_element(1, lambda + LEX_TOL))),
-                None,
-            ),
-            "vertex LP",
-        )?;
-        Ok(second.x.rows(0, m).into_owned())
+        let m = self.data.m();
+        let mut a = Assembled::new(problem::vertex_dims(&self.data));
+        problem::vertex_lp(&self.data, y.as_slice(), &mut a.buffers());
+        a.restore()?;
+        let lambda = a.solve_lp_exact("vertex LP")?[m].clamp(0.0, 1.0);
+        self.second_stage(a, m, lambda, "vertex second stage")
+    }
+
+    /// The lexicographic second stage of an LP whose last variable `t` is
+    /// the objective: minimize `½‖z‖²` over the other `k` variables on the
+    /// optimal face `t ≤ t* + LEX_TOL` (clarabel, after restoration).
+    fn second_stage(
+        &self,
+        mut a: Assembled,
+        k: usize,
+        t_star: f64,
+        what: &'static str,
+    ) -> Result<DVector<f64>, StepError> {
+        let mut cap = vec![0.0; k + 1];
+        cap[k] = 1.0;
+        a.push_row(&cap, t_star + LEX_TOL);
+        a.restore()?;
+        let mut hess = DMatrix::identity(k + 1, k + 1);
+        hess[(k, k)] = 0.0;
+        let s = ok(a.solve_with(Some(&hess), &DVector::zeros(k + 1)), what)?;
+        Ok(s.x.rows(0, k).into_owned())
     }
 
     /// `κ(θ) = c·w(ρ/c) − K(θ − ρ)`, and `−Kθ` where `c = 0` (eq. 9).

@@ -176,6 +176,19 @@ impl Polytope {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
+    /// The largest violation relative to each row's scale,
+    /// `max_i (f_i'x − g_i)/max(|g_i|, ‖f_i‖)` — the measure of DESIGN.md §4
+    /// for closed-loop constraint satisfaction.
+    pub fn relative_violation(&self, x: &DVector<f64>) -> f64 {
+        (0..self.rows())
+            .map(|i| {
+                let fi = self.f.row(i);
+                (fi.dot(&x.transpose()) - self.g[i])
+                    / fi.norm().max(self.g[i].abs()).max(f64::MIN_POSITIVE)
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     pub fn contains_point(&self, x: &DVector<f64>) -> bool {
         self.violation(x) <= SET_TOL
     }

@@ -27,6 +27,8 @@ pub struct RefSolution {
     pub status: RefStatus,
     pub x: DVector<f64>,
     pub objective: f64,
+    /// The point was polished to a verified KKT point (~1e-14 accuracy).
+    pub polished: bool,
 }
 
 /// `min ½x'Px + q'x s.t. a x ≤ b, e x = f` (`p` symmetric PSD, or `None`
@@ -39,13 +41,84 @@ pub fn solve_qp(
     e: &DMatrix<f64>,
     f: &DVector<f64>,
 ) -> RefSolution {
-    let s = solve_qp_tol(p, q, a, b, e, f, REFERENCE_TOL);
-    if s.status != RefStatus::Failed {
-        return s;
+    let mut s = solve_qp_tol(p, q, a, b, e, f, REFERENCE_TOL);
+    if s.status == RefStatus::Failed {
+        // Degenerate problems (no strict interior) can stall at the tight
+        // tolerance; clarabel's defaults still certify them.
+        s = solve_qp_tol(p, q, a, b, e, f, FALLBACK_TOL);
     }
-    // Degenerate problems (no strict interior) can stall at the tight
-    // tolerance; clarabel's defaults still certify them.
-    solve_qp_tol(p, q, a, b, e, f, FALLBACK_TOL)
+    if s.status == RefStatus::Optimal {
+        if let Some(x) = polish(p, q, a, b, e, f, &s.x) {
+            s.objective = objective(p, q, &x);
+            s.x = x;
+            s.polished = true;
+        }
+    }
+    s
+}
+
+/// Rows with slack below this at clarabel's point are taken as active.
+pub const ACTIVE_SLACK: f64 = 1e-8;
+/// A polished point is kept when every row holds to this and every
+/// multiplier is above `−POLISH_TOL`.
+pub const POLISH_TOL: f64 = 1e-11;
+
+fn objective(p: Option<&DMatrix<f64>>, q: &DVector<f64>, x: &DVector<f64>) -> f64 {
+    q.dot(x) + p.map_or(0.0, |p| 0.5 * x.dot(&(p * x)))
+}
+
+/// Active-set polishing: with the active rows of clarabel's point as
+/// equalities, the KKT system `[P Gₐ'; Gₐ 0] [x; λ] = [−q; hₐ]` is solved
+/// exactly (SVD least squares: P may be singular, the active rows
+/// dependent). The result replaces clarabel's point only if it is primal
+/// feasible and dual feasible (`λ ≥ 0` on inequalities), i.e. a KKT point,
+/// hence optimal. This turns clarabel's ~1e-9 accuracy into ~1e-14.
+fn polish(
+    p: Option<&DMatrix<f64>>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+    x0: &DVector<f64>,
+) -> Option<DVector<f64>> {
+    let n = q.len();
+    let slack = b - a * x0;
+    let active: Vec<usize> = (0..a.nrows())
+        .filter(|&i| slack[i] <= ACTIVE_SLACK * (1.0 + b[i].abs()))
+        .collect();
+    let k = active.len() + e.nrows();
+    let mut kkt = DMatrix::zeros(n + k, n + k);
+    if let Some(p) = p {
+        kkt.view_mut((0, 0), (n, n)).copy_from(p);
+    }
+    let mut rhs = DVector::zeros(n + k);
+    rhs.rows_mut(0, n).copy_from(&(-q));
+    for (r, &i) in active.iter().enumerate() {
+        for j in 0..n {
+            kkt[(n + r, j)] = a[(i, j)];
+            kkt[(j, n + r)] = a[(i, j)];
+        }
+        rhs[n + r] = b[i];
+    }
+    for i in 0..e.nrows() {
+        let r = active.len() + i;
+        for j in 0..n {
+            kkt[(n + r, j)] = e[(i, j)];
+            kkt[(j, n + r)] = e[(i, j)];
+        }
+        rhs[n + r] = f[i];
+    }
+    let sol = kkt.clone().svd(true, true).solve(&rhs, 1e-12).ok()?;
+    let x = sol.rows(0, n).into_owned();
+    let tol = POLISH_TOL * (1.0 + b.amax().max(f.amax()));
+    let feasible = (b - a * &x).min() >= -tol && (e.nrows() == 0 || (e * &x - f).amax() <= tol);
+    // Stationarity of the KKT solve gives P x + q + Gₐ'λ = 0 with λ = sol[n..]
+    // for the active inequalities.
+    let dual_ok =
+        (0..active.len()).all(|r| sol[n + r] >= -POLISH_TOL * (1.0 + sol.rows(n, k).amax()));
+    let residual = (&kkt * &sol - &rhs).amax() <= 1e-9 * (1.0 + rhs.amax());
+    (feasible && dual_ok && residual).then_some(x)
 }
 
 /// Clarabel's default gap and feasibility tolerance, the fallback.
@@ -89,6 +162,7 @@ fn solve_qp_tol(
         status: RefStatus::Failed,
         x: DVector::from_element(n, f64::NAN),
         objective: f64::NAN,
+        polished: false,
     };
     let Ok(mut solver) = DefaultSolver::new(
         &p_csc,
@@ -114,6 +188,7 @@ fn solve_qp_tol(
         status,
         x: DVector::from_column_slice(&sol.x),
         objective: sol.obj_val,
+        polished: false,
     }
 }
 

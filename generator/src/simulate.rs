@@ -25,7 +25,8 @@ pub struct Row {
 pub struct Summary {
     /// `Σ_{k=1..steps} ‖x_k − xref_k‖²`.
     pub cost: f64,
-    /// Largest normalized violation of `x ∈ X`, `u ∈ U` (≤ 0 when none).
+    /// Largest violation of `x ∈ X`, `u ∈ U` relative to each row's scale
+    /// (≤ 0 when none).
     pub max_violation: f64,
     /// Largest `γ_Ωv(x − x̃) − α` (≤ 0 when (7c) holds).
     pub max_error_excess: f64,
@@ -78,7 +79,9 @@ pub fn simulate(
                 SimError::Step(k, e)
             }
         })?;
-        viol = viol.max(state.violation(&x)).max(input.violation(&s.u));
+        viol = viol
+            .max(state.relative_violation(&x))
+            .max(input.relative_violation(&s.u));
         err_excess = err_excess.max(d.outer.gauge((&x - &s.xt).as_slice()) - s.alpha);
         alpha_sum += s.alpha;
         rows.push(Row {
@@ -96,7 +99,7 @@ pub fn simulate(
         cost += (&x - &sc.reference[k + 1]).norm_squared();
     }
     let elapsed = start.elapsed();
-    viol = viol.max(state.violation(&x));
+    viol = viol.max(state.relative_violation(&x));
     Ok((
         rows,
         Summary {

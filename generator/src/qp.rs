@@ -1,0 +1,181 @@
+//! A dense primal active-set method for small convex QPs
+//!
+//! ```text
+//!     minimize ½ z'Hz + q'z   subject to   G z ≤ h,     H ⪰ 0,
+//! ```
+//!
+//! exact on problems whose feasible set has no interior (a single point,
+//! a face of lower dimension), where an interior-point method fails. The
+//! start is a vertex from our simplex; each step solves the equality-
+//! constrained problem on the working set by SVD least squares, so a
+//! singular `H` and dependent active rows are handled. `H` may be singular
+//! only along directions in which `q` has no component (true of every QP
+//! in ibt: the scaling factor `α`, the LP objective of a second stage); a
+//! problem unbounded along such a direction is reported as failed.
+
+use crate::lp::{Lp, LpStatus};
+use nalgebra::{DMatrix, DVector};
+
+/// Feasibility and step tolerance, relative to `1 + ‖h‖∞`.
+pub const QP_FEAS_TOL: f64 = 1e-12;
+/// A working-set multiplier above `−QP_DUAL_TOL` counts as non-negative.
+pub const QP_DUAL_TOL: f64 = 1e-10;
+/// Working-set changes allowed, per row and variable.
+const QP_ITER_FACTOR: usize = 10;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpStatus {
+    Optimal,
+    Infeasible,
+    Failed,
+}
+
+/// Solves the QP from scratch. Returns the status and the optimizer.
+pub fn solve(
+    hess: &DMatrix<f64>,
+    q: &DVector<f64>,
+    g: &DMatrix<f64>,
+    h: &DVector<f64>,
+) -> (QpStatus, DVector<f64>) {
+    let n = q.len();
+    let fail = |s| (s, DVector::from_element(n, f64::NAN));
+    // A feasible vertex: the LP min q'z (bounded by the box of the problem
+    // when it is; otherwise any feasible point of min 0).
+    let start = match Lp::inequalities(DVector::zeros(n), g.clone(), h.clone()).solve() {
+        Ok(s) if s.status == LpStatus::Optimal => s.x,
+        Ok(_) => return fail(QpStatus::Infeasible),
+        Err(_) => return fail(QpStatus::Failed),
+    };
+    let scale = 1.0 + h.amax();
+    let tol = QP_FEAS_TOL * scale;
+    let mut z = start;
+    let mut work: Vec<usize> = Vec::new();
+    for i in 0..g.nrows() {
+        if (h[i] - g.row(i).dot(&z.transpose())).abs() <= tol && independent(g, &work, i) {
+            work.push(i);
+        }
+    }
+    for _ in 0..QP_ITER_FACTOR * (g.nrows() + n) + 10 {
+        let grad = hess * &z + q;
+        let k = work.len();
+        let mut kkt = DMatrix::zeros(n + k, n + k);
+        kkt.view_mut((0, 0), (n, n)).copy_from(hess);
+        for (r, &i) in work.iter().enumerate() {
+            for j in 0..n {
+                kkt[(n + r, j)] = g[(i, j)];
+                kkt[(j, n + r)] = g[(i, j)];
+            }
+        }
+        let mut rhs = DVector::zeros(n + k);
+        rhs.rows_mut(0, n).copy_from(&(-&grad));
+        let Ok(sol) = kkt.clone().svd(true, true).solve(&rhs, 1e-13) else {
+            return fail(QpStatus::Failed);
+        };
+        if (&kkt * &sol - &rhs).amax() > 1e-8 * (1.0 + rhs.amax()) {
+            return fail(QpStatus::Failed); // unbounded along a flat direction
+        }
+        let p = sol.rows(0, n).into_owned();
+        if p.amax() <= 1e-13 * (1.0 + z.amax()) {
+            // Stationary on the working set: drop the most negative multiplier.
+            let (mut worst, mut at) = (-QP_DUAL_TOL, None);
+            for r in 0..k {
+                if sol[n + r] < worst {
+                    worst = sol[n + r];
+                    at = Some(r);
+                }
+            }
+            match at {
+                None => return (QpStatus::Optimal, z),
+                Some(r) => {
+                    work.remove(r);
+                    continue;
+                }
+            }
+        }
+        // Longest feasible step along p, at most 1.
+        let (mut step, mut block) = (1.0, None);
+        for i in 0..g.nrows() {
+            if work.contains(&i) {
+                continue;
+            }
+            let gp = g.row(i).dot(&p.transpose());
+            if gp > 1e-14 * (1.0 + g.row(i).amax()) {
+                let t = ((h[i] - g.row(i).dot(&z.transpose())).max(0.0)) / gp;
+                if t < step {
+                    step = t;
+                    block = Some(i);
+                }
+            }
+        }
+        z += &p * step;
+        if let Some(i) = block {
+            if independent(g, &work, i) {
+                work.push(i);
+            }
+        }
+    }
+    fail(QpStatus::Failed)
+}
+
+/// Whether row `i` of `g` is linearly independent of the rows in `work`.
+fn independent(g: &DMatrix<f64>, work: &[usize], i: usize) -> bool {
+    if work.len() >= g.ncols() {
+        return false;
+    }
+    let mut m = DMatrix::zeros(work.len() + 1, g.ncols());
+    for (r, &w) in work.iter().enumerate() {
+        m.row_mut(r).copy_from(&g.row(w));
+    }
+    m.row_mut(work.len()).copy_from(&g.row(i));
+    let sv = m.singular_values();
+    sv.min() > 1e-10 * sv.max().max(1e-300)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn projection_onto_a_box_corner() {
+        // min ½‖z − (2, 2)‖² s.t. z ≤ 1: the corner (1, 1), closed form.
+        let (s, z) = solve(
+            &DMatrix::identity(2, 2),
+            &DVector::from_vec(vec![-2.0, -2.0]),
+            &DMatrix::identity(2, 2),
+            &DVector::from_vec(vec![1.0, 1.0]),
+        );
+        assert_eq!(s, QpStatus::Optimal);
+        assert!((z[0] - 1.0).abs() < 1e-14 && (z[1] - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn single_point_feasible_set() {
+        // z1 ≤ 0, −z1 ≤ 0, z2 ≤ 0, −z2 ≤ 0: only the origin; an
+        // interior-point method has no interior to start from.
+        let g = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]);
+        let (s, z) = solve(
+            &DMatrix::identity(2, 2),
+            &DVector::from_vec(vec![3.0, -1.0]),
+            &g,
+            &DVector::zeros(4),
+        );
+        assert_eq!(s, QpStatus::Optimal);
+        assert!(z.amax() < 1e-14);
+    }
+
+    #[test]
+    fn flat_direction_without_gradient() {
+        // H singular in z2, q2 = 0: min ½ z1² − z1 s.t. 0 ≤ z2 ≤ 1 → z1 = 1.
+        let mut hess = DMatrix::zeros(2, 2);
+        hess[(0, 0)] = 1.0;
+        let g = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -1.0]);
+        let (s, z) = solve(
+            &hess,
+            &DVector::from_vec(vec![-1.0, 0.0]),
+            &g,
+            &DVector::from_vec(vec![1.0, 0.0]),
+        );
+        assert_eq!(s, QpStatus::Optimal);
+        assert!((z[0] - 1.0).abs() < 1e-12 && (0.0..=1.0).contains(&z[1]));
+    }
+}
