@@ -17,7 +17,11 @@ fn data(path: &str) -> PathBuf {
 
 #[test]
 fn help_for_every_command() {
-    for args in [vec!["--help"], vec!["sets", "--help"]] {
+    for args in [
+        vec!["--help"],
+        vec!["sets", "--help"],
+        vec!["simulate", "--help"],
+    ] {
         let out = ibt().args(&args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
@@ -117,4 +121,65 @@ fn ibt_cases() -> Vec<(&'static str, &'static str, &'static str, &'static str)> 
         ("steps 0", "steps = 10 ", "steps = 0 ", "outer.steps"),
         ("not toml", "[state]", "[state", "not valid TOML"),
     ]
+}
+
+#[test]
+fn simulate_writes_the_documented_csv() {
+    let out_csv = std::env::temp_dir().join(format!("ibt-sim-{}.csv", std::process::id()));
+    let out = ibt()
+        .arg("simulate")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--scenario")
+        .arg(data("scenarios/steps.toml"))
+        .args(["--mode", "standard", "--solver", "online", "--json", "-o"])
+        .arg(&out_csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["max_violation"].as_f64().unwrap() <= 1e-9);
+    let text = std::fs::read_to_string(&out_csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "k,x1,x2,xt1,xt2,xref1,xref2,u1,ut1,alpha,c"
+    );
+    assert_eq!(lines.count(), 300);
+    std::fs::remove_file(&out_csv).ok();
+}
+
+#[test]
+fn simulate_bad_input_exits_2() {
+    let dir = std::env::temp_dir().join(format!("ibt-sim-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        ("outside", "steps = 10\nx0 = [2.6, 3.0]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[0.0, 0.0]]\n", "outer set"),
+        ("dims", "steps = 10\nx0 = [0.0, 0.0, 0.0]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[0.0, 0.0]]\n", "x0"),
+        ("nan", "steps = 10\nx0 = [0.0, 0.0]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[nan, 0.0]]\n", "reference.values"),
+        ("kind", "steps = 10\nx0 = [0.0, 0.0]\n[reference]\nkind = \"spline\"\n", "reference.kind"),
+        ("csv", "steps = 3\nx0 = [0.0, 0.0]\n[reference]\nkind = \"csv\"\nfile = \"r.csv\"\n", "non-finite"),
+    ];
+    std::fs::write(dir.join("r.csv"), "0,0\n1,inf\n0,0\n0,0\n").unwrap();
+    for (name, text, needle) in cases {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, text).unwrap();
+        let out = ibt()
+            .arg("simulate")
+            .arg(data("systems/double_integrator.toml"))
+            .arg("--scenario")
+            .arg(&p)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(
+            err.contains(needle) && !err.contains("panicked"),
+            "{name}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }
