@@ -20,6 +20,7 @@ pub mod invariant;
 pub mod lp;
 pub mod lqr;
 pub mod online;
+pub mod plot;
 pub mod polytope;
 pub mod qp;
 pub mod reference;

@@ -112,3 +112,83 @@ pub fn simulate(
         },
     ))
 }
+
+/// The CSV header of DESIGN.md §4 for dimensions `n`, `m`.
+pub fn csv_header(n: usize, m: usize) -> String {
+    let mut head = vec!["k".to_string()];
+    for p in ["x", "xt", "xref"] {
+        head.extend((1..=n).map(|i| format!("{p}{i}")));
+    }
+    for p in ["u", "ut"] {
+        head.extend((1..=m).map(|i| format!("{p}{i}")));
+    }
+    head.extend(["alpha".into(), "c".into()]);
+    head.join(",")
+}
+
+/// Writes the trajectory as CSV (to a temporary name, then renamed).
+pub fn write_csv(path: &std::path::Path, rows: &[Row], n: usize, m: usize) -> std::io::Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension("csv.tmp");
+    {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(f, "{}", csv_header(n, m))?;
+        for r in rows {
+            let mut line = vec![r.k.to_string()];
+            for v in [&r.x, &r.xt, &r.xref, &r.u, &r.ut] {
+                line.extend(v.iter().map(|x| format!("{x:.12e}")));
+            }
+            line.push(format!("{:.12e}", r.alpha));
+            line.push(format!("{:.12e}", r.c));
+            writeln!(f, "{}", line.join(","))?;
+        }
+        f.flush()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+/// Reads a trajectory written by [`write_csv`] for a system with `n`, `m`.
+pub fn read_csv(path: &std::path::Path, n: usize, m: usize) -> Result<Vec<Row>, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let head = lines
+        .next()
+        .ok_or_else(|| format!("{}: empty file", path.display()))?;
+    if head.trim() != csv_header(n, m) {
+        return Err(format!(
+            "{}: header does not match a system with n = {n}, m = {m}",
+            path.display()
+        ));
+    }
+    let width = 1 + 3 * n + 2 * m + 2;
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|s| s.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| format!("{}: line {}: not a number", path.display(), i + 2))?;
+            if v.len() != width || !v.iter().all(|x| x.is_finite()) {
+                return Err(format!(
+                    "{}: line {}: expected {width} finite values",
+                    path.display(),
+                    i + 2
+                ));
+            }
+            let seg = |a: usize, len: usize| DVector::from_column_slice(&v[a..a + len]);
+            Ok(Row {
+                k: v[0] as usize,
+                x: seg(1, n),
+                xt: seg(1 + n, n),
+                xref: seg(1 + 2 * n, n),
+                u: seg(1 + 3 * n, m),
+                ut: seg(1 + 3 * n + m, m),
+                alpha: v[width - 2],
+                c: v[width - 1],
+            })
+        })
+        .collect()
+}

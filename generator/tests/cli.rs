@@ -183,3 +183,48 @@ fn simulate_bad_input_exits_2() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn plot_draws_three_svg_pictures() {
+    let dir = std::env::temp_dir().join(format!("ibt-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("run.csv");
+    let sim = ibt()
+        .arg("simulate")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--scenario")
+        .arg(data("scenarios/steps.toml"))
+        .arg("-o")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(sim.status.success());
+    let out = ibt()
+        .arg("plot")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--csv")
+        .arg(&csv)
+        .arg("-o")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for name in ["sets.svg", "alpha_c.svg", "states_input.svg"] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        assert!(text.contains("<svg") && text.contains("polyline"), "{name}");
+    }
+    // A CSV of another system's shape is refused as bad input.
+    let bad = ibt()
+        .arg("plot")
+        .arg(data("systems/two_input.toml"))
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -2,6 +2,8 @@
 //! (files, arguments), 1 on an internal failure (a computation or a
 //! certificate that failed).
 
+mod demo;
+mod plot;
 mod sets;
 mod simulate;
 
@@ -29,6 +31,10 @@ enum Command {
     Sets(sets::Args),
     /// Simulate IBT in closed loop on a scenario (summary on stdout, CSV with -o).
     Simulate(simulate::Args),
+    /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
+    Plot(plot::Args),
+    /// The main job on a shipped example: sets, both modes simulated, summary, CSVs, pictures.
+    Demo(demo::Args),
 }
 
 /// A failure with its exit status.
@@ -44,6 +50,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sets(args) => sets::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Plot(args) => plot::run(&args),
+        Command::Demo(args) => demo::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

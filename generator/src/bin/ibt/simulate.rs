@@ -4,11 +4,10 @@ use crate::Failure;
 use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
 use ibt::scenario::Scenario;
-use ibt::simulate::{simulate, Row, SimError};
+use ibt::simulate::{simulate, write_csv, SimError};
 use ibt::system::System;
 use serde_json::json;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum ModeArg {
@@ -67,33 +66,6 @@ pub fn policy(p: PolicyArg) -> AlphaPolicy {
         PolicyArg::Largest => AlphaPolicy::Largest,
         PolicyArg::NearestInner => AlphaPolicy::NearestInner,
     }
-}
-
-fn write_csv(path: &Path, rows: &[Row], n: usize, m: usize) -> std::io::Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-        let mut head = vec!["k".to_string()];
-        for p in ["x", "xt", "xref"] {
-            head.extend((1..=n).map(|i| format!("{p}{i}")));
-        }
-        for p in ["u", "ut"] {
-            head.extend((1..=m).map(|i| format!("{p}{i}")));
-        }
-        head.extend(["alpha".into(), "c".into()]);
-        writeln!(f, "{}", head.join(","))?;
-        for r in rows {
-            let mut line = vec![r.k.to_string()];
-            for v in [&r.x, &r.xt, &r.xref, &r.u, &r.ut] {
-                line.extend(v.iter().map(|x| format!("{x:.12e}")));
-            }
-            line.push(format!("{:.12e}", r.alpha));
-            line.push(format!("{:.12e}", r.c));
-            writeln!(f, "{}", line.join(","))?;
-        }
-        f.flush()?;
-    }
-    std::fs::rename(&tmp, path)
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {

@@ -1,0 +1,366 @@
+//! SVG pictures of IBT runs, after the paper's figures 5–7:
+//! - `sets.svg`: the outer and inner sets (projected on `x1, x2`) with the
+//!   reference, the virtual reference and the state trajectory (fig. 6);
+//! - `alpha_c.svg`: the scaling factor `α` and the interpolation factor `c`
+//!   over time (fig. 5);
+//! - `states_input.svg`: each state and input over time with its bounds
+//!   (fig. 7).
+//!
+//! Every file is written to a temporary name and renamed.
+
+use crate::polytope::Polytope;
+use crate::simulate::Row;
+use nalgebra::DVector;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// One labelled run to draw.
+pub struct Run<'a> {
+    pub label: &'a str,
+    pub rows: &'a [Row],
+}
+
+const COLOURS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+type PlotResult = Result<(), String>;
+
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+/// Convex hull of points in the plane (monotone chain), counter-clockwise.
+fn hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut lower: Vec<(f64, f64)> = Vec::new();
+    for &p in &pts {
+        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
+            lower.pop();
+        }
+        lower.push(p);
+    }
+    let mut upper: Vec<(f64, f64)> = Vec::new();
+    for &p in pts.iter().rev() {
+        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0 {
+            upper.pop();
+        }
+        upper.push(p);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
+}
+
+/// The set's shadow on the first two coordinates.
+fn shadow(p: &Polytope) -> Result<Vec<(f64, f64)>, String> {
+    let v = p.vertices().map_err(err)?;
+    Ok(hull(v.iter().map(|x| (x[0], x[1])).collect()))
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn write_atomically(path: &Path, draw: impl FnOnce(&Path) -> PlotResult) -> PlotResult {
+    let tmp = path.with_extension("svg.tmp");
+    draw(&tmp)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+/// Figure 6: sets, reference, virtual reference and state in the plane.
+pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> PlotResult {
+    let (o, i) = (shadow(outer)?, shadow(inner)?);
+    let pts = o.iter().copied().chain(runs.iter().flat_map(|r| {
+        r.rows
+            .iter()
+            .flat_map(|w| [(w.x[0], w.x[1]), (w.xref[0], w.xref[1]), (w.xt[0], w.xt[1])])
+    }));
+    let pts: Vec<(f64, f64)> = pts.collect();
+    let (x0, x1) = range(pts.iter().map(|p| p.0));
+    let (y0, y1) = range(pts.iter().map(|p| p.1));
+    write_atomically(path, |tmp| {
+        let root = SVGBackend::new(tmp, (900, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "outer set Ωv, inner set Ωo, reference, virtual reference, state",
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("x1")
+            .y_desc("x2")
+            .draw()
+            .map_err(err)?;
+        let closed = |p: &[(f64, f64)]| {
+            p.iter()
+                .copied()
+                .chain(p.first().copied())
+                .collect::<Vec<_>>()
+        };
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                o.clone(),
+                RGBColor(200, 200, 200).mix(0.4),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(closed(&o), BLACK.stroke_width(2)))
+            .map_err(err)?
+            .label("Ωv")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(closed(&i), RGBColor(120, 120, 120)))
+            .map_err(err)?
+            .label("Ωo")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120)));
+        if let Some(r) = runs.first() {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    r.rows.iter().map(|w| (w.xref[0], w.xref[1])),
+                    6,
+                    4,
+                    BLACK.into(),
+                ))
+                .map_err(err)?
+                .label("xref")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
+        for (k, r) in runs.iter().enumerate() {
+            let c = COLOURS[k % COLOURS.len()];
+            chart
+                .draw_series(DashedLineSeries::new(
+                    r.rows.iter().map(|w| (w.xt[0], w.xt[1])),
+                    3,
+                    3,
+                    c.mix(0.7).into(),
+                ))
+                .map_err(err)?
+                .label(format!("x̃ ({})", r.label))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.mix(0.7)));
+            chart
+                .draw_series(LineSeries::new(
+                    r.rows.iter().map(|w| (w.x[0], w.x[1])),
+                    c.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(format!("x ({})", r.label))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)
+    })
+}
+
+/// Figure 5: α and c over time, one panel each.
+pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
+    let kmax = runs.iter().map(|r| r.rows.len()).max().unwrap_or(1) as f64;
+    write_atomically(path, |tmp| {
+        let root = SVGBackend::new(tmp, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let panels = root.split_evenly((2, 1));
+        for (panel, (name, get)) in panels
+            .iter()
+            .zip([("scaling factor α", 0usize), ("interpolation factor c", 1)])
+        {
+            let mut chart = ChartBuilder::on(panel)
+                .caption(name, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(0.0..kmax, -0.02..1.02)
+                .map_err(err)?;
+            chart.configure_mesh().x_desc("k").draw().map_err(err)?;
+            for (k, r) in runs.iter().enumerate() {
+                let c = COLOURS[k % COLOURS.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        r.rows
+                            .iter()
+                            .map(|w| (w.k as f64, if get == 0 { w.alpha } else { w.c })),
+                        c.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(r.label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
+        root.present().map_err(err)
+    })
+}
+
+/// Figure 7: every state and input over time, with its box bounds.
+pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run]) -> PlotResult {
+    let Some(first) = runs.first().and_then(|r| r.rows.first()) else {
+        return Err("no rows to plot".into());
+    };
+    let (n, m) = (first.x.len(), first.u.len());
+    let kmax = runs.iter().map(|r| r.rows.len()).max().unwrap_or(1) as f64;
+    let bounds = |p: &Polytope, i: usize| -> (Option<f64>, Option<f64>) {
+        let mut d = DVector::zeros(p.dim());
+        d[i] = 1.0;
+        let hi = match p.support(&d) {
+            Ok(crate::polytope::Support::Finite(h)) => Some(h),
+            _ => None,
+        };
+        d[i] = -1.0;
+        let lo = match p.support(&d) {
+            Ok(crate::polytope::Support::Finite(h)) => Some(-h),
+            _ => None,
+        };
+        (lo, hi)
+    };
+    write_atomically(path, |tmp| {
+        let root = SVGBackend::new(tmp, (900, 250 * (n + m) as u32)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let panels = root.split_evenly((n + m, 1));
+        for (j, panel) in panels.iter().enumerate() {
+            let (is_state, i) = if j < n { (true, j) } else { (false, j - n) };
+            let get = |w: &Row| if is_state { w.x[i] } else { w.u[i] };
+            let (lo, hi) = bounds(if is_state { state } else { input }, i);
+            let vals: Vec<f64> = runs
+                .iter()
+                .flat_map(|r| r.rows.iter().map(get))
+                .chain(lo)
+                .chain(hi)
+                .chain(if is_state {
+                    runs[0].rows.iter().map(|w| w.xref[i]).collect::<Vec<_>>()
+                } else {
+                    vec![]
+                })
+                .collect();
+            let (y0, y1) = range(vals.into_iter());
+            let name = if is_state {
+                format!("x{}", i + 1)
+            } else {
+                format!("u{}", i + 1)
+            };
+            let mut chart = ChartBuilder::on(panel)
+                .caption(&name, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(45)
+                .build_cartesian_2d(0.0..kmax, y0..y1)
+                .map_err(err)?;
+            chart.configure_mesh().x_desc("k").draw().map_err(err)?;
+            for b in [lo, hi].into_iter().flatten() {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(0.0, b), (kmax, b)],
+                        5,
+                        5,
+                        RGBColor(150, 150, 150).into(),
+                    ))
+                    .map_err(err)?;
+            }
+            if is_state {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        runs[0].rows.iter().map(|w| (w.k as f64, w.xref[i])),
+                        6,
+                        4,
+                        BLACK.into(),
+                    ))
+                    .map_err(err)?
+                    .label("xref")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+            }
+            for (k, r) in runs.iter().enumerate() {
+                let c = COLOURS[k % COLOURS.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        r.rows.iter().map(|w| (w.k as f64, get(w))),
+                        c.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(r.label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
+        root.present().map_err(err)
+    })
+}
+
+/// All three pictures into `dir`, named `{prefix}sets.svg` etc.
+pub fn all(
+    dir: &Path,
+    prefix: &str,
+    outer: &Polytope,
+    inner: &Polytope,
+    state: &Polytope,
+    input: &Polytope,
+    runs: &[Run],
+) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(err)?;
+    let paths = [
+        dir.join(format!("{prefix}sets.svg")),
+        dir.join(format!("{prefix}alpha_c.svg")),
+        dir.join(format!("{prefix}states_input.svg")),
+    ];
+    sets(&paths[0], outer, inner, runs)?;
+    alpha_c(&paths[1], runs)?;
+    states_input(&paths[2], state, input, runs)?;
+    Ok(paths.to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::hull;
+
+    #[test]
+    fn hull_of_a_square_with_interior_points() {
+        let pts = vec![
+            (0.0, 0.0),
+            (1.0, 0.0),
+            (1.0, 1.0),
+            (0.0, 1.0),
+            (0.5, 0.5),
+            (0.2, 0.7),
+        ];
+        let h = hull(pts);
+        assert_eq!(h.len(), 4);
+        assert!(!h.contains(&(0.5, 0.5)));
+    }
+}
