@@ -58,22 +58,11 @@ pub fn solve(
     for _ in 0..QP_ITER_FACTOR * (g.nrows() + n) + 10 {
         let grad = hess * &z + q;
         let k = work.len();
-        let mut kkt = DMatrix::zeros(n + k, n + k);
-        kkt.view_mut((0, 0), (n, n)).copy_from(hess);
-        for (r, &i) in work.iter().enumerate() {
-            for j in 0..n {
-                kkt[(n + r, j)] = g[(i, j)];
-                kkt[(j, n + r)] = g[(i, j)];
-            }
-        }
-        let mut rhs = DVector::zeros(n + k);
-        rhs.rows_mut(0, n).copy_from(&(-&grad));
-        let Ok(sol) = kkt.clone().svd(true, true).solve(&rhs, 1e-13) else {
+        let rows = DMatrix::from_fn(k, n, |r, j| g[(work[r], j)]);
+        // A failed solve means the QP is unbounded along a flat direction.
+        let Some(sol) = kkt_solve(hess, &grad, &rows, &DVector::zeros(k)) else {
             return fail(QpStatus::Failed);
         };
-        if (&kkt * &sol - &rhs).amax() > 1e-8 * (1.0 + rhs.amax()) {
-            return fail(QpStatus::Failed); // unbounded along a flat direction
-        }
         let p = sol.rows(0, n).into_owned();
         if p.amax() <= 1e-13 * (1.0 + z.amax()) {
             // Stationary on the working set: drop the most negative multiplier.
@@ -115,6 +104,28 @@ pub fn solve(
         }
     }
     fail(QpStatus::Failed)
+}
+
+/// Solves the KKT system of `min ½ z'Hz + q'z s.t. R z = r`,
+/// `[H R'; R 0] [z; λ] = [−q; r]`, by SVD least squares (H may be
+/// singular, the rows of R dependent). `None` when the system has no exact
+/// solution (the problem is unbounded along a direction of zero curvature).
+pub fn kkt_solve(
+    hess: &DMatrix<f64>,
+    q: &DVector<f64>,
+    rows: &DMatrix<f64>,
+    r: &DVector<f64>,
+) -> Option<DVector<f64>> {
+    let (n, k) = (q.len(), rows.nrows());
+    let mut kkt = DMatrix::zeros(n + k, n + k);
+    kkt.view_mut((0, 0), (n, n)).copy_from(hess);
+    kkt.view_mut((n, 0), (k, n)).copy_from(rows);
+    kkt.view_mut((0, n), (n, k)).copy_from(&rows.transpose());
+    let mut rhs = DVector::zeros(n + k);
+    rhs.rows_mut(0, n).copy_from(&(-q));
+    rhs.rows_mut(n, k).copy_from(r);
+    let sol = kkt.clone().svd(true, true).solve(&rhs, 1e-13).ok()?;
+    ((&kkt * &sol - &rhs).amax() <= 1e-8 * (1.0 + rhs.amax())).then_some(sol)
 }
 
 /// Whether row `i` of `g` is linearly independent of the rows in `work`.

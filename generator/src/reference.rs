@@ -88,28 +88,16 @@ fn polish(
         .filter(|&i| slack[i] <= ACTIVE_SLACK * (1.0 + b[i].abs()))
         .collect();
     let k = active.len() + e.nrows();
-    let mut kkt = DMatrix::zeros(n + k, n + k);
-    if let Some(p) = p {
-        kkt.view_mut((0, 0), (n, n)).copy_from(p);
+    let mut rows = DMatrix::zeros(k, n);
+    let mut r = DVector::zeros(k);
+    for (j, &i) in active.iter().enumerate() {
+        rows.row_mut(j).copy_from(&a.row(i));
+        r[j] = b[i];
     }
-    let mut rhs = DVector::zeros(n + k);
-    rhs.rows_mut(0, n).copy_from(&(-q));
-    for (r, &i) in active.iter().enumerate() {
-        for j in 0..n {
-            kkt[(n + r, j)] = a[(i, j)];
-            kkt[(j, n + r)] = a[(i, j)];
-        }
-        rhs[n + r] = b[i];
-    }
-    for i in 0..e.nrows() {
-        let r = active.len() + i;
-        for j in 0..n {
-            kkt[(n + r, j)] = e[(i, j)];
-            kkt[(j, n + r)] = e[(i, j)];
-        }
-        rhs[n + r] = f[i];
-    }
-    let sol = kkt.clone().svd(true, true).solve(&rhs, 1e-12).ok()?;
+    rows.rows_mut(active.len(), e.nrows()).copy_from(e);
+    r.rows_mut(active.len(), e.nrows()).copy_from(f);
+    let zero = DMatrix::zeros(n, n);
+    let sol = crate::qp::kkt_solve(p.unwrap_or(&zero), q, &rows, &r)?;
     let x = sol.rows(0, n).into_owned();
     let tol = POLISH_TOL * (1.0 + b.amax().max(f.amax()));
     let feasible = (b - a * &x).min() >= -tol && (e.nrows() == 0 || (e * &x - f).amax() <= tol);
@@ -117,8 +105,7 @@ fn polish(
     // for the active inequalities.
     let dual_ok =
         (0..active.len()).all(|r| sol[n + r] >= -POLISH_TOL * (1.0 + sol.rows(n, k).amax()));
-    let residual = (&kkt * &sol - &rhs).amax() <= 1e-9 * (1.0 + rhs.amax());
-    (feasible && dual_ok && residual).then_some(x)
+    (feasible && dual_ok).then_some(x)
 }
 
 /// Clarabel's default gap and feasibility tolerance, the fallback.

@@ -39,6 +39,37 @@ fn governor_data(rng: &mut Rng, d: &Design) -> (DVector<f64>, DVector<f64>, DVec
     (x, xt, r)
 }
 
+/// The full governor (7) in (ũ, α) as dense matrices (H, q, G, h).
+fn full_governor(
+    data: &ibt_runtime::ControllerData,
+    x: &DVector<f64>,
+    xt: &DVector<f64>,
+    r: &DVector<f64>,
+) -> (DMatrix<f64>, DVector<f64>, DMatrix<f64>, DVector<f64>) {
+    let dims = problem::governor_full_dims(data);
+    let (mut hess, mut lin) = (vec![0.0; dims.vars * dims.vars], vec![0.0; dims.vars]);
+    let (mut g, mut h) = (vec![0.0; dims.rows * dims.vars], vec![0.0; dims.rows]);
+    let mut buffers = QpBuffers {
+        hess: &mut hess,
+        lin: &mut lin,
+        g: &mut g,
+        h: &mut h,
+    };
+    problem::governor_full(
+        data,
+        x.as_slice(),
+        xt.as_slice(),
+        r.as_slice(),
+        &mut buffers,
+    );
+    (
+        DMatrix::from_row_slice(dims.vars, dims.vars, &hess),
+        DVector::from_vec(lin),
+        DMatrix::from_row_slice(dims.rows, dims.vars, &g),
+        DVector::from_vec(h),
+    )
+}
+
 /// DESIGN.md §3: (7) is the strictly convex QP in ũ at α = γ_Ωv(x − x̃).
 /// The full problem in (ũ, α), singular Hessian, solved by clarabel, has
 /// the same optimal value and the same ũ.
@@ -53,30 +84,12 @@ fn reduced_governor_equals_full_qp() {
         for _ in 0..40 {
             let (x, xt, r) = governor_data(&mut rng, &d);
             let ut = ctl.governor_standard(&x, &xt, &r).unwrap();
-            let (mut hess, mut lin, mut g, mut h) = (
-                vec![0.0; dims.vars * dims.vars],
-                vec![0.0; dims.vars],
-                vec![0.0; dims.rows * dims.vars],
-                vec![0.0; dims.rows],
-            );
-            problem::governor_full(
-                &data,
-                x.as_slice(),
-                xt.as_slice(),
-                r.as_slice(),
-                &mut QpBuffers {
-                    hess: &mut hess,
-                    lin: &mut lin,
-                    g: &mut g,
-                    h: &mut h,
-                },
-            );
-            let p = DMatrix::from_row_slice(dims.vars, dims.vars, &hess);
+            let (p, lin, gm, h) = full_governor(&data, &x, &xt, &r);
             let full = solve_qp(
                 Some(&p),
-                &DVector::from_vec(lin.clone()),
-                &DMatrix::from_row_slice(dims.rows, dims.vars, &g),
-                &DVector::from_vec(h),
+                &lin,
+                &gm,
+                &h,
                 &DMatrix::zeros(0, dims.vars),
                 &DVector::zeros(0),
             );
@@ -124,27 +137,9 @@ fn alpha_interval_matches_min_and_max_alpha() {
                 ut.as_slice(),
                 &mut scratch,
             );
-            let (mut hess, mut lin, mut g, mut h) = (
-                vec![0.0; dims.vars * dims.vars],
-                vec![0.0; dims.vars],
-                vec![0.0; dims.rows * dims.vars],
-                vec![0.0; dims.rows],
-            );
-            problem::governor_full(
-                &data,
-                x.as_slice(),
-                xt.as_slice(),
-                r.as_slice(),
-                &mut QpBuffers {
-                    hess: &mut hess,
-                    lin: &mut lin,
-                    g: &mut g,
-                    h: &mut h,
-                },
-            );
-            let gm = DMatrix::from_row_slice(dims.rows, dims.vars, &g);
+            let (_, _, gm, h) = full_governor(&data, &x, &xt, &r);
             let col = gm.column(m).into_owned();
-            let rhs = DVector::from_vec(h) - gm.columns(0, m) * &ut;
+            let rhs = h - gm.columns(0, m) * &ut;
             let a = DMatrix::from_column_slice(dims.rows, 1, col.as_slice());
             for (sign, expect) in [(1.0, lo), (-1.0, hi)] {
                 let s = solve_lp(
