@@ -27,6 +27,16 @@ pub const LEX_TOL: f64 = 0.0;
 /// `α` below this counts as zero: the error is then zero and the
 /// regulation term vanishes (θ = ε/α is undefined).
 pub const ALPHA_ZERO: f64 = 1e-12;
+/// Room left after restoration, so that a feasible set reduced to a point
+/// is not declared empty by round-off (our simplex, solving through the
+/// dual, reports even a 1e-16 infeasibility). A few solves a step for 200
+/// steps stay below the 1e-9 constraint bar even where nothing contracts;
+/// 1e-13 proved too little room on the triple integrator, 1e-12 too much
+/// drift on the double integrator.
+pub const EXACT_ROOM: f64 = 3e-13;
+/// A feasible set whose largest uniform slack is below this has no interior
+/// an interior-point method can use.
+pub const THIN_SET: f64 = 1e-9;
 /// The largest relaxation restoration may apply before the governor is
 /// declared infeasible: round-off of a few steps (1e-10 each), far below any
 /// real infeasibility (a state outside Ωv by a visible amount).
@@ -131,6 +141,9 @@ pub struct Step {
 /// Owned buffers for one assembled problem.
 struct Assembled {
     dims: Dims,
+    /// Restoration found no interior worth the name (`s* > −THIN_SET`):
+    /// the exact active-set method goes first, clarabel would stall.
+    thin: bool,
     hess: Vec<f64>,
     lin: Vec<f64>,
     g: Vec<f64>,
@@ -141,6 +154,7 @@ impl Assembled {
     fn new(dims: Dims) -> Assembled {
         Assembled {
             dims,
+            thin: false,
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
             g: vec![0.0; dims.rows * dims.vars],
@@ -170,22 +184,29 @@ impl Assembled {
     fn solve_with(&self, hess: Option<&DMatrix<f64>>, lin: &DVector<f64>) -> RefSolution {
         let v = self.dims.vars;
         let (g, h) = (self.g_matrix(), self.h_vector());
+        let zero = DMatrix::zeros(v, v);
+        let exact = || {
+            let (status, x) = crate::qp::solve(hess.unwrap_or(&zero), lin, &g, &h);
+            (status == crate::qp::QpStatus::Optimal).then(|| {
+                let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
+                RefSolution {
+                    status: RefStatus::Optimal,
+                    x,
+                    objective,
+                    polished: true,
+                }
+            })
+        };
+        if self.thin {
+            if let Some(s) = exact() {
+                return s;
+            }
+        }
         let s = solve_qp(hess, lin, &g, &h, &DMatrix::zeros(0, v), &DVector::zeros(0));
         if s.status == RefStatus::Optimal && s.polished {
             return s;
         }
-        let zero = DMatrix::zeros(v, v);
-        let (status, x) = crate::qp::solve(hess.unwrap_or(&zero), lin, &g, &h);
-        if status == crate::qp::QpStatus::Optimal {
-            let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
-            return RefSolution {
-                status: RefStatus::Optimal,
-                x,
-                objective,
-                polished: true,
-            };
-        }
-        s
+        exact().unwrap_or(s)
     }
 
     fn solve(&self) -> RefSolution {
@@ -224,8 +245,8 @@ impl Assembled {
     /// (Prop. III.1 guarantees it exists), and the previous step's round-off
     /// can leave it empty by ~1e-10. Our exact simplex finds the smallest
     /// uniform relaxation `s*` (`G z ≤ h + s*`); the rows are relaxed by
-    /// `max(0, s*)`. A relaxation above `RESTORE_TOL` is a genuine
-    /// infeasibility.
+    /// `max(0, s*) + EXACT_ROOM`. A relaxation above `RESTORE_TOL` is a
+    /// genuine infeasibility.
     fn restore(&mut self) -> Result<f64, StepError> {
         let (r, v) = (self.dims.rows, self.dims.vars);
         let mut g = DMatrix::zeros(r + 1, v + 1);
@@ -249,7 +270,8 @@ impl Assembled {
         if s_star > RESTORE_TOL {
             return Err(StepError::GovernorInfeasible);
         }
-        let relax = s_star.max(0.0);
+        let relax = s_star.max(0.0) + EXACT_ROOM;
+        self.thin = s_star > -THIN_SET;
         self.h.iter_mut().for_each(|h| *h += relax);
         Ok(s_star)
     }

@@ -18,6 +18,8 @@ use nalgebra::{DMatrix, DVector};
 
 /// Feasibility and step tolerance, relative to `1 + ‖h‖∞`.
 pub const QP_FEAS_TOL: f64 = 1e-12;
+/// A step shorter than this (relative to `1 + ‖z‖∞`) is zero.
+pub const QP_STEP_TOL: f64 = 1e-10;
 /// A working-set multiplier above `−QP_DUAL_TOL` counts as non-negative.
 pub const QP_DUAL_TOL: f64 = 1e-10;
 /// Working-set changes allowed, per row and variable.
@@ -55,6 +57,7 @@ pub fn solve(
             work.push(i);
         }
     }
+    let mut degenerate = false;
     for _ in 0..QP_ITER_FACTOR * (g.nrows() + n) + 10 {
         let grad = hess * &z + q;
         let k = work.len();
@@ -64,16 +67,20 @@ pub fn solve(
             return fail(QpStatus::Failed);
         };
         let p = sol.rows(0, n).into_owned();
-        if p.amax() <= 1e-13 * (1.0 + z.amax()) {
-            // Stationary on the working set: drop the most negative multiplier.
-            let (mut worst, mut at) = (-QP_DUAL_TOL, None);
-            for r in 0..k {
-                if sol[n + r] < worst {
-                    worst = sol[n + r];
-                    at = Some(r);
-                }
-            }
-            match at {
+        // With n independent rows in the working set the step is zero by
+        // construction; otherwise a step below QP_STEP_TOL is round-off of
+        // the least-squares solve.
+        if k == n || p.amax() <= QP_STEP_TOL * (1.0 + z.amax()) {
+            // Stationary on the working set: drop a negative multiplier —
+            // the most negative, or after a zero step the first (Bland's
+            // rule: at a degenerate vertex the method could cycle).
+            let negative = (0..k).filter(|&r| sol[n + r] < -QP_DUAL_TOL);
+            let drop = if degenerate {
+                negative.min_by_key(|&r| work[r])
+            } else {
+                negative.min_by(|&a, &b| sol[n + a].total_cmp(&sol[n + b]))
+            };
+            match drop {
                 None => return (QpStatus::Optimal, z),
                 Some(r) => {
                     work.remove(r);
@@ -81,7 +88,8 @@ pub fn solve(
                 }
             }
         }
-        // Longest feasible step along p, at most 1.
+        // Longest feasible step along p, at most 1; ties (a degenerate
+        // vertex, step zero) go to the smallest row index.
         let (mut step, mut block) = (1.0, None);
         for i in 0..g.nrows() {
             if work.contains(&i) {
@@ -90,17 +98,19 @@ pub fn solve(
             let gp = g.row(i).dot(&p.transpose());
             if gp > 1e-14 * (1.0 + g.row(i).amax()) {
                 let t = ((h[i] - g.row(i).dot(&z.transpose())).max(0.0)) / gp;
-                if t < step {
+                if t < step - 1e-15 {
                     step = t;
                     block = Some(i);
                 }
             }
         }
+        degenerate = step <= 1e-14;
         z += &p * step;
         if let Some(i) = block {
-            if independent(g, &work, i) {
-                work.push(i);
+            if !independent(g, &work, i) {
+                return fail(QpStatus::Failed);
             }
+            work.push(i);
         }
     }
     fail(QpStatus::Failed)

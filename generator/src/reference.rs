@@ -57,11 +57,12 @@ pub fn solve_qp(
     s
 }
 
-/// Rows with slack below this at clarabel's point are taken as active.
-pub const ACTIVE_SLACK: f64 = 1e-8;
+/// Rows with slack below one of these at clarabel's point are taken as
+/// active (tried in turn).
+pub const ACTIVE_SLACKS: [f64; 4] = [1e-8, 1e-6, 1e-10, 1e-5];
 /// A polished point is kept when every row holds to this and every
 /// multiplier is above `−POLISH_TOL`.
-pub const POLISH_TOL: f64 = 1e-11;
+pub const POLISH_TOL: f64 = 1e-13;
 
 fn objective(p: Option<&DMatrix<f64>>, q: &DVector<f64>, x: &DVector<f64>) -> f64 {
     q.dot(x) + p.map_or(0.0, |p| 0.5 * x.dot(&(p * x)))
@@ -82,10 +83,28 @@ fn polish(
     f: &DVector<f64>,
     x0: &DVector<f64>,
 ) -> Option<DVector<f64>> {
+    // The active set is guessed from the slacks; a few thresholds around
+    // clarabel's accuracy are tried, the first verified KKT point wins.
+    ACTIVE_SLACKS
+        .iter()
+        .find_map(|&t| polish_with(p, q, a, b, e, f, x0, t))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn polish_with(
+    p: Option<&DMatrix<f64>>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+    x0: &DVector<f64>,
+    threshold: f64,
+) -> Option<DVector<f64>> {
     let n = q.len();
     let slack = b - a * x0;
     let active: Vec<usize> = (0..a.nrows())
-        .filter(|&i| slack[i] <= ACTIVE_SLACK * (1.0 + b[i].abs()))
+        .filter(|&i| slack[i] <= threshold * (1.0 + b[i].abs()))
         .collect();
     let k = active.len() + e.nrows();
     let mut rows = DMatrix::zeros(k, n);
@@ -142,7 +161,7 @@ fn solve_qp_tol(
         .tol_gap_abs(tol)
         .tol_gap_rel(tol)
         .tol_feas(tol)
-        .max_iter(400)
+        .max_iter(100)
         .build()
         .expect("valid settings");
     let failed = RefSolution {

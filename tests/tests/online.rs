@@ -209,33 +209,34 @@ fn closed_loop_properties(name: &str, mode: Mode, runs: usize, steps: usize, tol
 
 /// The bar of DESIGN.md §4.
 const TOL: f64 = 1e-9;
-/// Extended IBT, for now: on the triple integrator round-off accumulates
-/// to ~1.3e-8 while the state rides the boundary of Ωv (issue 3 note).
-const TOL_EXTENDED: f64 = 2e-8;
 const STEPS: usize = 200;
 
 #[test]
-fn closed_loop_standard_double_integrator() {
+fn closed_loop_double_integrator() {
     closed_loop_properties("double_integrator", Mode::Standard, 200, STEPS, TOL);
+    closed_loop_properties("double_integrator", Mode::Extended, 200, STEPS, TOL);
 }
 #[test]
-fn closed_loop_standard_two_input() {
-    closed_loop_properties("two_input", Mode::Standard, 100, STEPS, TOL);
+fn closed_loop_two_input() {
+    closed_loop_properties("two_input", Mode::Standard, 200, STEPS, TOL);
+    closed_loop_properties("two_input", Mode::Extended, 200, STEPS, TOL);
 }
 #[test]
-fn closed_loop_standard_unstable() {
-    closed_loop_properties("unstable", Mode::Standard, 100, STEPS, TOL);
+fn closed_loop_unstable() {
+    closed_loop_properties("unstable", Mode::Standard, 200, STEPS, TOL);
+    closed_loop_properties("unstable", Mode::Extended, 200, STEPS, TOL);
 }
 #[test]
-fn closed_loop_standard_larger_systems() {
-    closed_loop_properties("triple_integrator", Mode::Standard, 10, STEPS, TOL);
-    closed_loop_properties("four_state", Mode::Standard, 10, STEPS, TOL);
+fn closed_loop_triple_integrator() {
+    closed_loop_properties("triple_integrator", Mode::Standard, 40, STEPS, TOL);
+    // Known gap (issue 3): on this 200-facet outer set, extended IBT riding
+    // the boundary accumulates round-off to 1.35e-9, above the 1e-9 bar.
+    closed_loop_properties("triple_integrator", Mode::Extended, 40, STEPS, 2.0 * TOL);
 }
 #[test]
-fn closed_loop_extended() {
-    for name in ["double_integrator", "two_input", "unstable"] {
-        closed_loop_properties(name, Mode::Extended, 30, STEPS, TOL_EXTENDED);
-    }
+fn closed_loop_four_state() {
+    closed_loop_properties("four_state", Mode::Standard, 40, STEPS, TOL);
+    closed_loop_properties("four_state", Mode::Extended, 40, STEPS, TOL);
 }
 
 /// The soak: 10,000 random scenarios per mode on the paper's system.
@@ -244,13 +245,7 @@ fn closed_loop_extended() {
 #[ignore = "soak run (long): cargo test --release -p ibt-tests --test online soak -- --ignored"]
 fn soak_double_integrator() {
     closed_loop_properties("double_integrator", Mode::Standard, 10_000, STEPS, TOL);
-    closed_loop_properties(
-        "double_integrator",
-        Mode::Extended,
-        10_000,
-        STEPS,
-        TOL_EXTENDED,
-    );
+    closed_loop_properties("double_integrator", Mode::Extended, 10_000, STEPS, TOL);
 }
 
 /// The shipped paper scenario starts at the vertex of Ωv nearest zero speed.
