@@ -435,8 +435,11 @@ impl OnlineController {
         let mut a = Assembled::new(problem::ibc_dims(&self.data));
         problem::ibc_lp(&self.data, theta.as_slice(), &mut a.buffers());
         a.restore()?;
-        let c_star = a.solve_lp_exact("IBC LP")?[n].clamp(0.0, 1.0);
-        let rho = self.second_stage(a, n, c_star, "IBC second stage")?;
+        let first = a.solve_lp_exact("IBC LP")?;
+        let c_star = first[n].clamp(0.0, 1.0);
+        let rho = self
+            .second_stage(a, n, c_star, "IBC second stage")
+            .unwrap_or_else(|_| first.rows(0, n).into_owned());
         Ok((c_star, rho))
     }
 
@@ -446,13 +449,19 @@ impl OnlineController {
         let mut a = Assembled::new(problem::vertex_dims(&self.data));
         problem::vertex_lp(&self.data, y.as_slice(), &mut a.buffers());
         a.restore()?;
-        let lambda = a.solve_lp_exact("vertex LP")?[m].clamp(0.0, 1.0);
-        self.second_stage(a, m, lambda, "vertex second stage")
+        let first = a.solve_lp_exact("vertex LP")?;
+        let lambda = first[m].clamp(0.0, 1.0);
+        Ok(self
+            .second_stage(a, m, lambda, "vertex second stage")
+            .unwrap_or_else(|_| first.rows(0, m).into_owned()))
     }
 
     /// The lexicographic second stage of an LP whose last variable `t` is
     /// the objective: minimize `½‖z‖²` over the other `k` variables on the
-    /// optimal face `t ≤ t* + LEX_TOL` (clarabel, after restoration).
+    /// optimal face `t ≤ t* + LEX_TOL`. Where both solvers fail on it (seen
+    /// only on a 200-facet set, at a face reduced to a point), the callers
+    /// keep the exact LP optimizer: feasible and optimal, if not the
+    /// least-norm one.
     fn second_stage(
         &self,
         mut a: Assembled,
