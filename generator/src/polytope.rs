@@ -352,7 +352,6 @@ impl Polytope {
     /// the Chebyshev LP with the radius capped at 1.
     fn capped_chebyshev_ball(&self) -> Result<(DVector<f64>, f64), PolytopeError> {
         let n = self.dim();
-        let mut capped = self.clone();
         let mut row = DMatrix::zeros(1, n + 1);
         row[(0, n)] = 1.0;
         let lifted = Polytope::new(
@@ -369,7 +368,6 @@ impl Polytope {
         let mut d = DVector::zeros(n + 1);
         d[n] = 1.0;
         let x = lifted.support_point(&d)?.ok_or(PolytopeError::Empty)?;
-        capped.g = self.g.clone();
         Ok((x.rows(0, n).into_owned(), x[n]))
     }
 

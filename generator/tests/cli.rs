@@ -228,3 +228,17 @@ fn plot_draws_three_svg_pictures() {
     assert_eq!(bad.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn simulate_refuses_a_table_without_the_explicit_solver() {
+    let out = ibt()
+        .arg("simulate")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--scenario")
+        .arg(data("scenarios/steps.toml"))
+        .args(["--table", "t.ibt"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--solver explicit"));
+}

@@ -74,7 +74,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if let SolverArg::Explicit = args.solver {
         return Err(Failure::Input("--solver explicit needs the explicit table, which this version cannot generate yet; use --solver online".into()));
     }
-    let _ = &args.table;
+    if args.table.is_some() {
+        return Err(Failure::Input(
+            "--table is only used with --solver explicit".into(),
+        ));
+    }
     let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
     let design = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
