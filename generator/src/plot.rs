@@ -33,6 +33,22 @@ fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
+/// The legend box, the same on every chart.
+fn legend_box<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> PlotResult {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)
+}
+
 /// Convex hull of points in the plane (monotone chain), counter-clockwise.
 fn hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
@@ -168,12 +184,7 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        legend_box(&mut chart)?;
         root.present().map_err(err)
     })
 }
@@ -212,12 +223,7 @@ pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
                         PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                     });
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(err)?;
+            legend_box(&mut chart)?;
         }
         root.present().map_err(err)
     })
@@ -312,12 +318,7 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
                         PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                     });
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(err)?;
+            legend_box(&mut chart)?;
         }
         root.present().map_err(err)
     })
