@@ -41,6 +41,10 @@ pub const THIN_SET: f64 = 1e-9;
 /// declared infeasible: round-off of a few steps (1e-10 each), far below any
 /// real infeasibility (a state outside Ωv by a visible amount).
 pub const RESTORE_TOL: f64 = 1e-8;
+/// Largest constraint residual, relative to `1 + ‖h‖∞`, of a clarabel point
+/// that could not be polished and is still used: its accuracy at its own
+/// tolerance (REFERENCE_TOL), no more.
+pub const UNPOLISHED_TOL: f64 = 1e-10;
 /// Weight of the split tie-break in the extended governor: small enough
 /// that the tracking cost moves by O(1e-6), large enough to keep the QP
 /// well conditioned for clarabel.
@@ -144,6 +148,10 @@ struct Assembled {
     /// Restoration found no interior worth the name (`s* > −THIN_SET`):
     /// the exact active-set method goes first, clarabel would stall.
     thin: bool,
+    /// A point feasible for the (relaxed) rows, where one is known: the
+    /// restoration's optimizer, or the LP optimizer for a second stage. The
+    /// exact method starts there instead of solving an LP for a vertex.
+    start: Option<DVector<f64>>,
     hess: Vec<f64>,
     lin: Vec<f64>,
     g: Vec<f64>,
@@ -155,6 +163,7 @@ impl Assembled {
         Assembled {
             dims,
             thin: false,
+            start: None,
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
             g: vec![0.0; dims.rows * dims.vars],
@@ -186,7 +195,11 @@ impl Assembled {
         let (g, h) = (self.g_matrix(), self.h_vector());
         let zero = DMatrix::zeros(v, v);
         let exact = || {
-            let (status, x) = crate::qp::solve(hess.unwrap_or(&zero), lin, &g, &h);
+            let p = hess.unwrap_or(&zero);
+            let (status, x) = match &self.start {
+                Some(z) => crate::qp::solve_from(p, lin, &g, &h, z.clone()),
+                None => crate::qp::solve(p, lin, &g, &h),
+            };
             (status == crate::qp::QpStatus::Optimal).then(|| {
                 let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
                 RefSolution {
@@ -202,11 +215,22 @@ impl Assembled {
                 return s;
             }
         }
-        let s = solve_qp(hess, lin, &g, &h, &DMatrix::zeros(0, v), &DVector::zeros(0));
+        let mut s = solve_qp(hess, lin, &g, &h, &DMatrix::zeros(0, v), &DVector::zeros(0));
         if s.status == RefStatus::Optimal && s.polished {
             return s;
         }
-        exact().unwrap_or(s)
+        if let Some(e) = exact() {
+            return e;
+        }
+        // Clarabel's unpolished point, the last resort, only when it is
+        // feasible to UNPOLISHED_TOL: on a degenerate vertex it can be off
+        // by 1e-6 (seen on the triple integrator), which would break the
+        // decomposition θ = c·θv + (1 − c)·θo downstream.
+        let scale = 1.0 + h.amax();
+        if s.status == RefStatus::Optimal && (&g * &s.x - &h).max() > UNPOLISHED_TOL * scale {
+            s.status = RefStatus::Failed;
+        }
+        s
     }
 
     fn solve(&self) -> RefSolution {
@@ -226,14 +250,27 @@ impl Assembled {
     /// The LP `min lin'z s.t. G z ≤ h` by our exact simplex. An LP stage
     /// goes here rather than to clarabel: whenever α = α_lo, θ lies on ∂Ωv
     /// and the IBC LP's feasible set is the single point (ρ = θ, c = 1),
-    /// on which an interior-point method reports infeasibility.
-    fn solve_lp_exact(&self, what: &'static str) -> Result<DVector<f64>, StepError> {
-        let lp = crate::lp::Lp::inequalities(
-            DVector::from_column_slice(&self.lin),
-            self.g_matrix(),
-            self.h_vector(),
-        );
-        match lp.solve() {
+    /// on which an interior-point method reports infeasibility. The data
+    /// are solved as they are; only if that fails (round-off left them
+    /// empty, or the simplex met a singular basis on a point-like set) is
+    /// the LP restored and solved again.
+    fn solve_lp_exact(&mut self, what: &'static str) -> Result<DVector<f64>, StepError> {
+        let solve = |a: &Assembled| {
+            crate::lp::Lp::inequalities(
+                DVector::from_column_slice(&a.lin),
+                a.g_matrix(),
+                a.h_vector(),
+            )
+            .solve()
+        };
+        let first = match solve(self) {
+            Ok(s) if s.status == crate::lp::LpStatus::Optimal => Ok(s),
+            _ => {
+                self.restore()?;
+                solve(self)
+            }
+        };
+        match first {
             Ok(s) if s.status == crate::lp::LpStatus::Optimal => Ok(s.x),
             Ok(_) => Err(StepError::Solver(what, RefStatus::Infeasible)),
             Err(_) => Err(StepError::Solver(what, RefStatus::Failed)),
@@ -267,13 +304,21 @@ impl Assembled {
             crate::lp::LpStatus::Optimal => s.x[v],
             _ => return Err(StepError::GovernorInfeasible),
         };
-        if s_star > RESTORE_TOL {
+        self.relax(s_star)?;
+        self.thin = s_star > -THIN_SET;
+        self.start = Some(s.x.rows(0, v).into_owned());
+        Ok(s_star)
+    }
+
+    /// Relaxes every row by `max(0, excess) + EXACT_ROOM`, where `excess` is
+    /// the largest violation of a point that must be feasible.
+    fn relax(&mut self, excess: f64) -> Result<(), StepError> {
+        if excess > RESTORE_TOL {
             return Err(StepError::GovernorInfeasible);
         }
-        let relax = s_star.max(0.0) + EXACT_ROOM;
-        self.thin = s_star > -THIN_SET;
+        let relax = excess.max(0.0) + EXACT_ROOM;
         self.h.iter_mut().for_each(|h| *h += relax);
-        Ok(s_star)
+        Ok(())
     }
 }
 
@@ -434,11 +479,10 @@ impl OnlineController {
         let n = self.data.n();
         let mut a = Assembled::new(problem::ibc_dims(&self.data));
         problem::ibc_lp(&self.data, theta.as_slice(), &mut a.buffers());
-        a.restore()?;
         let first = a.solve_lp_exact("IBC LP")?;
         let c_star = first[n].clamp(0.0, 1.0);
         let rho = self
-            .second_stage(a, n, c_star, "IBC second stage")
+            .second_stage(a, &first, "IBC second stage")
             .unwrap_or_else(|_| first.rows(0, n).into_owned());
         Ok((c_star, rho))
     }
@@ -448,52 +492,68 @@ impl OnlineController {
         let m = self.data.m();
         let mut a = Assembled::new(problem::vertex_dims(&self.data));
         problem::vertex_lp(&self.data, y.as_slice(), &mut a.buffers());
-        a.restore()?;
         let first = a.solve_lp_exact("vertex LP")?;
-        let lambda = first[m].clamp(0.0, 1.0);
         Ok(self
-            .second_stage(a, m, lambda, "vertex second stage")
+            .second_stage(a, &first, "vertex second stage")
             .unwrap_or_else(|_| first.rows(0, m).into_owned()))
     }
 
     /// The lexicographic second stage of an LP whose last variable `t` is
-    /// the objective: minimize `½‖z‖²` over the other `k` variables on the
-    /// optimal face `t ≤ t* + LEX_TOL`. Where both solvers fail on it (seen
-    /// only on a 200-facet set, at a face reduced to a point), the callers
-    /// keep the exact LP optimizer: feasible and optimal, if not the
-    /// least-norm one.
+    /// the objective: minimize `½‖z‖²` over the other variables on the
+    /// optimal face `t ≤ t* + LEX_TOL`, from the LP optimizer `first`. The
+    /// face has no interior by construction, so the exact active-set method
+    /// goes first, started at `first` (feasible once the rows are relaxed by
+    /// its own residual). Where every solver fails on it (seen only on a
+    /// 200-facet set, at a face reduced to a point), the callers keep the
+    /// exact LP optimizer: feasible and optimal, if not the least-norm one.
     fn second_stage(
         &self,
         mut a: Assembled,
-        k: usize,
-        t_star: f64,
+        first: &DVector<f64>,
         what: &'static str,
     ) -> Result<DVector<f64>, StepError> {
+        let k = first.len() - 1;
         let mut cap = vec![0.0; k + 1];
         cap[k] = 1.0;
-        a.push_row(&cap, t_star + LEX_TOL);
-        a.restore()?;
+        a.push_row(&cap, first[k] + LEX_TOL);
+        let residual = (a.g_matrix() * first - a.h_vector()).max();
+        a.relax(residual)?;
+        a.thin = true;
+        a.start = Some(first.clone());
         let mut hess = DMatrix::identity(k + 1, k + 1);
         hess[(k, k)] = 0.0;
         let s = ok(a.solve_with(Some(&hess), &DVector::zeros(k + 1)), what)?;
         Ok(s.x.rows(0, k).into_owned())
     }
 
-    /// `κ(θ) = c·w(ρ/c) − K(θ − ρ)`, and `−Kθ` where `c = 0` (eq. 9).
+    /// `κ(θ) = c·w(ρ/c) − K(θ − ρ)` (eq. 9), evaluated as the convex
+    /// combination it is: `c·w(θv) + (1 − c)·(−K θo)` with `θv = ρ/c` pulled
+    /// back onto Ωv and `θo = (θ − ρ)/(1 − c)` onto Ωo. Both are no-ops in
+    /// exact arithmetic. They matter at a vertex of Ωv, where the IBC LP's
+    /// feasible set is a sliver: there a 1e-11 residual of `(ρ, c)` moves `c`
+    /// by ~1e-9, `θo` leaves Ωo by a factor of 30 and `K(θ − ρ)` pushes `u`
+    /// out of U (seen on the triple integrator). `w ∈ U` (17) and `−KΩo ⊂ U`
+    /// (the inner set is admissible) then give `κ ∈ U` whatever the LP's
+    /// round-off.
     pub fn kappa(
         &self,
         theta: &DVector<f64>,
         c: f64,
         rho: &DVector<f64>,
     ) -> Result<DVector<f64>, StepError> {
-        let lqr_part = -(&self.k * (theta - rho));
-        if c <= ALPHA_ZERO {
-            return Ok(-(&self.k * theta));
+        let onto = |set: &ibt_runtime::NormalizedPolytope, v: DVector<f64>| {
+            let g = set.gauge(v.as_slice()).max(1.0);
+            v / g
+        };
+        let mut kappa = DVector::zeros(self.data.m());
+        if c < 1.0 - ALPHA_ZERO {
+            let theta_o = onto(&self.data.inner, (theta - rho) / (1.0 - c));
+            kappa -= &self.k * theta_o * (1.0 - c);
         }
-        // θv = ρ/c ∈ Ωv by (10b); division by a small c amplifies the LP's
-        // round-off, so y is pulled back onto Ωv where it overshoots.
-        let y = rho / c;
-        let y = &y / self.data.outer.gauge(y.as_slice()).max(1.0);
-        Ok(self.vertex_input(&y)? * c + lqr_part)
+        if c > ALPHA_ZERO {
+            let theta_v = onto(&self.data.outer, rho / c);
+            kappa += self.vertex_input(&theta_v)? * c;
+        }
+        Ok(kappa)
     }
 }

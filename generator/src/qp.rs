@@ -32,7 +32,8 @@ pub enum QpStatus {
     Failed,
 }
 
-/// Solves the QP from scratch. Returns the status and the optimizer.
+/// Solves the QP from scratch: a feasible vertex from our simplex, then
+/// [`solve_from`]. Returns the status and the optimizer.
 pub fn solve(
     hess: &DMatrix<f64>,
     q: &DVector<f64>,
@@ -41,13 +42,24 @@ pub fn solve(
 ) -> (QpStatus, DVector<f64>) {
     let n = q.len();
     let fail = |s| (s, DVector::from_element(n, f64::NAN));
-    // A feasible vertex: the LP min q'z (bounded by the box of the problem
-    // when it is; otherwise any feasible point of min 0).
-    let start = match Lp::inequalities(DVector::zeros(n), g.clone(), h.clone()).solve() {
-        Ok(s) if s.status == LpStatus::Optimal => s.x,
-        Ok(_) => return fail(QpStatus::Infeasible),
-        Err(_) => return fail(QpStatus::Failed),
-    };
+    // A feasible vertex: any feasible point of min 0.
+    match Lp::inequalities(DVector::zeros(n), g.clone(), h.clone()).solve() {
+        Ok(s) if s.status == LpStatus::Optimal => solve_from(hess, q, g, h, s.x),
+        Ok(_) => fail(QpStatus::Infeasible),
+        Err(_) => fail(QpStatus::Failed),
+    }
+}
+
+/// Solves the QP from a feasible `start` (feasible to `QP_FEAS_TOL`).
+pub fn solve_from(
+    hess: &DMatrix<f64>,
+    q: &DVector<f64>,
+    g: &DMatrix<f64>,
+    h: &DVector<f64>,
+    start: DVector<f64>,
+) -> (QpStatus, DVector<f64>) {
+    let n = q.len();
+    let fail = |s| (s, DVector::from_element(n, f64::NAN));
     let scale = 1.0 + h.amax();
     let tol = QP_FEAS_TOL * scale;
     let mut z = start;
@@ -116,10 +128,21 @@ pub fn solve(
     fail(QpStatus::Failed)
 }
 
-/// Solves the KKT system of `min ½ z'Hz + q'z s.t. R z = r`,
-/// `[H R'; R 0] [z; λ] = [−q; r]`, by SVD least squares (H may be
-/// singular, the rows of R dependent). `None` when the system has no exact
-/// solution (the problem is unbounded along a direction of zero curvature).
+/// A singular value below this, relative to the largest, is zero: the
+/// rank decision of the null-space method. Working sets on a degenerate
+/// vertex of ibt's sets reach a condition number ~1e8 (an inner and an
+/// outer facet nearly parallel), which must still count as full rank.
+pub const RANK_TOL: f64 = 1e-12;
+
+/// Solves the KKT system of `min ½ z'Hz + q'z s.t. R z = r` by the
+/// null-space method: `R = UΣV'` splits `z` into a particular solution of
+/// `R z = r` in the row space and a free part `Z w` in the null space,
+/// `w` minimizing the reduced problem `½ w'(Z'HZ)w + …`. Conditioning is
+/// that of `R`, not the square of it as for the assembled KKT matrix
+/// `[H R'; R 0]` (which failed on working sets with cond(R) ~ 5e7).
+/// Returns `[z; λ]` with `Hz + q + R'λ = 0`, `λ` of least norm when the
+/// rows of `R` are dependent; `None` when `R z = r` has no solution or the
+/// problem is unbounded along a direction of zero curvature.
 pub fn kkt_solve(
     hess: &DMatrix<f64>,
     q: &DVector<f64>,
@@ -127,15 +150,72 @@ pub fn kkt_solve(
     r: &DVector<f64>,
 ) -> Option<DVector<f64>> {
     let (n, k) = (q.len(), rows.nrows());
-    let mut kkt = DMatrix::zeros(n + k, n + k);
-    kkt.view_mut((0, 0), (n, n)).copy_from(hess);
-    kkt.view_mut((n, 0), (k, n)).copy_from(rows);
-    kkt.view_mut((0, n), (n, k)).copy_from(&rows.transpose());
-    let mut rhs = DVector::zeros(n + k);
-    rhs.rows_mut(0, n).copy_from(&(-q));
-    rhs.rows_mut(n, k).copy_from(r);
-    let sol = kkt.clone().svd(true, true).solve(&rhs, 1e-13).ok()?;
-    ((&kkt * &sol - &rhs).amax() <= 1e-8 * (1.0 + rhs.amax())).then_some(sol)
+    // Padding R with zero rows to at least n rows gives the full V.
+    let mut padded = DMatrix::zeros(k.max(n), n);
+    padded.rows_mut(0, k).copy_from(rows);
+    let svd = padded.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let sigma = svd.singular_values;
+    let cut = RANK_TOL * sigma.max().max(f64::MIN_POSITIVE);
+    let rank = sigma.iter().filter(|&&s| s > cut).count();
+    let order = sort_descending(&sigma);
+    let range: Vec<usize> = order[..rank].to_vec();
+    let null: Vec<usize> = order[rank..].to_vec();
+    let v_col = |j: usize| v_t.row(j).transpose();
+    // Particular solution z0 = V Σ⁻¹ U' r (padded rows of U see r = 0).
+    let mut r_padded = DVector::zeros(k.max(n));
+    r_padded.rows_mut(0, k).copy_from(r);
+    let mut z = DVector::zeros(n);
+    for &j in &range {
+        z += v_col(j) * (u.column(j).dot(&r_padded) / sigma[j]);
+    }
+    let scale = 1.0 + r.amax() + q.amax();
+    if k > 0 && (rows * &z - r).amax() > KKT_RESIDUAL * scale {
+        return None; // inconsistent equalities
+    }
+    // The free part: (Z'HZ) w = −Z'(H z0 + q), by a symmetric eigen solve.
+    if !null.is_empty() {
+        let zb = DMatrix::from_fn(n, null.len(), |i, c| v_t[(null[c], i)]);
+        let reduced = zb.transpose() * hess * &zb;
+        let rhs = -(zb.transpose() * (hess * &z + q));
+        let eig = reduced.symmetric_eigen();
+        let top = eig.eigenvalues.amax().max(f64::MIN_POSITIVE);
+        let mut w = DVector::zeros(null.len());
+        for (i, &lam) in eig.eigenvalues.iter().enumerate() {
+            let e = eig.eigenvectors.column(i);
+            let proj = e.dot(&rhs);
+            if lam > RANK_TOL * top && lam > 0.0 {
+                w += e * (proj / lam);
+            } else if proj.abs() > KKT_RESIDUAL * scale {
+                return None; // descent along a flat direction: unbounded
+            }
+        }
+        z += zb * w;
+    }
+    // Multipliers: R'λ = −(Hz + q), least norm: λ = U Σ⁻¹ V'(−(Hz + q)).
+    let grad = hess * &z + q;
+    let mut lambda = DVector::zeros(k);
+    for &j in &range {
+        let coef = -v_col(j).dot(&grad) / sigma[j];
+        lambda += u.column(j).rows(0, k) * coef;
+    }
+    if (&grad + rows.transpose() * &lambda).amax() > KKT_RESIDUAL * scale {
+        return None;
+    }
+    let mut sol = DVector::zeros(n + k);
+    sol.rows_mut(0, n).copy_from(&z);
+    sol.rows_mut(n, k).copy_from(&lambda);
+    Some(sol)
+}
+
+/// Residual, relative to `1 + ‖r‖∞ + ‖q‖∞`, above which a KKT solve has
+/// no exact solution.
+const KKT_RESIDUAL: f64 = 1e-8;
+
+fn sort_descending(v: &DVector<f64>) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[b].total_cmp(&v[a]));
+    order
 }
 
 /// Whether row `i` of `g` is linearly independent of the rows in `work`.

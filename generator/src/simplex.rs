@@ -10,10 +10,11 @@
 //! through its dual, so the basis has one row per primal variable and stays
 //! tiny (a few rows, up to very many columns).
 //!
-//! Pivoting: Dantzig's rule (most negative reduced cost) while pivots make
-//! progress; any pivot whose step would be zero (a degenerate pivot) is chosen
-//! by Bland's rule instead. A cycle consists of degenerate pivots only, and
-//! Bland's rule admits no cycle, so the method terminates.
+//! Pivoting: Dantzig's rule (most negative reduced cost); after a run of
+//! `BLAND_AFTER · rows` consecutive degenerate pivots (steps of length zero)
+//! the next degenerate pivots are chosen by Bland's rule until one makes
+//! progress. A cycle consists of degenerate pivots only, and Bland's rule
+//! admits no cycle, so the method terminates.
 
 /// Entries of magnitude below this are not used as pivots. The tableau data
 /// are O(1) after the front end's scaling, so this is far above round-off
@@ -24,6 +25,13 @@ pub const OPT_TOL: f64 = 1e-10;
 /// Phase one ends infeasible when the artificial sum exceeds this, relative
 /// to `1 + ‖b‖∞`.
 pub const FEAS_TOL: f64 = 1e-9;
+
+/// Consecutive degenerate pivots (per row) allowed under Dantzig's rule
+/// before Bland's rule takes over. Bland's rule on every degenerate pivot
+/// is correct but slow (85 phase-one pivots on a 6-row restoration LP);
+/// a cycle is an endless run of degenerate pivots, so switching only on a
+/// long run still admits none.
+pub const BLAND_AFTER: usize = 2;
 
 /// How a standard-form solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,7 +70,9 @@ pub struct StdSolution {
 struct Revised<'a> {
     rows: usize,
     cols: usize,
-    /// Row-major `rows × cols`, rows already sign-adjusted so that `b ≥ 0`.
+    /// Column-major `rows × cols` (column `j` is `a[j·rows..(j+1)·rows]`:
+    /// pricing reads whole columns), rows already sign-adjusted so that
+    /// `b ≥ 0`.
     a: &'a [f64],
     b: &'a [f64],
     basis: Vec<usize>, // column index; `cols + i` is the artificial of row i
@@ -82,7 +92,7 @@ impl Revised<'_> {
             e[j - self.cols] = 1.0;
             e
         } else {
-            DVector::from_fn(self.rows, |i, _| self.a[i * self.cols + j])
+            DVector::from_column_slice(&self.a[j * self.rows..(j + 1) * self.rows])
         }
     }
 
@@ -90,9 +100,8 @@ impl Revised<'_> {
         if j >= self.cols {
             y[j - self.cols]
         } else {
-            (0..self.rows)
-                .map(|i| y[i] * self.a[i * self.cols + j])
-                .sum()
+            let col = &self.a[j * self.rows..(j + 1) * self.rows];
+            col.iter().zip(y.iter()).map(|(a, y)| a * y).sum()
         }
     }
 
@@ -141,18 +150,28 @@ impl Revised<'_> {
         budget: &mut usize,
     ) -> Result<Point, IterEnd> {
         let ncand = self.cols + self.rows;
+        let mut in_basis = vec![false; ncand];
+        let mut reduced = vec![0.0; ncand];
+        let mut stall = 0;
         loop {
             let pt = self.factor(cost).ok_or(IterEnd::Singular)?;
-            let mut in_basis = vec![false; ncand];
+            in_basis.iter_mut().for_each(|b| *b = false);
             for &j in &self.basis {
                 in_basis[j] = true;
             }
-            let reduced = |j: usize| cost(j) - self.dot_column(&pt.y, j);
+            // Reduced costs of the candidates, priced once per iteration.
+            let candidate = |j: usize| allowed(j) && !in_basis[j];
+            for (j, d) in reduced.iter_mut().enumerate() {
+                *d = if candidate(j) {
+                    cost(j) - self.dot_column(&pt.y, j)
+                } else {
+                    0.0
+                };
+            }
             // Dantzig's candidate.
             let mut q = None;
             let mut best = -OPT_TOL;
-            for j in (0..ncand).filter(|&j| allowed(j) && !in_basis[j]) {
-                let d = reduced(j);
+            for (j, &d) in reduced.iter().enumerate() {
                 if d < best {
                     best = d;
                     q = Some(j);
@@ -161,11 +180,18 @@ impl Revised<'_> {
             let Some(mut q) = q else { return Ok(pt) };
             let mut leave = self.leaving(&pt, q);
             if matches!(leave, Some((_, ratio, _)) if ratio <= FEAS_TOL) {
-                // Degenerate step: choose by Bland's rule (anti-cycling).
-                q = (0..ncand)
-                    .find(|&j| allowed(j) && !in_basis[j] && reduced(j) < -OPT_TOL)
-                    .expect("a candidate exists");
-                leave = self.leaving(&pt, q);
+                stall += 1;
+                if stall > BLAND_AFTER * self.rows {
+                    // A long run of degenerate steps: Bland's rule, under
+                    // which the run cannot cycle.
+                    q = reduced
+                        .iter()
+                        .position(|&d| d < -OPT_TOL)
+                        .expect("a candidate exists");
+                    leave = self.leaving(&pt, q);
+                }
+            } else {
+                stall = 0;
             }
             let Some((r, _, _)) = leave else {
                 return Err(IterEnd::Unbounded(q, Box::new(pt)));
@@ -196,10 +222,10 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
         .iter()
         .map(|&v| if v < 0.0 { -1.0 } else { 1.0 })
         .collect();
-    let mut sa = a.to_vec();
+    let mut sa = vec![0.0; rows * cols];
     for i in 0..rows {
-        for v in &mut sa[i * cols..(i + 1) * cols] {
-            *v *= sign[i];
+        for j in 0..cols {
+            sa[j * rows + i] = a[i * cols + j] * sign[i];
         }
     }
     let sb: Vec<f64> = b.iter().zip(&sign).map(|(v, s)| v * s).collect();

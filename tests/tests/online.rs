@@ -211,37 +211,48 @@ fn closed_loop_properties(name: &str, mode: Mode, runs: usize, steps: usize, tol
 const TOL: f64 = 1e-9;
 const STEPS: usize = 200;
 
+/// Scenarios per mode and shipped system (the issue's bar for CI).
+const RUNS: usize = 200;
+
 #[test]
-fn closed_loop_double_integrator() {
-    closed_loop_properties("double_integrator", Mode::Standard, 200, STEPS, TOL);
-    closed_loop_properties("double_integrator", Mode::Extended, 200, STEPS, TOL);
+fn closed_loop_double_integrator_standard() {
+    closed_loop_properties("double_integrator", Mode::Standard, RUNS, STEPS, TOL);
 }
 #[test]
-fn closed_loop_two_input() {
-    closed_loop_properties("two_input", Mode::Standard, 200, STEPS, TOL);
-    closed_loop_properties("two_input", Mode::Extended, 200, STEPS, TOL);
+fn closed_loop_double_integrator_extended() {
+    closed_loop_properties("double_integrator", Mode::Extended, RUNS, STEPS, TOL);
 }
 #[test]
-fn closed_loop_unstable() {
-    closed_loop_properties("unstable", Mode::Standard, 200, STEPS, TOL);
-    closed_loop_properties("unstable", Mode::Extended, 200, STEPS, TOL);
+fn closed_loop_two_input_standard() {
+    closed_loop_properties("two_input", Mode::Standard, RUNS, STEPS, TOL);
 }
 #[test]
-fn closed_loop_triple_integrator() {
-    closed_loop_properties("triple_integrator", Mode::Standard, 40, STEPS, TOL);
+fn closed_loop_two_input_extended() {
+    closed_loop_properties("two_input", Mode::Extended, RUNS, STEPS, TOL);
 }
-/// Known failure (issue 3): on this 200-facet outer set, extended IBT riding
-/// the boundary accumulates round-off (1.35e-9 after 200 steps in one run;
-/// in another, past the 1e-8 restoration limit, so the governor is refused).
 #[test]
-#[ignore = "known failure (issue 3): extended IBT drifts on the triple integrator's 200-facet set"]
+fn closed_loop_unstable_standard() {
+    closed_loop_properties("unstable", Mode::Standard, RUNS, STEPS, TOL);
+}
+#[test]
+fn closed_loop_unstable_extended() {
+    closed_loop_properties("unstable", Mode::Extended, RUNS, STEPS, TOL);
+}
+#[test]
+fn closed_loop_triple_integrator_standard() {
+    closed_loop_properties("triple_integrator", Mode::Standard, RUNS, STEPS, TOL);
+}
+#[test]
 fn closed_loop_triple_integrator_extended() {
-    closed_loop_properties("triple_integrator", Mode::Extended, 40, STEPS, TOL);
+    closed_loop_properties("triple_integrator", Mode::Extended, RUNS, STEPS, TOL);
 }
 #[test]
-fn closed_loop_four_state() {
-    closed_loop_properties("four_state", Mode::Standard, 40, STEPS, TOL);
-    closed_loop_properties("four_state", Mode::Extended, 40, STEPS, TOL);
+fn closed_loop_four_state_standard() {
+    closed_loop_properties("four_state", Mode::Standard, RUNS, STEPS, TOL);
+}
+#[test]
+fn closed_loop_four_state_extended() {
+    closed_loop_properties("four_state", Mode::Extended, RUNS, STEPS, TOL);
 }
 
 /// The soak: 10,000 random scenarios per mode on the paper's system
