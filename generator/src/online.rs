@@ -1,7 +1,9 @@
 //! The fully online IBT controller (DESIGN.md §2–3): every problem solved at
-//! every step with clarabel, on the matrices assembled by
-//! `ibt_runtime::problem`. This is the reference the explicit table must
-//! agree with.
+//! every step, on the matrices assembled by `ibt_runtime::problem`. This is
+//! the reference the explicit table must agree with. The QPs go to clarabel
+//! where their feasible set has an interior and to our exact active-set
+//! method where it has none; the LP stages go to our exact simplex (see
+//! `Assembled::solve_with` and `Assembled::solve_lp_exact` for why).
 //!
 //! Selections (DESIGN.md §3), the same everywhere:
 //! - IBC LP (10): `c*` first, then `ρ` minimizing `½‖ρ‖²` over the optimal

@@ -265,6 +265,40 @@ mod tests {
     }
 
     #[test]
+    fn kkt_on_an_ill_conditioned_working_set() {
+        // Two nearly parallel rows (cond ≈ 4e8, as at a vertex of Ωv where
+        // an inner and an outer facet almost coincide): the vertex is
+        // z = R⁻¹r in closed form, the multipliers solve R'λ = −(Hz + q).
+        let eps = 1e-8;
+        let rows = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 1.0, eps]);
+        let r = DVector::from_vec(vec![0.5, 0.5 + 2.0 * eps]);
+        let q = DVector::from_vec(vec![1.0, -1.0]);
+        let sol = kkt_solve(&DMatrix::identity(2, 2), &q, &rows, &r).unwrap();
+        let z = sol.rows(0, 2).into_owned();
+        assert!((z[0] - 0.5).abs() < 1e-12 && (z[1] - 2.0).abs() < 1e-6);
+        let stationarity = &z + &q + rows.transpose() * sol.rows(2, 2);
+        assert!(stationarity.amax() < 1e-9, "{stationarity}");
+    }
+
+    #[test]
+    fn kkt_with_dependent_rows_and_a_flat_direction() {
+        // The same row twice: consistent, least-norm multipliers split.
+        let rows = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        let r = DVector::from_vec(vec![1.0, 1.0]);
+        let sol = kkt_solve(&DMatrix::identity(2, 2), &DVector::zeros(2), &rows, &r).unwrap();
+        assert!((sol[0] - 0.5).abs() < 1e-14 && (sol[1] - 0.5).abs() < 1e-14);
+        assert!((sol[2] - sol[3]).abs() < 1e-14);
+        // Inconsistent equalities: no solution.
+        let bad = DVector::from_vec(vec![1.0, 2.0]);
+        assert!(kkt_solve(&DMatrix::identity(2, 2), &DVector::zeros(2), &rows, &bad).is_none());
+        // H = 0 with a gradient along the null space of R: unbounded.
+        let row = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+        let q = DVector::from_vec(vec![0.0, 1.0]);
+        let zero = DMatrix::zeros(2, 2);
+        assert!(kkt_solve(&zero, &q, &row, &DVector::zeros(1)).is_none());
+    }
+
+    #[test]
     fn flat_direction_without_gradient() {
         // H singular in z2, q2 = 0: min ½ z1² − z1 s.t. 0 ≤ z2 ≤ 1 → z1 = 1.
         let mut hess = DMatrix::zeros(2, 2);

@@ -377,6 +377,22 @@ mod tests {
     }
 
     #[test]
+    fn beales_cycling_example_terminates_at_the_optimum() {
+        // Beale (1955): Dantzig's rule with a naive ratio tie-break cycles
+        // on it. Optimum −5/4 at x1 = 3/4, x4 = 1, x6 = 1 (closed form).
+        #[rustfmt::skip]
+        let a = [
+            1.0, 0.0, 0.0, 0.25, -8.0, -1.0, 9.0,
+            0.0, 1.0, 0.0, 0.5, -12.0, -0.5, 3.0,
+            0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0,
+        ];
+        let c = [0.0, 0.0, 0.0, -0.75, 20.0, -0.5, 6.0];
+        let s = solve_standard(&a, &[0.0, 0.0, 1.0], &c);
+        assert_eq!(s.status, StdStatus::Optimal);
+        assert!((s.objective + 1.25).abs() < 1e-12, "{}", s.objective);
+    }
+
+    #[test]
     fn dependent_rows_are_tolerated() {
         // The second row is twice the first.
         let a = [1.0, 1.0, 2.0, 2.0];

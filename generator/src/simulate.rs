@@ -25,6 +25,11 @@ pub struct Row {
 pub struct Summary {
     /// `Σ_{k=1..steps} ‖x_k − xref_k‖²`.
     pub cost: f64,
+    /// `Σ_{k=1..steps} ‖x̃_(k|k−1) − xref_k‖²`, the virtual state each
+    /// governor predicted against the reference it aimed at: the sum of the
+    /// governor objectives (7a)/(11a) with `Qg = I`. The paper's claim for
+    /// extended IBT (section V-B) is about this one.
+    pub virtual_cost: f64,
     /// Largest violation of `x ∈ X`, `u ∈ U` relative to each row's scale
     /// (≤ 0 when none).
     pub max_violation: f64,
@@ -68,8 +73,8 @@ pub fn simulate(
         Virtual0::State => sc.x0.clone(),
     };
     let mut rows = Vec::with_capacity(sc.steps + 1);
-    let (mut cost, mut viol, mut err_excess, mut alpha_sum) =
-        (0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
+    let (mut cost, mut virtual_cost, mut viol, mut err_excess, mut alpha_sum) =
+        (0.0, 0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
     let start = Instant::now();
     for k in 0..sc.steps {
         let s = ctl.step(&x, &xt, &sc.reference[k + 1]).map_err(|e| {
@@ -95,6 +100,7 @@ pub fn simulate(
             c: s.c,
         });
         x = &a * &x + &b * &s.u;
+        virtual_cost += (&s.xt_next - &sc.reference[k + 1]).norm_squared();
         xt = s.xt_next;
         cost += (&x - &sc.reference[k + 1]).norm_squared();
     }
@@ -104,6 +110,7 @@ pub fn simulate(
         rows,
         Summary {
             cost,
+            virtual_cost,
             max_violation: viol,
             max_error_excess: err_excess,
             mean_alpha: alpha_sum / sc.steps as f64,

@@ -142,6 +142,14 @@ fn simulate_writes_the_documented_csv() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["max_violation"].as_f64().unwrap() <= 1e-9);
+    for key in [
+        "tracking_cost",
+        "virtual_cost",
+        "mean_alpha",
+        "step_time_us",
+    ] {
+        assert!(v[key].as_f64().is_some_and(|c| c >= 0.0), "{key}");
+    }
     let text = std::fs::read_to_string(&out_csv).unwrap();
     let mut lines = text.lines();
     assert_eq!(

@@ -115,6 +115,113 @@ fn reduced_governor_equals_full_qp() {
     }
 }
 
+/// The extended governor (11) with its split tie-break, built here from
+/// DESIGN.md §2 independently of `ibt_runtime::problem` and solved by
+/// clarabel, has the optimum the online controller finds; and because the
+/// standard solution is feasible for (11), the extended governor's (11a)
+/// never exceeds the standard one's at the same data (up to the tie-break
+/// weight `μ‖ũ_std‖²`).
+#[test]
+fn extended_governor_matches_clarabel_and_never_loses_to_standard() {
+    for name in ["double_integrator", "two_input", "triple_integrator"] {
+        let (sys, d) = setup(name);
+        let data = d.controller_data(&sys);
+        let standard = OnlineController::new(data.clone(), Mode::Standard, AlphaPolicy::Smallest);
+        let extended = OnlineController::new(data.clone(), Mode::Extended, AlphaPolicy::Smallest);
+        let (n, m) = (sys.n(), sys.m());
+        let mu = ibt::online::SPLIT_WEIGHT;
+        let fv = d
+            .outer
+            .f()
+            .component_div(&DMatrix::from_fn(d.outer.rows(), n, |i, _| d.outer.g()[i]));
+        let (fu, gu) = (sys.input.f(), sys.input.g());
+        let ab = {
+            let mut ab = DMatrix::zeros(n, n + m);
+            ab.columns_mut(0, n).copy_from(&sys.a);
+            ab.columns_mut(n, m).copy_from(&sys.b);
+            ab
+        };
+        let governor_cost = |xp: &DVector<f64>, r: &DVector<f64>| {
+            ((r - xp).transpose() * &sys.q_gov * (r - xp))[(0, 0)]
+        };
+        let mut rng = Rng::new(29);
+        for _ in 0..30 {
+            let (x, xt, r) = governor_data(&mut rng, &d);
+            // (11) in z = (x̃, ũ, α).
+            let v = n + m + 1;
+            let mut hess = DMatrix::zeros(v, v);
+            let quad = ab.transpose() * &sys.q_gov * &ab + DMatrix::identity(n + m, n + m) * mu;
+            hess.view_mut((0, 0), (n + m, n + m))
+                .copy_from(&(quad * 2.0));
+            let mut lin = DVector::zeros(v);
+            lin.rows_mut(0, n + m)
+                .copy_from(&(ab.transpose() * &sys.q_gov * &r * -2.0));
+            lin.rows_mut(0, n).axpy(-2.0 * mu, &xt, 1.0);
+            let (rv, ru) = (fv.nrows(), fu.nrows());
+            let rows = 3 * rv + ru + 2;
+            let mut g = DMatrix::zeros(rows, v);
+            let mut h = DVector::zeros(rows);
+            let fva = &fv * &sys.a;
+            let fvb = &fv * &sys.b;
+            for i in 0..rv {
+                // (11c) Fv(x − x̃) ≤ α, (11d) Fv x̃ ≤ 1 − α, (11f) Fv x̃+ ≤ 1 − α.
+                for j in 0..n {
+                    g[(i, j)] = -fv[(i, j)];
+                    g[(rv + i, j)] = fv[(i, j)];
+                    g[(2 * rv + i, j)] = fva[(i, j)];
+                }
+                for j in 0..m {
+                    g[(2 * rv + i, n + j)] = fvb[(i, j)];
+                }
+                g[(i, n + m)] = -1.0;
+                g[(rv + i, n + m)] = 1.0;
+                g[(2 * rv + i, n + m)] = 1.0;
+                h[i] = -(fv.row(i) * &x)[0];
+                h[rv + i] = 1.0;
+                h[2 * rv + i] = 1.0;
+            }
+            for i in 0..ru {
+                // (11e) Fu ũ ≤ (1 − α) gu.
+                for j in 0..m {
+                    g[(3 * rv + i, n + j)] = fu[(i, j)];
+                }
+                g[(3 * rv + i, n + m)] = gu[i];
+                h[3 * rv + i] = gu[i];
+            }
+            g[(rows - 2, n + m)] = -1.0;
+            g[(rows - 1, n + m)] = 1.0;
+            h[rows - 1] = 1.0;
+            let reference = solve_qp(
+                Some(&hess),
+                &lin,
+                &g,
+                &h,
+                &DMatrix::zeros(0, v),
+                &DVector::zeros(0),
+            );
+            assert_eq!(reference.status, RefStatus::Optimal, "{name}");
+            let ours = extended.step(&x, &xt, &r).unwrap();
+            let mut z = DVector::zeros(v);
+            z.rows_mut(0, n).copy_from(&ours.xt);
+            z.rows_mut(n, m).copy_from(&ours.ut);
+            let objective = |z: &DVector<f64>| lin.dot(z) + 0.5 * z.dot(&(&hess * z));
+            let (j_ours, j_ref) = (objective(&z), reference.objective);
+            assert!(
+                (j_ours - j_ref).abs() <= 1e-7 * (1.0 + j_ref.abs()),
+                "{name}: extended objective {j_ours} vs clarabel {j_ref}"
+            );
+            // Against the standard governor at the same (x, x̃, r).
+            let ut = standard.governor_standard(&x, &xt, &r).unwrap();
+            let j_std = governor_cost(&(&sys.a * &xt + &sys.b * &ut), &r);
+            let j_ext = governor_cost(&ours.xt_next, &r);
+            assert!(
+                j_ext <= j_std + mu * ut.norm_squared() + 1e-9 * (1.0 + j_std),
+                "{name}: extended {j_ext} above standard {j_std}"
+            );
+        }
+    }
+}
+
 /// The α interval in closed form equals "min α" and "max α" over (7c)–(7f)
 /// at fixed ũ*, solved by clarabel.
 #[test]
@@ -164,10 +271,18 @@ fn alpha_interval_matches_min_and_max_alpha() {
 /// states, all three α policies, references that jump far outside X. At
 /// every step: u ∈ U, x ∈ X, x − x̃ ∈ αΩv, every problem feasible —
 /// Propositions III.1–III.4, to `tol` relative to each row's scale.
-fn closed_loop_properties(name: &str, mode: Mode, runs: usize, steps: usize, tol: f64) {
+/// Returns the worst violation and error excess over all runs.
+fn closed_loop_properties(
+    name: &str,
+    mode: Mode,
+    runs: usize,
+    steps: usize,
+    tol: f64,
+) -> (f64, f64) {
     let (sys, d) = setup(name);
     let n = sys.n();
     let mut rng = Rng::new(runs as u64 + n as u64);
+    let mut worst = (f64::NEG_INFINITY, f64::NEG_INFINITY);
     for run in 0..runs {
         let policy = AlphaPolicy::ALL[run % 3];
         let ctl = OnlineController::new(d.controller_data(&sys), mode, policy);
@@ -204,7 +319,12 @@ fn closed_loop_properties(name: &str, mode: Mode, runs: usize, steps: usize, tol
             "{name} {mode:?} run {run}: error excess {}",
             s.max_error_excess
         );
+        worst = (
+            worst.0.max(s.max_violation),
+            worst.1.max(s.max_error_excess),
+        );
     }
+    worst
 }
 
 /// The bar of DESIGN.md §4.
@@ -255,16 +375,53 @@ fn closed_loop_four_state_extended() {
     closed_loop_properties("four_state", Mode::Extended, RUNS, STEPS, TOL);
 }
 
-/// The soak: 10,000 random scenarios per mode on the paper's system
-/// (`IBT_SOAK_RUNS` overrides the count).
-/// `cargo test --release -p ibt-tests --test online soak -- --ignored`
+/// The paper's section V-B claim, on every shipped double-integrator
+/// scenario: extended IBT, free to reset x̃, tracks the *virtual* reference
+/// at least as well as standard IBT (the sum of the governors' objectives).
+/// On the state it wins only where the reference stays inside Ωv
+/// (model_inside); README, "Standard or extended".
 #[test]
-#[ignore = "soak run (long): cargo test --release -p ibt-tests --test online soak -- --ignored"]
-fn soak_double_integrator() {
+fn extended_tracks_the_virtual_reference_better_on_shipped_scenarios() {
+    let (sys, d) = setup("double_integrator");
+    for name in ["paper", "model_inside", "steps", "sinusoid"] {
+        let path = ibt_tests::data_dir().join(format!("scenarios/{name}.toml"));
+        let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+        let run = |mode| {
+            let ctl =
+                OnlineController::new(d.controller_data(&sys), mode, AlphaPolicy::NearestInner);
+            simulate(&ctl, &sys.state, &sys.input, &sc).unwrap().1
+        };
+        let (std, ext) = (run(Mode::Standard), run(Mode::Extended));
+        assert!(
+            ext.virtual_cost <= std.virtual_cost,
+            "{name}: virtual cost extended {} vs standard {}",
+            ext.virtual_cost,
+            std.virtual_cost
+        );
+        if name == "model_inside" {
+            assert!(ext.cost <= std.cost, "{name}: {} vs {}", ext.cost, std.cost);
+        }
+    }
+}
+
+/// The soak: 10,000 random scenarios per mode on the paper's system
+/// (`IBT_SOAK_RUNS` overrides the count), the two modes in parallel:
+/// `cargo test --release -p ibt-tests --test online soak -- --ignored --nocapture`
+fn soak(mode: Mode) {
     let runs = std::env::var("IBT_SOAK_RUNS")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(10_000);
-    closed_loop_properties("double_integrator", Mode::Standard, runs, STEPS, TOL);
-    closed_loop_properties("double_integrator", Mode::Extended, runs, STEPS, TOL);
+    let (violation, excess) = closed_loop_properties("double_integrator", mode, runs, STEPS, TOL);
+    println!("soak {mode:?}: {runs} scenarios × {STEPS} steps, worst violation {violation:.3e}, worst error excess {excess:.3e}");
+}
+#[test]
+#[ignore = "soak run (long): cargo test --release -p ibt-tests --test online soak -- --ignored"]
+fn soak_standard() {
+    soak(Mode::Standard);
+}
+#[test]
+#[ignore = "soak run (long): cargo test --release -p ibt-tests --test online soak -- --ignored"]
+fn soak_extended() {
+    soak(Mode::Extended);
 }

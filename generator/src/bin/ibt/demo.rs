@@ -51,8 +51,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("cannot create {}: {e}", args.output.display())))?;
     let mut trajectories = Vec::new();
     println!(
-        "{:<10} {:>14} {:>10} {:>14} {:>12}",
-        "mode", "tracking cost", "mean α", "max violation", "µs / step"
+        "{:<10} {:>14} {:>14} {:>10} {:>14} {:>12}",
+        "mode", "tracking cost", "virtual cost", "mean α", "max violation", "µs / step"
     );
     for mode in [Mode::Standard, Mode::Extended] {
         let ctl = OnlineController::new(
@@ -63,9 +63,10 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
             .map_err(|e| Failure::Internal(e.to_string()))?;
         println!(
-            "{:<10} {:>14.4} {:>10.4} {:>14.2e} {:>12.1}",
+            "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.1}",
             mode.name(),
             s.cost,
+            s.virtual_cost,
             s.mean_alpha,
             s.max_violation.max(0.0),
             s.time_per_step.as_secs_f64() * 1e6

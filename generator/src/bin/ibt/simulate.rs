@@ -103,7 +103,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if args.json {
         let v = json!({
             "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": "online",
-            "steps": s.steps, "tracking_cost": s.cost, "max_violation": violation,
+            "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
+            "max_violation": violation,
             "max_error_excess": s.max_error_excess.max(0.0), "mean_alpha": s.mean_alpha,
             "step_time_us": s.time_per_step.as_secs_f64() * 1e6,
         });
@@ -121,6 +122,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         println!("steps                      {}", s.steps);
         println!("tracking cost Σ‖x_k−xref_k‖² {:.6}", s.cost);
+        println!("virtual cost Σ‖x̃_k−xref_k‖²  {:.6}", s.virtual_cost);
         println!("max constraint violation   {violation:.3e}");
         println!(
             "max γ_Ωv(x−x̃) − α          {:.3e}",
