@@ -5,6 +5,10 @@
 
 pub mod bad_systems;
 
+use ibt::design::Design;
+use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::scenario::{Scenario, Virtual0};
+use ibt::simulate::simulate;
 use ibt::system::System;
 use nalgebra::{DMatrix, DVector};
 use std::path::PathBuf;
@@ -86,4 +90,73 @@ pub fn bounding_box(p: &ibt::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
         lo[i] = -h;
     }
     (lo, hi)
+}
+
+/// A random point of Ωv: a random direction scaled to gauge `t ∈ [0, 1]`.
+pub fn point_in_outer(rng: &mut Rng, d: &Design, t: f64) -> DVector<f64> {
+    let v = rng.vector(d.outer.dim());
+    let g = (d.outer.f() * &v).max().max(1e-12);
+    v * (t / g)
+}
+
+/// Random scenarios: random initial states in Ωv, both initial virtual
+/// states, all three α policies, references that jump far outside X. At
+/// every step: u ∈ U, x ∈ X, x − x̃ ∈ αΩv, every problem feasible —
+/// Propositions III.1–III.4, to `tol` relative to each row's scale.
+/// Returns the worst violation and error excess over all runs.
+/// Panics with the system `name`, the mode and the run on a failure.
+pub fn closed_loop(
+    name: &str,
+    sys: &System,
+    d: &Design,
+    mode: Mode,
+    runs: usize,
+    steps: usize,
+    tol: f64,
+) -> (f64, f64) {
+    let n = sys.n();
+    let mut rng = Rng::new(runs as u64 + n as u64);
+    let mut worst = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for run in 0..runs {
+        let policy = AlphaPolicy::ALL[run % 3];
+        let ctl = OnlineController::new(d.controller_data(sys), mode, policy);
+        let t = rng.uniform();
+        let x0 = point_in_outer(&mut rng, d, t);
+        let mut reference = Vec::new();
+        let mut level = rng.vector(n) * 3.0;
+        for k in 0..=steps {
+            if rng.below(25) == 0 {
+                level = rng.vector(n) * 3.0; // a jump, often outside X
+            }
+            reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
+        }
+        let virtual0 = if run % 2 == 0 {
+            Virtual0::Origin
+        } else {
+            Virtual0::State
+        };
+        let sc = Scenario {
+            steps,
+            x0,
+            virtual0,
+            reference,
+        };
+        let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
+            .unwrap_or_else(|e| panic!("{name} {mode:?} run {run}: {e}"));
+        assert!(
+            s.max_violation <= tol,
+            "{name} {mode:?} run {run}: violation {}",
+            s.max_violation
+        );
+        assert!(
+            s.max_error_excess <= tol,
+            "{name} {mode:?} run {run}: error excess {}",
+            s.max_error_excess
+        );
+        worst = (
+            worst.0.max(s.max_violation),
+            worst.1.max(s.max_error_excess),
+        );
+    }
+    worst
 }

@@ -5,11 +5,11 @@
 use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
 use ibt::reference::{solve_lp, solve_qp, RefStatus};
-use ibt::scenario::{Scenario, Virtual0};
+use ibt::scenario::Scenario;
 use ibt::simulate::simulate;
 use ibt::system::System;
 use ibt_runtime::problem::{self, QpBuffers};
-use ibt_tests::{shipped_systems, Rng};
+use ibt_tests::{closed_loop, point_in_outer, shipped_systems, Rng};
 use nalgebra::{DMatrix, DVector};
 
 fn setup(name: &str) -> (System, Design) {
@@ -20,13 +20,6 @@ fn setup(name: &str) -> (System, Design) {
         .1;
     let d = Design::compute(&sys).unwrap();
     (sys, d)
-}
-
-/// A random point of Ωv: a random direction scaled to gauge `t ∈ [0, 1]`.
-fn point_in_outer(rng: &mut Rng, d: &Design, t: f64) -> DVector<f64> {
-    let v = rng.vector(d.outer.dim());
-    let g = (d.outer.f() * &v).max().max(1e-12);
-    v * (t / g)
 }
 
 /// Feasible governor data: x̃ ∈ (1 − α)Ωv and x − x̃ ∈ αΩv.
@@ -267,11 +260,7 @@ fn alpha_interval_matches_min_and_max_alpha() {
     }
 }
 
-/// Random scenarios: random initial states in Ωv, both initial virtual
-/// states, all three α policies, references that jump far outside X. At
-/// every step: u ∈ U, x ∈ X, x − x̃ ∈ αΩv, every problem feasible —
-/// Propositions III.1–III.4, to `tol` relative to each row's scale.
-/// Returns the worst violation and error excess over all runs.
+/// The closed-loop check on a shipped system (`ibt_tests::closed_loop`).
 fn closed_loop_properties(
     name: &str,
     mode: Mode,
@@ -280,51 +269,7 @@ fn closed_loop_properties(
     tol: f64,
 ) -> (f64, f64) {
     let (sys, d) = setup(name);
-    let n = sys.n();
-    let mut rng = Rng::new(runs as u64 + n as u64);
-    let mut worst = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-    for run in 0..runs {
-        let policy = AlphaPolicy::ALL[run % 3];
-        let ctl = OnlineController::new(d.controller_data(&sys), mode, policy);
-        let t = rng.uniform();
-        let x0 = point_in_outer(&mut rng, &d, t);
-        let mut reference = Vec::new();
-        let mut level = rng.vector(n) * 3.0;
-        for k in 0..=steps {
-            if rng.below(25) == 0 {
-                level = rng.vector(n) * 3.0; // a jump, often outside X
-            }
-            reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
-        }
-        let virtual0 = if run % 2 == 0 {
-            Virtual0::Origin
-        } else {
-            Virtual0::State
-        };
-        let sc = Scenario {
-            steps,
-            x0,
-            virtual0,
-            reference,
-        };
-        let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-            .unwrap_or_else(|e| panic!("{name} {mode:?} run {run}: {e}"));
-        assert!(
-            s.max_violation <= tol,
-            "{name} {mode:?} run {run}: violation {}",
-            s.max_violation
-        );
-        assert!(
-            s.max_error_excess <= tol,
-            "{name} {mode:?} run {run}: error excess {}",
-            s.max_error_excess
-        );
-        worst = (
-            worst.0.max(s.max_violation),
-            worst.1.max(s.max_error_excess),
-        );
-    }
-    worst
+    closed_loop(name, &sys, &d, mode, runs, steps, tol)
 }
 
 /// The bar of DESIGN.md §4.
