@@ -103,8 +103,10 @@ pub fn point_in_outer(rng: &mut Rng, d: &Design, t: f64) -> DVector<f64> {
 /// states, all three α policies, references that jump far outside X. At
 /// every step: u ∈ U, x ∈ X, x − x̃ ∈ αΩv, every problem feasible —
 /// Propositions III.1–III.4, to `tol` relative to each row's scale.
-/// Returns the worst violation and error excess over all runs.
-/// Panics with the system `name`, the mode and the run on a failure.
+/// Returns the worst violation and error excess over all runs. Runs are
+/// spread over the machine's cores (each draws from its own generator, so
+/// the result does not depend on the split); a failure panics with the
+/// system `name`, the mode and the run.
 pub fn closed_loop(
     name: &str,
     sys: &System,
@@ -114,49 +116,77 @@ pub fn closed_loop(
     steps: usize,
     tol: f64,
 ) -> (f64, f64) {
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |p| p.get())
+        .min(runs.max(1));
+    let worst = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1.max(b.1));
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|w| {
+                scope.spawn(move || {
+                    (w..runs)
+                        .step_by(workers)
+                        .map(|run| closed_loop_run(name, sys, d, mode, run, steps, tol))
+                        .fold((f64::NEG_INFINITY, f64::NEG_INFINITY), worst)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| panic!("{name} {mode:?}: a run failed (above)"))
+            })
+            .fold((f64::NEG_INFINITY, f64::NEG_INFINITY), worst)
+    })
+}
+
+/// Scenario `run` of [`closed_loop`]: `(max violation, max error excess)`.
+fn closed_loop_run(
+    name: &str,
+    sys: &System,
+    d: &Design,
+    mode: Mode,
+    run: usize,
+    steps: usize,
+    tol: f64,
+) -> (f64, f64) {
     let n = sys.n();
-    let mut rng = Rng::new(runs as u64 + n as u64);
-    let mut worst = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-    for run in 0..runs {
-        let policy = AlphaPolicy::ALL[run % 3];
-        let ctl = OnlineController::new(d.controller_data(sys), mode, policy);
-        let t = rng.uniform();
-        let x0 = point_in_outer(&mut rng, d, t);
-        let mut reference = Vec::new();
-        let mut level = rng.vector(n) * 3.0;
-        for k in 0..=steps {
-            if rng.below(25) == 0 {
-                level = rng.vector(n) * 3.0; // a jump, often outside X
-            }
-            reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
+    let mut rng = Rng::new(((n as u64) << 32) + run as u64);
+    let policy = AlphaPolicy::ALL[run % 3];
+    let ctl = OnlineController::new(d.controller_data(sys), mode, policy);
+    let t = rng.uniform();
+    let x0 = point_in_outer(&mut rng, d, t);
+    let mut reference = Vec::new();
+    let mut level = rng.vector(n) * 3.0;
+    for k in 0..=steps {
+        if rng.below(25) == 0 {
+            level = rng.vector(n) * 3.0; // a jump, often outside X
         }
-        let virtual0 = if run % 2 == 0 {
-            Virtual0::Origin
-        } else {
-            Virtual0::State
-        };
-        let sc = Scenario {
-            steps,
-            x0,
-            virtual0,
-            reference,
-        };
-        let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-            .unwrap_or_else(|e| panic!("{name} {mode:?} run {run}: {e}"));
-        assert!(
-            s.max_violation <= tol,
-            "{name} {mode:?} run {run}: violation {}",
-            s.max_violation
-        );
-        assert!(
-            s.max_error_excess <= tol,
-            "{name} {mode:?} run {run}: error excess {}",
-            s.max_error_excess
-        );
-        worst = (
-            worst.0.max(s.max_violation),
-            worst.1.max(s.max_error_excess),
-        );
+        reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
     }
-    worst
+    let virtual0 = if run.is_multiple_of(2) {
+        Virtual0::Origin
+    } else {
+        Virtual0::State
+    };
+    let sc = Scenario {
+        steps,
+        x0,
+        virtual0,
+        reference,
+    };
+    let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
+        .unwrap_or_else(|e| panic!("{name} {mode:?} run {run}: {e}"));
+    assert!(
+        s.max_violation <= tol,
+        "{name} {mode:?} run {run}: violation {}",
+        s.max_violation
+    );
+    assert!(
+        s.max_error_excess <= tol,
+        "{name} {mode:?} run {run}: error excess {}",
+        s.max_error_excess
+    );
+    (s.max_violation, s.max_error_excess)
 }
