@@ -21,7 +21,8 @@ use nalgebra::{DMatrix, DVector};
 use std::fmt;
 
 /// Relaxation of an optimal face in a second stage. Zero: the LP stage
-/// comes from our exact simplex and restoration absorbs its round-off. Any
+/// comes from our exact simplex, and relaxing the rows by the LP
+/// optimizer's own residual (`Assembled::relax`) absorbs its round-off. Any
 /// positive value lets the vertex input leave Ωv by that much at every
 /// step, and on the boundary of the maximal controlled invariant set
 /// (nothing contracts there) it accumulates.
@@ -29,7 +30,8 @@ pub const LEX_TOL: f64 = 0.0;
 /// `α` below this counts as zero: the error is then zero and the
 /// regulation term vanishes (θ = ε/α is undefined).
 pub const ALPHA_ZERO: f64 = 1e-12;
-/// Room left after restoration, so that a feasible set reduced to a point
+/// Room added to every relaxation (restoration, second stage), so that a
+/// feasible set reduced to a point
 /// is not declared empty by round-off (our simplex, solving through the
 /// dual, reports even a 1e-16 infeasibility). A few solves a step for 200
 /// steps stay below the 1e-9 constraint bar even where nothing contracts;
@@ -121,7 +123,7 @@ impl fmt::Display for StepError {
                 )
             }
             StepError::GovernorInfeasible => write!(f, "the reference governor is infeasible"),
-            StepError::Solver(p, s) => write!(f, "clarabel failed on the {p}: {s:?}"),
+            StepError::Solver(p, s) => write!(f, "no solver could solve the {p}: {s:?}"),
         }
     }
 }
