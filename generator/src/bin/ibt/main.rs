@@ -17,7 +17,9 @@ use std::process::ExitCode;
     about = "Explicit Interpolation-Based Tracking controllers for constrained linear systems",
     long_about = "Explicit Interpolation-Based Tracking (Soyer, Olaru, Fang, ECC 2020).\n\
                   From a system file (TOML) ibt computes the LQR gain K, the inner set \
-                  Ωo = O∞ and the outer set Ωv = C_N(Ωo), each checked by LP certificates.\n\n\
+                  Ωo = O∞ and the outer set Ωv = C_N(Ωo), each checked by LP certificates, \
+                  and runs the fully online IBT controller (standard or extended) in closed \
+                  loop on a scenario file.\n\n\
                   Exit status: 0 success, 2 bad input, 1 internal failure."
 )]
 struct Cli {
@@ -30,6 +32,14 @@ enum Command {
     /// Compute and certify K, the inner set Ωo and the outer set Ωv.
     Sets(sets::Args),
     /// Simulate IBT in closed loop on a scenario (summary on stdout, CSV with -o).
+    ///
+    /// The summary (text, or one JSON object with --json): the tracking cost
+    /// Σ‖x_k − xref_k‖², the virtual cost Σ‖x̃_(k|k−1) − xref_k‖² (what the
+    /// governors minimize), the largest constraint violation relative to each
+    /// row's scale, the largest γ_Ωv(x − x̃) − α, the mean α and the time per
+    /// step. Exit status 2 on bad input (a state outside Ωv, a governor
+    /// infeasible at the start, mismatched dimensions, a non-finite
+    /// reference), 1 when a step fails after the start.
     Simulate(simulate::Args),
     /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
     Plot(plot::Args),
