@@ -71,6 +71,17 @@ pub fn shipped_systems() -> Vec<(String, System)> {
         .collect()
 }
 
+/// A shipped system by name, with its sets.
+pub fn shipped(name: &str) -> (System, Design) {
+    let sys = shipped_systems()
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("no shipped system {name}"))
+        .1;
+    let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{name}: {e}"));
+    (sys, d)
+}
+
 /// Axis-aligned bounding box of a bounded polytope, by 2n support LPs.
 pub fn bounding_box(p: &ibt::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
     use ibt::polytope::Support;

@@ -1,0 +1,196 @@
+//! The selections of DESIGN.md §3 for the LPs (10) and (17): `c` and `κ`
+//! against clarabel's two stages on hand-built problems, and the
+//! least-norm second stages in closed form where the optimal face is a
+//! segment.
+
+use ibt::design::Design;
+use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::reference::{solve_lp, solve_qp, RefStatus};
+use ibt::system::System;
+use ibt_tests::{point_in_outer, shipped, Rng};
+use nalgebra::{DMatrix, DVector};
+
+/// The LP selections (DESIGN.md §3) against clarabel on problems built here
+/// from §2: (10) for `c*`, then `min ½‖ρ‖²` over the optimal face; (17) for
+/// `λ*`, then `min ½‖w‖²`. The face gets the smallest relaxation in
+/// `FACE_ROOMS` on which clarabel succeeds. `c` must agree to 1e-7 and `κ`
+/// to 1e-6·max|gu| (the explicit-vs-online bar of DESIGN.md §4); `c = 0`
+/// exactly inside Ωo.
+#[test]
+fn lp_selections_match_clarabel() {
+    // Relaxations of the optimal face tried in turn, the smallest first: the
+    // least-norm point moves by up to ~50× the room (seen on two_input),
+    // and clarabel needs some interior on faces reduced to a point.
+    const FACE_ROOMS: [f64; 4] = [1e-10, 1e-9, 1e-8, 1e-7];
+    let systems: Vec<System> = ["double_integrator", "two_input", "triple_integrator"]
+        .iter()
+        .map(|name| shipped(name).0)
+        .collect();
+    for sys in systems {
+        let d = Design::compute(&sys).unwrap();
+        let name = sys.name.as_str();
+        let data = d.controller_data(&sys);
+        let ctl = OnlineController::new(data.clone(), Mode::Standard, AlphaPolicy::Smallest);
+        let (n, m) = (sys.n(), sys.m());
+        let normalized = |p: &ibt::polytope::Polytope| {
+            DMatrix::from_fn(p.rows(), p.dim(), |i, j| p.f()[(i, j)] / p.g()[i])
+        };
+        let (fv, fo) = (normalized(&d.outer), normalized(&d.inner));
+        let gu_max = sys.input.g().amax();
+        let no_rhs = DVector::<f64>::zeros(0);
+        // min t, then min ½‖z‖² at t ≤ t* + 1e-9, for `G (z, t) ≤ h`.
+        let two_stage = |g: &DMatrix<f64>, h: &DVector<f64>| {
+            let k = g.ncols() - 1;
+            let mut lin = DVector::zeros(k + 1);
+            lin[k] = 1.0;
+            let e = DMatrix::zeros(0, k + 1);
+            let first = solve_lp(&lin, g, h, &e, &no_rhs);
+            assert_eq!(first.status, RefStatus::Optimal, "{name}");
+            let t_star = first.x[k];
+            let mut g2 = g.clone().insert_row(g.nrows(), 0.0);
+            g2[(g.nrows(), k)] = 1.0;
+            let mut hess = DMatrix::identity(k + 1, k + 1);
+            hess[(k, k)] = 0.0;
+            let second = FACE_ROOMS
+                .iter()
+                .map(|room| {
+                    let h2 = h.clone().push(t_star + room);
+                    solve_qp(Some(&hess), &DVector::zeros(k + 1), &g2, &h2, &e, &no_rhs)
+                })
+                .find(|s| s.status == RefStatus::Optimal)
+                .unwrap_or_else(|| panic!("{name}: clarabel failed on every second stage"));
+            (t_star, second.x.rows(0, k).into_owned())
+        };
+        let mut rng = Rng::new(41);
+        for i in 0..60 {
+            // A third near ∂Ωv, where (17) has optimal faces wider than a
+            // point and the second stage decides w.
+            let t = if i % 3 == 0 {
+                0.9999
+            } else {
+                0.98 * rng.uniform()
+            };
+            let theta = point_in_outer(&mut rng, &d, t);
+            // (10): Fv ρ − c ≤ 0, −Fo ρ + c ≤ 1 − Fo θ, 0 ≤ c ≤ 1.
+            let (rv, ro) = (fv.nrows(), fo.nrows());
+            let mut g = DMatrix::zeros(rv + ro + 2, n + 1);
+            let mut h = DVector::zeros(rv + ro + 2);
+            g.view_mut((0, 0), (rv, n)).copy_from(&fv);
+            g.view_mut((rv, 0), (ro, n)).copy_from(&(-&fo));
+            for i in 0..rv {
+                g[(i, n)] = -1.0;
+            }
+            for i in 0..ro {
+                g[(rv + i, n)] = 1.0;
+                h[rv + i] = 1.0 - (fo.row(i) * &theta)[0];
+            }
+            g[(rv + ro, n)] = -1.0;
+            g[(rv + ro + 1, n)] = 1.0;
+            h[rv + ro + 1] = 1.0;
+            let (c_ref, rho_ref) = two_stage(&g, &h);
+            let (c, rho) = ctl.ibc(&theta).unwrap();
+            assert!((c - c_ref).abs() <= 1e-7, "{name}: c {c} vs {c_ref}");
+            let inside = (&fo * &theta).max() <= 1.0;
+            assert!(!inside || c == 0.0, "{name}: θ ∈ Ωo but c = {c}");
+            // (17) at θv = ρ/c: Fv B w − λ ≤ −Fv A θv, Fu w ≤ gu, λ ≥ 0.
+            let kappa = ctl.kappa(&theta, c, &rho).unwrap();
+            let kappa_ref = if c_ref > 1e-9 {
+                // θv pulled back onto Ωv (the relaxed face lets it overshoot
+                // by about the room); λ ≤ 1 is left out, which changes nothing
+                // for θv ∈ Ωv but gives clarabel an interior.
+                let y = &rho_ref / c_ref;
+                let y = &y / (&fv * &y).max().max(1.0);
+                let (fu, gu) = (sys.input.f(), sys.input.g());
+                let ru = fu.nrows();
+                let mut g = DMatrix::zeros(rv + ru + 1, m + 1);
+                let mut h = DVector::zeros(rv + ru + 1);
+                g.view_mut((0, 0), (rv, m)).copy_from(&(&fv * &sys.b));
+                for i in 0..rv {
+                    g[(i, m)] = -1.0;
+                }
+                h.rows_mut(0, rv).copy_from(&(-(&fv * &sys.a * &y)));
+                g.view_mut((rv, 0), (ru, m)).copy_from(fu);
+                h.rows_mut(rv, ru).copy_from(gu);
+                g[(rv + ru, m)] = -1.0;
+                let (_, w) = two_stage(&g, &h);
+                w * c_ref - &d.lqr.k * (&theta - &rho_ref)
+            } else {
+                -(&d.lqr.k * &theta)
+            };
+            assert!(
+                (&kappa - &kappa_ref).amax() <= 1e-6 * gu_max,
+                "{name}: κ {kappa} vs {kappa_ref}"
+            );
+        }
+    }
+}
+
+/// The second stage of (17) in closed form. The paper's double integrator
+/// driven by two identical actuators (`B = [b b]`, each `|w_i| ≤ 2.5`): at
+/// `y = s·A⁻¹b`, `A y + B w = b(s + w1 + w2)`, so `λ* = 0` on the whole
+/// segment `w1 + w2 = −s`, and the least-norm point splits it evenly,
+/// `w1 = w2 = −s/2`. (The LP alone returns an end of the segment.)
+#[test]
+fn vertex_second_stage_takes_the_least_norm_input() {
+    let sys = System::from_toml(
+        "a = [[1.0, 0.08], [0.0, 1.0]]\nb = [[0.0032, 0.0032], [0.08, 0.08]]\n\
+         [state]\nlower = [-2.6, -3.0]\nupper = [2.6, 3.0]\n\
+         [input]\nlower = [-2.5, -2.5]\nupper = [2.5, 2.5]\n\
+         [lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\nr = [[0.1, 0.0], [0.0, 0.1]]\n[outer]\nsteps = 10\n",
+        "twin_actuators",
+    )
+    .unwrap();
+    let d = Design::compute(&sys).unwrap();
+    let ctl = OnlineController::new(
+        d.controller_data(&sys),
+        Mode::Standard,
+        AlphaPolicy::Smallest,
+    );
+    let a_inv = sys.a.clone().try_inverse().unwrap();
+    let b = sys.b.column(0).into_owned();
+    for s in [-4.0, -2.5, -1.0, -0.3, 0.2, 1.5, 3.0, 4.5] {
+        let y = &a_inv * &b * s;
+        assert!(d.outer.contains_point(&y), "y = {y} outside Ωv");
+        let w = ctl.vertex_input(&y).unwrap();
+        assert!(
+            (w[0] + s / 2.0).abs() <= 1e-9 && (w[1] + s / 2.0).abs() <= 1e-9,
+            "s = {s}: w = {w}, expected both −s/2"
+        );
+    }
+}
+
+/// The second stage of (10) in closed form. With `Ωv = [−2, 2]²` and
+/// `Ωo = [−1, 1]²` (parallel facets), at `θ = (1.5, t)`, `|t| ≤ 0.5`, the
+/// IBC LP gives `c* = 1/2`, forces `ρ1 = 1` and leaves `ρ2` anywhere in
+/// `[t − 1/2, t + 1/2]`; the least-norm point is `ρ2 = 0`. (The LP alone
+/// returns an end of that segment.)
+#[test]
+fn ibc_second_stage_takes_the_least_norm_split() {
+    use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
+    let square = |half: f64| {
+        let h = 1.0 / half;
+        NormalizedPolytope::new(
+            Matrix::from_row_major(4, 2, vec![h, 0.0, -h, 0.0, 0.0, h, 0.0, -h]).unwrap(),
+        )
+    };
+    let identity = Matrix::from_row_major(2, 2, vec![1.0, 0.0, 0.0, 1.0]).unwrap();
+    let data = ControllerData {
+        a: Matrix::from_row_major(2, 2, vec![0.5, 0.0, 0.0, 0.5]).unwrap(),
+        b: identity.clone(),
+        k: Matrix::from_row_major(2, 2, vec![0.2, 0.0, 0.0, 0.2]).unwrap(),
+        outer: square(2.0),
+        inner: square(1.0),
+        fu: Matrix::from_row_major(4, 2, vec![1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap(),
+        gu: vec![1.0; 4],
+        qg: identity,
+    };
+    let ctl = OnlineController::new(data, Mode::Standard, AlphaPolicy::Smallest);
+    for t in [-0.5, -0.3, 0.0, 0.2, 0.5] {
+        let (c, rho) = ctl.ibc(&DVector::from_vec(vec![1.5, t])).unwrap();
+        assert!((c - 0.5).abs() <= 1e-12, "t = {t}: c = {c}");
+        assert!(
+            (rho[0] - 1.0).abs() <= 1e-9 && rho[1].abs() <= 1e-9,
+            "t = {t}: ρ = {rho}, expected (1, 0)"
+        );
+    }
+}
