@@ -223,8 +223,12 @@ impl Assembled {
         if s.status == RefStatus::Optimal && s.polished {
             return s;
         }
-        if let Some(e) = exact() {
-            return e;
+        // The exact method, unless it already failed above (it is
+        // deterministic: a second try would fail the same way).
+        if !self.thin {
+            if let Some(e) = exact() {
+                return e;
+            }
         }
         // Clarabel's unpolished point, the last resort, only when it is
         // feasible to UNPOLISHED_TOL: on a degenerate vertex it can be off

@@ -49,6 +49,31 @@ fn legend_box<'a, DB: DrawingBackend + 'a>(
         .map_err(err)
 }
 
+/// One line per run, `value` of each row against the step `k`, labelled
+/// with the run's name, in the run's colour.
+fn time_series<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    runs: &[Run],
+    value: impl Fn(&Row) -> f64,
+) -> PlotResult {
+    for (k, r) in runs.iter().enumerate() {
+        let c = COLOURS[k % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                r.rows.iter().map(|w| (w.k as f64, value(w))),
+                c.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(r.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    Ok(())
+}
+
 /// Convex hull of points in the plane (monotone chain), counter-clockwise.
 fn hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
@@ -208,21 +233,7 @@ pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
                 .build_cartesian_2d(0.0..kmax, -0.02..1.02)
                 .map_err(err)?;
             chart.configure_mesh().x_desc("k").draw().map_err(err)?;
-            for (k, r) in runs.iter().enumerate() {
-                let c = COLOURS[k % COLOURS.len()];
-                chart
-                    .draw_series(LineSeries::new(
-                        r.rows
-                            .iter()
-                            .map(|w| (w.k as f64, if get == 0 { w.alpha } else { w.c })),
-                        c.stroke_width(2),
-                    ))
-                    .map_err(err)?
-                    .label(r.label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
+            time_series(&mut chart, runs, |w| if get == 0 { w.alpha } else { w.c })?;
             legend_box(&mut chart)?;
         }
         root.present().map_err(err)
@@ -305,19 +316,7 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
                     .label("xref")
                     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
             }
-            for (k, r) in runs.iter().enumerate() {
-                let c = COLOURS[k % COLOURS.len()];
-                chart
-                    .draw_series(LineSeries::new(
-                        r.rows.iter().map(|w| (w.k as f64, get(w))),
-                        c.stroke_width(2),
-                    ))
-                    .map_err(err)?
-                    .label(r.label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
+            time_series(&mut chart, runs, get)?;
             legend_box(&mut chart)?;
         }
         root.present().map_err(err)
