@@ -6,11 +6,19 @@
 //! - `Ωo` is admissible: `Ωo ⊂ X` and `−K Ωo ⊂ U`;
 //! - `Ωv` is controlled invariant: for every vertex `v`, an input `u ∈ U`
 //!   with `A v + B u ∈ Ωv` exists (convexity extends it to all of `Ωv`);
-//! - `Ωo ⊂ Ωv ⊂ X` (eq. 2).
+//! - `Ωo ⊂ Ωv ⊂ X` (eq. 2);
+//! - the vertex lists reported for `Ωo` and `Ωv` are those of their
+//!   H-representations: every vertex satisfies every row and is tight on
+//!   `n` linearly independent ones, every row holds `n` affinely
+//!   independent vertices, and the face lattice the incidence spans is
+//!   thin (the diamond property, [`crate::lattice`]), which a list with a
+//!   vertex missing violates.
 //!
 //! Each certificate reports its margin: the worst normalized excess, which
 //! must be `≤ CERT_TOL`.
 
+use crate::hull::{VRep, RANK_TOL};
+use crate::lattice::{not_facets, Lattice};
 use crate::lp::{Lp, LpStatus};
 use crate::polytope::{Polytope, PolytopeError, Support};
 use nalgebra::{DMatrix, DVector};
@@ -20,12 +28,20 @@ use nalgebra::{DMatrix, DVector};
 /// operations compound, so the check allows ten times that.
 pub const CERT_TOL: f64 = 1e-8;
 
+/// A row counts as tight at a reported vertex within this slack, relative
+/// to the set's size: a hundred times the walk's own tolerance
+/// ([`crate::hull::TIGHT_TOL`]), so that the check does not depend on
+/// which side of that threshold a round-off fell.
+pub const VERTEX_TIGHT_TOL: f64 = 1e-9;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Certificate {
     pub name: &'static str,
     /// Worst normalized excess (negative: strict margin).
     pub excess: f64,
     pub ok: bool,
+    /// What failed, for a check that is not a margin.
+    pub detail: Option<String>,
 }
 
 impl Certificate {
@@ -34,6 +50,7 @@ impl Certificate {
             name,
             excess,
             ok: excess <= CERT_TOL,
+            detail: None,
         }
     }
 }
@@ -134,4 +151,64 @@ pub fn nested(
         .containment_excess(inner)?
         .max(state.containment_excess(outer)?);
     Ok(Certificate::new("inner in outer in X", e))
+}
+
+/// The vertex list `vrep` is that of `p` (module documentation). The
+/// incidence is recomputed here from the H-representation, not taken from
+/// the enumeration.
+pub fn vertex_list(name: &'static str, p: &Polytope, vrep: &VRep) -> Certificate {
+    let n = p.dim();
+    let verts = &vrep.vertices;
+    let fail = |why: String| Certificate {
+        detail: Some(why),
+        ok: false,
+        ..Certificate::new(name, f64::INFINITY)
+    };
+    if verts.len() <= n {
+        return fail(format!("{} vertices cannot span R^{n}", verts.len()));
+    }
+    let size = verts
+        .iter()
+        .flat_map(|v| verts.iter().map(move |w| (v - w).amax()))
+        .take(10_000)
+        .fold(f64::MIN_POSITIVE, f64::max);
+    let mut worst = f64::NEG_INFINITY;
+    let mut on_row = vec![Vec::new(); p.rows()];
+    for (k, v) in verts.iter().enumerate() {
+        let mut tight = Vec::new();
+        for i in 0..p.rows() {
+            let fi = p.f().row(i);
+            let slack = (p.g()[i] - fi.dot(&v.transpose())) / fi.norm() / size;
+            worst = worst.max(-slack);
+            if slack.abs() <= VERTEX_TIGHT_TOL {
+                tight.push(i);
+                on_row[i].push(k);
+            }
+        }
+        let ft = nalgebra::DMatrix::from_fn(tight.len().max(n), n, |r, c| {
+            tight
+                .get(r)
+                .map_or(0.0, |&i| p.f()[(i, c)] / p.f().row(i).norm())
+        });
+        let sv = ft.singular_values();
+        if sv.min() <= RANK_TOL * sv.max() {
+            return fail(format!(
+                "vertex {k} is tight on {} rows of rank < {n}",
+                tight.len()
+            ));
+        }
+    }
+    if worst > CERT_TOL {
+        return fail(format!("a vertex violates a row by {worst:.2e} (relative)"));
+    }
+    if let Some(&i) = not_facets(verts, &on_row, n).first() {
+        return fail(format!(
+            "row {i} holds {} vertices, not n affinely independent",
+            on_row[i].len()
+        ));
+    }
+    if let Err(why) = Lattice::new(verts, &on_row, n).check() {
+        return fail(why);
+    }
+    Certificate::new(name, worst)
 }

@@ -3,7 +3,9 @@
 //! normalized, with their certificates and the time each step took.
 
 use crate::certificate::{self, Certificate};
+use crate::hull::{self, VRep};
 use crate::invariant::{inner_set, outer_set, OuterReport, SetError};
+use crate::lattice::Lattice;
 use crate::lqr::{lqr, Lqr, LqrError};
 use crate::polytope::{Polytope, PolytopeError};
 use crate::system::System;
@@ -30,6 +32,8 @@ pub struct Timings {
     pub lqr: Duration,
     pub inner: Duration,
     pub outer: Duration,
+    /// Vertex enumeration and volumes of both sets.
+    pub vertices: Duration,
     pub certificates: Duration,
 }
 
@@ -43,6 +47,12 @@ pub struct Design {
     /// Gilbert–Tan determinedness index of `O∞`.
     pub inner_steps: usize,
     pub outer_report: OuterReport,
+    /// Vertices of `Ωo` and `Ωv`, certified against `inner` and `outer`.
+    pub inner_vertices: VRep,
+    pub outer_vertices: VRep,
+    /// Volumes from the face lattices of those vertex lists.
+    pub inner_volume: f64,
+    pub outer_volume: f64,
     pub certificates: Vec<Certificate>,
     pub timings: Timings,
 }
@@ -73,12 +83,31 @@ impl Design {
         timings.outer = t.elapsed();
 
         let t = Instant::now();
-        let vertices = outer.vertices()?;
+        let inner_vertices = hull::vertices(&inner)?;
+        let outer_vertices = hull::vertices(&outer)?;
+        let volume = |p: &Polytope, v: &VRep| {
+            Lattice::new(&v.vertices, &v.on_rows(p.rows()), p.dim()).volume(&v.vertices)
+        };
+        let (inner_volume, outer_volume) = (
+            volume(&inner, &inner_vertices),
+            volume(&outer, &outer_vertices),
+        );
+        timings.vertices = t.elapsed();
+
+        let t = Instant::now();
         let certificates = vec![
             certificate::inner_invariant(&inner, &ak)?,
             certificate::inner_admissible(&inner, &lqr.k, &sys.state, &sys.input)?,
-            certificate::outer_controlled_invariant(&outer, &vertices, &sys.a, &sys.b, &sys.input)?,
+            certificate::outer_controlled_invariant(
+                &outer,
+                &outer_vertices.vertices,
+                &sys.a,
+                &sys.b,
+                &sys.input,
+            )?,
             certificate::nested(&inner, &outer, &sys.state)?,
+            certificate::vertex_list("inner set vertex list complete", &inner, &inner_vertices),
+            certificate::vertex_list("outer set vertex list complete", &outer, &outer_vertices),
         ];
         timings.certificates = t.elapsed();
         Ok(Design {
@@ -87,6 +116,10 @@ impl Design {
             outer,
             inner_steps,
             outer_report,
+            inner_vertices,
+            outer_vertices,
+            inner_volume,
+            outer_volume,
             certificates,
             timings,
         })

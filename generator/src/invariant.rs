@@ -65,14 +65,28 @@ pub fn inner_set(
     Err(SetError::IterationCap(MAX_GILBERT_TAN_STEPS))
 }
 
-/// `Pre(S) = {x : ∃u ∈ U, A x + B u ∈ S}`: the projection onto x of the
-/// lifted polytope `{(x, u) : F_S (A x + B u) ≤ g_S, F_u u ≤ g_u}`.
+/// `Pre(S) = {x : ∃u ∈ U, A x + B u ∈ S}`. With a box `U` (the common
+/// case) it is the preimage under `A` of the Minkowski sum `S ⊕ (−B U)`, a
+/// zonotope sum ([`crate::projection::plus_zonotope`]); otherwise the
+/// projection onto x of the lifted polytope
+/// `{(x, u) : F_S (A x + B u) ≤ g_S, F_u u ≤ g_u}`.
 pub fn pre(
     s: &Polytope,
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     input: &Polytope,
 ) -> Result<Polytope, SetError> {
+    if let Some((lower, upper)) = input.as_box() {
+        // U = c + Σ_j [−1, 1]·h_j e_j, so −B U = −B c ⊕ Σ_j [−1, 1]·h_j b_j
+        // and Pre(S) = {x : A x ∈ S ⊕ (−B U)}.
+        let m = b.ncols();
+        let c = DVector::from_fn(m, |j, _| 0.5 * (lower[j] + upper[j]));
+        let generators: Vec<DVector<f64>> = (0..m)
+            .map(|j| b.column(j) * (0.5 * (upper[j] - lower[j])))
+            .collect();
+        let sum = crate::projection::plus_zonotope(s, &-(b * c), &generators)?;
+        return Ok(sum.preimage(a)?);
+    }
     let (n, m) = (a.ncols(), b.ncols());
     let (ps, pu) = (s.rows(), input.rows());
     let mut f = DMatrix::zeros(ps + pu, n + m);

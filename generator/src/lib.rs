@@ -16,12 +16,15 @@
 
 pub mod certificate;
 pub mod design;
+pub mod hull;
 pub mod invariant;
+pub mod lattice;
 pub mod lp;
 pub mod lqr;
 pub mod online;
 pub mod plot;
 pub mod polytope;
+pub mod projection;
 pub mod qp;
 pub mod reference;
 pub mod scenario;

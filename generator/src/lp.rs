@@ -12,10 +12,32 @@
 //!
 //! whose tableau has `n` rows only. The simplex multipliers of the dual are
 //! the primal point, its basic `y` columns the optimal active set.
+//!
+//! Robust by construction:
+//!
+//! 1. **Scaling.** Rows are equilibrated, then columns, then the right-hand
+//!    side and the cost are brought to unit size, so that the simplex's
+//!    tolerances are relative to the data, whatever units the user wrote
+//!    (`1e-12·x ≤ 1e-12` is `x ≤ 1`).
+//! 2. **Verification.** Every answer is checked on the scaled data before it
+//!    is returned: an optimum by its primal and dual residuals and its
+//!    duality gap, an infeasibility by its Farkas ray, an unboundedness by a
+//!    feasible point and an improving ray — each relative to the size of the
+//!    terms it sums ([`VERIFY_TOL`]).
+//! 3. **Fallback.** An answer that fails verification is re-solved with
+//!    Bland's rule on every degenerate pivot (another pivot path). If that
+//!    answer fails too, the solve is an error ([`LpError::Unverified`]) that
+//!    says by how much: never a silent wrong answer.
 
-use crate::simplex::{solve_standard, StdSolution, StdStatus};
+use crate::simplex::{solve_standard_with, Pricing, StdSolution, StdStatus};
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
+
+/// Accepted residual of a verified answer, relative to the magnitude of the
+/// terms the residual sums (a backward error). The simplex refactors its
+/// basis at every pivot, so on the scaled data its residuals are round-off
+/// times the basis' condition (1e-14 · 1e5 on the slivers of `C_N`).
+pub const VERIFY_TOL: f64 = 1e-9;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LpStatus {
@@ -32,6 +54,8 @@ pub enum LpError {
     NonFinite,
     #[error("simplex pivot limit reached (numerical trouble)")]
     IterationLimit,
+    #[error("LP answer failed verification after a re-solve ({0})")]
+    Unverified(String),
 }
 
 /// `min c'x s.t. a x ≤ b, e x = f`.
@@ -56,6 +80,10 @@ pub struct LpSolution {
     pub z: DVector<f64>,
     /// Inequality rows in the optimal basis (they hold with equality).
     pub active: Vec<usize>,
+    /// When unbounded: `a d ≤ 0`, `e d = 0`, `c'd < 0` (`x` is then a
+    /// feasible point). When infeasible: the Farkas multipliers in `y`, `z`
+    /// (`a'y + e'z = 0`, `y ≥ 0`, `b'y + f'z < 0`).
+    pub ray: Option<DVector<f64>>,
 }
 
 impl Lp {
@@ -103,28 +131,189 @@ impl Lp {
         Ok(())
     }
 
-    /// Solves the LP with the dual simplex formulation above.
+    /// Solves the LP: scaled, solved through its dual, verified, re-solved
+    /// with Bland's rule if verification fails (module documentation).
     pub fn solve(&self) -> Result<LpSolution, LpError> {
         self.check()?;
+        let scaled = Scaled::new(self);
+        let why = match scaled.lp.solve_unscaled(Pricing::DantzigThenBland) {
+            Ok(sol) => match scaled.lp.verify(&sol) {
+                Ok(()) => return Ok(scaled.unscale(sol)),
+                Err(why) => why,
+            },
+            Err(e) => e.to_string(),
+        };
+        let second = scaled.lp.solve_unscaled(Pricing::Bland)?;
+        match scaled.lp.verify(&second) {
+            Ok(()) => Ok(scaled.unscale(second)),
+            Err(why2) => Err(LpError::Unverified(format!(
+                "Dantzig: {why}; Bland: {why2}"
+            ))),
+        }
+    }
+
+    /// The dual simplex formulation above, on the data as they are.
+    fn solve_unscaled(&self, pricing: Pricing) -> Result<LpSolution, LpError> {
         let n = self.c.len();
-        let dual = self.dual_standard(&self.c);
+        let dual = self.dual_standard(&self.c, pricing);
         match dual.status {
             StdStatus::Optimal => Ok(self.primal_from_dual(&dual)),
             StdStatus::IterationLimit => Err(LpError::IterationLimit),
-            // Dual unbounded: a Farkas certificate, the primal is infeasible.
-            StdStatus::Unbounded => Ok(self.ended(LpStatus::Infeasible)),
+            // Dual unbounded: its ray is a Farkas certificate, the primal is
+            // infeasible.
+            StdStatus::Unbounded => Ok(self.infeasible_from_dual_ray(&dual)),
             StdStatus::Infeasible => {
-                // Primal unbounded or infeasible: the dual of the feasibility
-                // problem (c = 0) is feasible at y = 0; it is bounded exactly
-                // when the primal is feasible.
-                let feas = self.dual_standard(&DVector::zeros(n));
+                // Dual infeasible: phase one's multipliers `π` satisfy
+                // `a π ≤ 0`, `e π = 0`, `c'π < 0` — an improving ray. The
+                // primal is unbounded if feasible: the dual of the
+                // feasibility problem (c = 0) is feasible at y = 0 and
+                // bounded exactly when the primal is feasible.
+                let ray = DVector::from_column_slice(&dual.pi);
+                let feas = self.dual_standard(&DVector::zeros(n), pricing);
                 match feas.status {
-                    StdStatus::Optimal => Ok(self.ended(LpStatus::Unbounded)),
-                    StdStatus::Unbounded => Ok(self.ended(LpStatus::Infeasible)),
+                    StdStatus::Optimal => {
+                        let mut s = self.primal_from_dual(&feas);
+                        s.status = LpStatus::Unbounded;
+                        s.objective = f64::NEG_INFINITY;
+                        s.active.clear();
+                        s.ray = Some(ray);
+                        Ok(s)
+                    }
+                    StdStatus::Unbounded => Ok(self.infeasible_from_dual_ray(&feas)),
                     _ => Err(LpError::IterationLimit),
                 }
             }
         }
+    }
+
+    /// A primal infeasibility with the dual's ray as its Farkas multipliers.
+    fn infeasible_from_dual_ray(&self, dual: &StdSolution) -> LpSolution {
+        let (p, q) = (self.a.nrows(), self.e.nrows());
+        let mut s = self.ended(LpStatus::Infeasible);
+        if let Some(d) = dual.ray.as_ref().filter(|d| d.len() == p + 2 * q) {
+            s.y = DVector::from_iterator(p, d[..p].iter().copied());
+            s.z = DVector::from_iterator(q, (0..q).map(|j| d[p + j] - d[p + q + j]));
+        }
+        s
+    }
+
+    /// Checks an answer against the data (module documentation, point 2).
+    /// `Err` says which residual failed and by how much.
+    fn verify(&self, s: &LpSolution) -> Result<(), String> {
+        match s.status {
+            LpStatus::Optimal => self.verify_optimal(s),
+            LpStatus::Infeasible => self.verify_farkas(&s.y, &s.z),
+            LpStatus::Unbounded => {
+                self.verify_feasible(&s.x)?;
+                self.verify_ray(s.ray.as_ref().ok_or("no ray")?)
+            }
+        }
+    }
+
+    /// `a x ≤ b`, `e x = f`, each row relative to `|b_i| + Σ|a_ij x_j|`.
+    /// The floor of the scale is the right-hand side's size, 1 on the
+    /// scaled data (a row whose terms are all round-off is not judged by
+    /// their size alone).
+    fn verify_feasible(&self, x: &DVector<f64>) -> Result<(), String> {
+        let floor = self.b.amax().max(self.f.amax());
+        for (m, r, eq) in [(&self.a, &self.b, false), (&self.e, &self.f, true)] {
+            for i in 0..m.nrows() {
+                let (v, size) = row_value(m, i, x);
+                let res = if eq { (v - r[i]).abs() } else { v - r[i] };
+                if res > VERIFY_TOL * (size + r[i].abs()).max(floor) {
+                    return Err(format!("row {i} violated by {res:.2e}"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn verify_optimal(&self, s: &LpSolution) -> Result<(), String> {
+        self.verify_feasible(&s.x)?;
+        // Dual feasibility: y ≥ 0 and c + a'y + e'z = 0, each entry relative
+        // to the terms it sums.
+        if let Some(i) = (0..s.y.len()).find(|&i| s.y[i] < 0.0) {
+            return Err(format!("multiplier {i} is negative ({:.2e})", s.y[i]));
+        }
+        // The floor is the largest term of any entry (the cost's size, 1 on
+        // the scaled data, or the multipliers' when c = 0).
+        let (stat, size) = self.stationarity(&s.y, &s.z, Some(&self.c));
+        let floor = size.amax();
+        for j in 0..stat.len() {
+            if stat[j].abs() > VERIFY_TOL * size[j].max(floor) {
+                return Err(format!("stationarity of x{j} off by {:.2e}", stat[j]));
+            }
+        }
+        // Complementarity: the duality gap Σ y_i (b_i − a_i x), relative to
+        // the terms y_i |b_i| + y_i Σ|a_ij x_j|.
+        let (mut gap, mut scale) = (0.0, 0.0);
+        for i in 0..s.y.len() {
+            let (v, sz) = row_value(&self.a, i, &s.x);
+            gap += s.y[i] * (self.b[i] - v);
+            scale += s.y[i] * (sz + self.b[i].abs());
+        }
+        if gap.abs() > VERIFY_TOL * scale.max(1.0) {
+            return Err(format!("duality gap {gap:.2e}"));
+        }
+        Ok(())
+    }
+
+    /// `y ≥ 0`, `a'y + e'z = 0` and `b'y + f'z < 0`, relative.
+    fn verify_farkas(&self, y: &DVector<f64>, z: &DVector<f64>) -> Result<(), String> {
+        if y.iter().any(|&v| v < 0.0) {
+            return Err("Farkas multipliers not ≥ 0".into());
+        }
+        let (stat, size) = self.stationarity(y, z, None);
+        let value = self.b.dot(y) + self.f.dot(z);
+        let value_size: f64 = self.b.abs().dot(&y.abs()) + self.f.abs().dot(&z.abs());
+        // The ray may be scaled freely: compare `a'y + e'z` against how far
+        // below zero `b'y + f'z` is, relative to the terms of each.
+        let floor = size.amax().max(f64::MIN_POSITIVE);
+        let worst = (0..stat.len())
+            .map(|j| stat[j].abs() / size[j].max(floor))
+            .fold(0.0, f64::max);
+        if !(value < -VERIFY_TOL.sqrt() * value_size) || worst > VERIFY_TOL {
+            return Err(format!(
+                "Farkas ray not certified (b'y + f'z = {value:.2e}, residual {worst:.2e})"
+            ));
+        }
+        Ok(())
+    }
+
+    /// `a d ≤ 0`, `e d = 0`, `c'd < 0`, relative.
+    fn verify_ray(&self, d: &DVector<f64>) -> Result<(), String> {
+        let cd = self.c.dot(d);
+        let cd_size = self.c.abs().dot(&d.abs());
+        if !(cd < -VERIFY_TOL.sqrt() * cd_size) {
+            return Err(format!("ray does not improve (c'd = {cd:.2e})"));
+        }
+        let floor = d.amax().max(f64::MIN_POSITIVE);
+        for (m, eq) in [(&self.a, false), (&self.e, true)] {
+            for i in 0..m.nrows() {
+                let (v, size) = row_value(m, i, d);
+                let res = if eq { v.abs() } else { v };
+                if res > VERIFY_TOL * size.max(floor) {
+                    return Err(format!("ray leaves row {i} by {res:.2e}"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `c + a'y + e'z` (or without `c`) and, entry by entry, the sum of the
+    /// magnitudes of its terms.
+    fn stationarity(
+        &self,
+        y: &DVector<f64>,
+        z: &DVector<f64>,
+        c: Option<&DVector<f64>>,
+    ) -> (DVector<f64>, DVector<f64>) {
+        let n = self.c.len();
+        let mut v = c.cloned().unwrap_or_else(|| DVector::zeros(n));
+        let mut size = c.map(|c| c.abs()).unwrap_or_else(|| DVector::zeros(n));
+        v += self.a.transpose() * y + self.e.transpose() * z;
+        size += self.a.abs().transpose() * y.abs() + self.e.abs().transpose() * z.abs();
+        (v, size)
     }
 
     fn ended(&self, status: LpStatus) -> LpSolution {
@@ -139,11 +328,12 @@ impl Lp {
             y: DVector::zeros(self.a.nrows()),
             z: DVector::zeros(self.e.nrows()),
             active: Vec::new(),
+            ray: None,
         }
     }
 
     /// The dual in standard form for cost vector `c` (columns y, z⁺, z⁻).
-    fn dual_standard(&self, c: &DVector<f64>) -> StdSolution {
+    fn dual_standard(&self, c: &DVector<f64>, pricing: Pricing) -> StdSolution {
         let n = c.len();
         let (p, q) = (self.a.nrows(), self.e.nrows());
         let cols = p + 2 * q;
@@ -163,7 +353,7 @@ impl Lp {
         cost.extend(self.b.iter());
         cost.extend(self.f.iter());
         cost.extend(self.f.iter().map(|v| -v));
-        solve_standard(&a, &rhs, &cost)
+        solve_standard_with(&a, &rhs, &cost, pricing)
     }
 
     fn primal_from_dual(&self, d: &StdSolution) -> LpSolution {
@@ -188,6 +378,150 @@ impl Lp {
             y,
             z,
             active,
+            ray: None,
         }
+    }
+}
+
+/// `a_i'x` and `Σ_j |a_ij x_j|`.
+fn row_value(m: &DMatrix<f64>, i: usize, x: &DVector<f64>) -> (f64, f64) {
+    (0..m.ncols()).fold((0.0, 0.0), |(v, s), j| {
+        let t = m[(i, j)] * x[j];
+        (v + t, s + t.abs())
+    })
+}
+
+/// Powers of two nearest `v`: scaling by them is exact in floating point,
+/// so scaling never adds round-off of its own.
+fn pow2(v: f64) -> f64 {
+    if v > 0.0 && v.is_finite() {
+        2f64.powi(v.log2().round() as i32)
+    } else {
+        1.0
+    }
+}
+
+/// The LP scaled to unit size (module documentation, point 1):
+/// `x = β D x̃`, rows of `a` and `e` multiplied by `R`, the cost by `D/γ`,
+/// so that `a x ≤ b ⟺ R a D x̃ ≤ R b / β` and `c'x = βγ · c̃'x̃`.
+struct Scaled {
+    lp: Lp,
+    row_a: Vec<f64>,
+    row_e: Vec<f64>,
+    col: Vec<f64>,
+    beta: f64,
+    gamma: f64,
+}
+
+impl Scaled {
+    fn new(lp: &Lp) -> Scaled {
+        let (p, q, n) = (lp.a.nrows(), lp.e.nrows(), lp.c.len());
+        let mut a = lp.a.clone();
+        let mut e = lp.e.clone();
+        let mut row_a = vec![1.0; p];
+        let mut row_e = vec![1.0; q];
+        let mut col = vec![1.0; n];
+        // Two rounds of row then column equilibration (∞-norms).
+        for _ in 0..2 {
+            for (m, r) in [(&mut a, &mut row_a), (&mut e, &mut row_e)] {
+                for i in 0..m.nrows() {
+                    let s = pow2(1.0 / m.row(i).amax());
+                    m.row_mut(i).scale_mut(s);
+                    r[i] *= s;
+                }
+            }
+            for j in 0..n {
+                let big = a.column(j).amax().max(e.column(j).amax());
+                let s = pow2(1.0 / big);
+                a.column_mut(j).scale_mut(s);
+                e.column_mut(j).scale_mut(s);
+                col[j] *= s;
+            }
+        }
+        let mut b = DVector::from_fn(p, |i, _| lp.b[i] * row_a[i]);
+        let mut f = DVector::from_fn(q, |i, _| lp.f[i] * row_e[i]);
+        let beta = pow2(b.amax().max(f.amax()));
+        b /= beta;
+        f /= beta;
+        let mut c = DVector::from_fn(n, |j, _| lp.c[j] * col[j]);
+        let gamma = pow2(c.amax());
+        c /= gamma;
+        Scaled {
+            lp: Lp { c, a, b, e, f },
+            row_a,
+            row_e,
+            col,
+            beta,
+            gamma,
+        }
+    }
+
+    /// Back to the user's units: `x = β D x̃`, `y = γ R ỹ`, `z = γ R z̃`,
+    /// a ray `d = D d̃`; the objective recomputed from `x`.
+    fn unscale(&self, mut s: LpSolution) -> LpSolution {
+        for j in 0..s.x.len() {
+            s.x[j] *= self.beta * self.col[j];
+        }
+        for i in 0..s.y.len() {
+            s.y[i] *= self.gamma * self.row_a[i];
+        }
+        for i in 0..s.z.len() {
+            s.z[i] *= self.gamma * self.row_e[i];
+        }
+        if let Some(d) = s.ray.as_mut() {
+            if s.status == LpStatus::Unbounded {
+                for j in 0..d.len() {
+                    d[j] *= self.col[j];
+                }
+            }
+        }
+        if s.status == LpStatus::Optimal {
+            s.objective *= self.beta * self.gamma;
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiny_coefficients_are_scaled_not_mistaken_for_zero() {
+        // min −x s.t. 1e-12·x ≤ 1e-12, −x ≤ 1: the optimum is x = 1.
+        let lp = Lp::inequalities(
+            DVector::from_element(1, -1.0),
+            DMatrix::from_column_slice(2, 1, &[1e-12, -1.0]),
+            DVector::from_vec(vec![1e-12, 1.0]),
+        );
+        let s = lp.solve().unwrap();
+        assert_eq!(s.status, LpStatus::Optimal);
+        assert!((s.x[0] - 1.0).abs() < 1e-15, "{}", s.x[0]);
+        // Stationarity c + a'y = 0 in the user's units.
+        assert!((-1.0 + 1e-12 * s.y[0] - s.y[1]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn certificates_of_infeasibility_and_unboundedness() {
+        // x ≤ −1, −x ≤ −1 (x ≥ 1): infeasible; y = (1, 1) proves it.
+        let lp = Lp::inequalities(
+            DVector::from_element(1, 0.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![-1.0, -1.0]),
+        );
+        let s = lp.solve().unwrap();
+        assert_eq!(s.status, LpStatus::Infeasible);
+        assert!(s.y.min() >= 0.0 && (lp.a.transpose() * &s.y).amax() < 1e-12);
+        assert!(lp.b.dot(&s.y) < 0.0);
+        // min −x1 s.t. x1 − x2 ≤ 0, −x1 ≤ 0: unbounded along (1, 1).
+        let lp = Lp::inequalities(
+            DVector::from_vec(vec![-1.0, 0.0]),
+            DMatrix::from_row_slice(2, 2, &[1.0, -1.0, -1.0, 0.0]),
+            DVector::from_vec(vec![0.0, 0.0]),
+        );
+        let s = lp.solve().unwrap();
+        assert_eq!(s.status, LpStatus::Unbounded);
+        let d = s.ray.unwrap();
+        assert!((&lp.a * &d).max() <= 1e-12 && lp.c.dot(&d) < 0.0);
     }
 }

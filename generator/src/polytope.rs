@@ -34,6 +34,8 @@ pub enum PolytopeError {
     OriginNotInterior { row: usize, g: f64 },
     #[error("dimension mismatch: {0}")]
     Shape(String),
+    #[error("numerical failure: {0}")]
+    Numerical(String),
     #[error("{0}")]
     Lp(#[from] LpError),
 }
@@ -77,6 +79,28 @@ impl Polytope {
             g[2 * i + 1] = -lower[i];
         }
         Polytope { f, g }
+    }
+
+    /// `(lower, upper)` when every row bounds a single coordinate and every
+    /// coordinate is bounded both ways: the set is that box.
+    pub fn as_box(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let n = self.dim();
+        let mut lower = vec![f64::NEG_INFINITY; n];
+        let mut upper = vec![f64::INFINITY; n];
+        for i in 0..self.rows() {
+            let row = self.f.row(i);
+            let nonzero: Vec<usize> = (0..n).filter(|&j| row[j] != 0.0).collect();
+            let [j] = nonzero[..] else { return None };
+            let bound = self.g[i] / row[j];
+            if row[j] > 0.0 {
+                upper[j] = upper[j].min(bound);
+            } else {
+                lower[j] = lower[j].max(bound);
+            }
+        }
+        let bounded =
+            (0..n).all(|j| lower[j].is_finite() && upper[j].is_finite() && lower[j] < upper[j]);
+        bounded.then_some((lower, upper))
     }
 
     pub fn dim(&self) -> usize {
@@ -448,111 +472,27 @@ impl Polytope {
         })
     }
 
-    /// Eliminates the last `k` coordinates: `{x : ∃y, (x, y) ∈ P}`, by
-    /// Fourier–Motzkin one coordinate at a time, with redundancy removal
-    /// after each so that the row count stays that of the true projection.
+    /// Eliminates the last `k` coordinates of a bounded polytope,
+    /// `{x : ∃y, (x, y) ∈ P}` ([`crate::projection`]).
     pub fn project_out(&self, k: usize) -> Result<Polytope, PolytopeError> {
-        if k > self.dim() {
-            return Err(PolytopeError::Shape(format!(
-                "cannot eliminate {k} of {} coordinates",
-                self.dim()
-            )));
-        }
-        let mut p = self.minimal()?;
-        for _ in 0..k {
-            p = p.eliminate_last()?.minimal()?;
-        }
-        Ok(p)
+        crate::projection::project_out(self, k)
     }
 
-    fn eliminate_last(&self) -> Result<Polytope, PolytopeError> {
-        let n = self.dim();
-        let last = n - 1;
-        let (mut pos, mut neg) = (Vec::new(), Vec::new());
-        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
-        for i in 0..self.rows() {
-            let fi = self.f.row(i);
-            let a = fi[last];
-            if a.abs() <= ZERO_TOL * fi.norm() {
-                rows.push((fi.columns(0, last).transpose(), self.g[i]));
-            } else if a > 0.0 {
-                pos.push(i);
-            } else {
-                neg.push(i);
-            }
-        }
-        // For p with a_p > 0 and q with a_q < 0, eliminate y between
-        // y ≤ (g_p − f_p x)/a_p and y ≥ (g_q − f_q x)/a_q.
-        for &ip in &pos {
-            for &iq in &neg {
-                let (ap, aq) = (self.f[(ip, last)], -self.f[(iq, last)]);
-                let fp = self.f.row(ip).columns(0, last).transpose() / ap;
-                let fq = self.f.row(iq).columns(0, last).transpose() / aq;
-                rows.push((fp + fq, self.g[ip] / ap + self.g[iq] / aq));
-            }
-        }
-        Ok(from_rows(last, &rows))
-    }
-
-    /// The vertices of a bounded, non-empty polytope, by the double
-    /// description method on the homogenized cone
-    /// `{(x, t) : F x − g t ≤ 0, t ≥ 0}`, whose extreme rays with `t > 0`
-    /// are the vertices `x/t`.
+    /// The vertices of a bounded, full-dimensional polytope (the walk of
+    /// [`crate::hull::vertices`] on its minimal form).
     pub fn vertices(&self) -> Result<Vec<DVector<f64>>, PolytopeError> {
-        let p = self.minimal()?;
-        if !p.is_bounded()? {
-            return Err(PolytopeError::Unbounded);
-        }
-        let n = p.dim();
-        let mut cons: Vec<DVector<f64>> = Vec::with_capacity(p.rows() + 1);
-        let mut t_row = DVector::zeros(n + 1);
-        t_row[n] = -1.0;
-        cons.push(t_row);
-        for i in 0..p.rows() {
-            let mut a = DVector::zeros(n + 1);
-            a.rows_mut(0, n).copy_from(&p.f.row(i).transpose());
-            a[n] = -p.g[i];
-            cons.push(a);
-        }
-        let rays = double_description(&cons, n + 1)?;
-        let mut out: Vec<DVector<f64>> = Vec::new();
-        for r in rays {
-            let t = r[n];
-            if t <= ZERO_TOL * r.amax() {
-                return Err(PolytopeError::Unbounded);
-            }
-            let v = r.rows(0, n) / t;
-            if !out
-                .iter()
-                .any(|w| (w - &v).amax() <= 1e-9 * (1.0 + v.amax()))
-            {
-                out.push(v);
-            }
-        }
-        Ok(out)
+        Ok(crate::hull::vertices(&self.minimal()?)?.vertices)
     }
 
     /// Volume (Lebesgue measure in Rⁿ), exact up to round-off in any
-    /// dimension: the pyramid decomposition `vol(G) = (1/d) Σ_S dist(c, S)
-    /// vol(S)` over the facets `S` of each face `G`, recursively, from the
-    /// vertex–facet incidence (a triangulation of the vertex set).
+    /// dimension: the pyramid decomposition over the face lattice
+    /// ([`crate::lattice`]).
     pub fn volume(&self) -> Result<f64, PolytopeError> {
         let p = self.minimal()?;
-        let verts = p.vertices()?;
-        let n = p.dim();
-        if n == 0 {
-            return Ok(1.0);
-        }
-        let incidence: Vec<Vec<usize>> = (0..p.rows())
-            .map(|i| {
-                let fi = p.f.row(i).transpose();
-                (0..verts.len())
-                    .filter(|&v| (fi.dot(&verts[v]) - p.g[i]).abs() <= 1e-7 * fi.norm())
-                    .collect()
-            })
-            .collect();
-        let all: Vec<usize> = (0..verts.len()).collect();
-        Ok(face_volume(&verts, &all, n, &incidence))
+        let vrep = crate::hull::vertices(&p)?;
+        let lattice =
+            crate::lattice::Lattice::new(&vrep.vertices, &vrep.on_rows(p.rows()), p.dim());
+        Ok(lattice.volume(&vrep.vertices))
     }
 }
 
@@ -585,7 +525,7 @@ fn first_crossing(f: &DMatrix<f64>, slack: &[f64], x: &DVector<f64>) -> Option<u
     }
 }
 
-fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
+pub(crate) fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
     let mut f = DMatrix::zeros(rows.len(), n);
     let mut g = DVector::zeros(rows.len());
     for (i, (fi, gi)) in rows.iter().enumerate() {
@@ -599,7 +539,7 @@ fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
 /// column-pivoted modified Gram–Schmidt, orthogonalized twice: a
 /// rank-revealing QR whose basis stays orthonormal to machine precision even
 /// for sliver faces (nalgebra's SVD vectors lose accuracy there).
-fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
+pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
     let n = verts[face[0]].len();
     let mut rest: Vec<DVector<f64>> = face[1..]
         .iter()
@@ -637,47 +577,12 @@ fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(n, basis.len(), |r, c| basis[c][r])
 }
 
-fn face_volume(verts: &[DVector<f64>], face: &[usize], d: usize, incidence: &[Vec<usize>]) -> f64 {
-    if d == 0 {
-        return 1.0;
-    }
-    let n = verts[0].len();
-    let centre = face.iter().fold(DVector::zeros(n), |s, &v| s + &verts[v]) / face.len() as f64;
-    if d == 1 {
-        let basis = affine_basis(verts, face);
-        let dir = basis.column(0);
-        let ts: Vec<f64> = face.iter().map(|&v| dir.dot(&verts[v])).collect();
-        let (lo, hi) = ts
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(a, b), &t| (a.min(t), b.max(t)));
-        return hi - lo;
-    }
-    let mut seen: Vec<Vec<usize>> = Vec::new();
-    let mut total = 0.0;
-    for inc in incidence {
-        let sub: Vec<usize> = face
-            .iter()
-            .copied()
-            .filter(|v| inc.binary_search(v).is_ok())
-            .collect();
-        if sub.len() < d || sub.len() == face.len() || seen.contains(&sub) {
-            continue;
-        }
-        let basis = affine_basis(verts, &sub);
-        if basis.ncols() != d - 1 {
-            continue;
-        }
-        let r = &centre - &verts[sub[0]];
-        let dist = (&r - &basis * (basis.transpose() * &r)).norm();
-        total += dist * face_volume(verts, &sub, d - 1, incidence) / d as f64;
-        seen.push(sub);
-    }
-    total
-}
-
 /// Extreme rays of the pointed cone `{y ∈ R^d : a_i'y ≤ 0}` by the double
 /// description method (Motzkin et al.) with the combinatorial adjacency test.
-fn double_description(cons: &[DVector<f64>], d: usize) -> Result<Vec<DVector<f64>>, PolytopeError> {
+pub(crate) fn double_description(
+    cons: &[DVector<f64>],
+    d: usize,
+) -> Result<Vec<DVector<f64>>, PolytopeError> {
     // Initial basis: d linearly independent constraints, greedily.
     let mut chosen: Vec<usize> = Vec::new();
     let mut q: Vec<DVector<f64>> = Vec::new(); // Gram–Schmidt of chosen rows

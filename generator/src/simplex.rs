@@ -26,12 +26,28 @@ pub const OPT_TOL: f64 = 1e-10;
 /// to `1 + ‖b‖∞`.
 pub const FEAS_TOL: f64 = 1e-9;
 
+/// How far below zero Harris' ratio test lets a basic variable go (scaled
+/// data): two orders below the front end's verification tolerance, so that
+/// clamping such a basic to zero at the end stays invisible to it.
+pub const HARRIS_TOL: f64 = 1e-11;
+
 /// Consecutive degenerate pivots (per row) allowed under Dantzig's rule
 /// before Bland's rule takes over. Bland's rule on every degenerate pivot
 /// is correct but slow (85 phase-one pivots on a 6-row restoration LP);
 /// a cycle is an endless run of degenerate pivots, so switching only on a
 /// long run still admits none.
 pub const BLAND_AFTER: usize = 2;
+
+/// Which entering column the simplex picks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pricing {
+    /// Dantzig's rule, Bland's after a long degenerate run (the default:
+    /// fast, and it cannot cycle).
+    DantzigThenBland,
+    /// Bland's rule on every pivot: slow but the simplest rule that cannot
+    /// cycle; the re-solve when a Dantzig answer fails verification.
+    Bland,
+}
 
 /// How a standard-form solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,6 +92,7 @@ struct Revised<'a> {
     a: &'a [f64],
     b: &'a [f64],
     basis: Vec<usize>, // column index; `cols + i` is the artificial of row i
+    pricing: Pricing,
 }
 
 /// Basis quantities at one iteration.
@@ -118,28 +135,48 @@ impl Revised<'_> {
         Some(Point { lu, x_b, y })
     }
 
-    /// Ratio test for entering column `q`: the position with the smallest
-    /// ratio, ties broken by the smallest basic index (Bland).
-    fn leaving(&self, pt: &Point, q: usize) -> Option<(usize, f64, DVector<f64>)> {
+    /// Harris' two-pass ratio test for entering column `q`: the bound
+    /// `θ = min (x_i + δ)/w_i` with basics allowed `δ = FEAS_TOL` below zero,
+    /// then, among the rows whose own ratio is within `θ`, the largest pivot
+    /// `w_i` (ties: the smallest basic index, as Bland's rule needs). A
+    /// large pivot keeps the next basis well conditioned; the smallest
+    /// ratio alone can pick a pivot of 1e-9 and throw the basics far
+    /// negative.
+    ///
+    /// Under Bland's rule (`bland`) the bound has no slack (`δ = 0`): the
+    /// smallest ratio, ties to the smallest basic index, which is the rule
+    /// whose termination is proven.
+    fn leaving(&self, pt: &Point, q: usize, bland: bool) -> Option<(usize, f64, DVector<f64>)> {
         let w = pt.lu.solve(&self.column(q))?;
-        let mut best: Option<(usize, f64)> = None;
+        // The bound uses the basics as they are: one already `δ` below zero
+        // allows no step, so round-off never accumulates below `−δ`.
+        let delta = if bland { 0.0 } else { HARRIS_TOL };
+        let bound = (0..self.rows)
+            .filter(|&i| w[i] > PIVOT_TOL)
+            .map(|i| ((pt.x_b[i] + delta) / w[i]).max(0.0))
+            .fold(f64::INFINITY, f64::min)
+            * (1.0 + 1e-12);
+        if !bound.is_finite() {
+            return None;
+        }
+        let mut best: Option<usize> = None;
         for i in 0..self.rows {
-            if w[i] > PIVOT_TOL {
-                let ratio = pt.x_b[i].max(0.0) / w[i];
-                best = match best {
-                    None => Some((i, ratio)),
-                    Some((bi, br)) => {
-                        let tie = (ratio - br).abs() <= 1e-12 * (1.0 + br.abs());
-                        if (ratio < br && !tie) || (tie && self.basis[i] < self.basis[bi]) {
-                            Some((i, ratio))
-                        } else {
-                            Some((bi, br))
-                        }
+            if w[i] > PIVOT_TOL && pt.x_b[i].max(0.0) / w[i] <= bound {
+                let keep = |b: usize| {
+                    let smaller_index = self.basis[b] < self.basis[i];
+                    if bland {
+                        smaller_index
+                    } else {
+                        w[b] > w[i] || (w[b] == w[i] && smaller_index)
                     }
+                };
+                best = match best {
+                    Some(b) if keep(b) => Some(b),
+                    _ => Some(i),
                 };
             }
         }
-        best.map(|(i, r)| (i, r, w))
+        best.map(|i| (i, pt.x_b[i].max(0.0) / w[i], w))
     }
 
     /// Simplex iterations for `cost` over the columns `allowed` admits.
@@ -178,17 +215,17 @@ impl Revised<'_> {
                 }
             }
             let Some(mut q) = q else { return Ok(pt) };
-            let mut leave = self.leaving(&pt, q);
+            let mut leave = self.leaving(&pt, q, false);
             if matches!(leave, Some((_, ratio, _)) if ratio <= FEAS_TOL) {
                 stall += 1;
-                if stall > BLAND_AFTER * self.rows {
+                if self.pricing == Pricing::Bland || stall > BLAND_AFTER * self.rows {
                     // A long run of degenerate steps: Bland's rule, under
                     // which the run cannot cycle.
                     q = reduced
                         .iter()
                         .position(|&d| d < -OPT_TOL)
                         .expect("a candidate exists");
-                    leave = self.leaving(&pt, q);
+                    leave = self.leaving(&pt, q, true);
                 }
             } else {
                 stall = 0;
@@ -213,6 +250,14 @@ enum IterEnd {
 
 /// Solves `min c'x s.t. A x = b, x ≥ 0`; `a` is row-major `rows × cols`.
 pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
+    solve_standard_with(a, b, c, Pricing::DantzigThenBland)
+}
+
+/// [`solve_standard`] with a chosen pricing rule.
+///
+/// When infeasible, `pi` holds phase one's multipliers: `π'A_j ≤ 0` for
+/// every column and `π'b > 0`, a Farkas certificate of infeasibility.
+pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) -> StdSolution {
     let rows = b.len();
     let cols = c.len();
     assert_eq!(a.len(), rows * cols, "matrix size");
@@ -235,6 +280,7 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
         a: &sa,
         b: &sb,
         basis: (cols..cols + rows).collect(),
+        pricing,
     };
     let mut budget = 50 * (rows + cols) + 1000;
     let fail = |status: StdStatus| StdSolution {
@@ -262,7 +308,12 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
         .map(|(_, v)| v.max(0.0))
         .sum();
     if infeas > FEAS_TOL * bscale {
-        return fail(StdStatus::Infeasible);
+        // Phase one's optimal multipliers: reduced costs `0 − π'A_j ≥ 0` of
+        // the structural columns and `π'b` = the artificial sum > 0.
+        return StdSolution {
+            pi: (0..rows).map(|i| pt.y[i] * sign[i]).collect(),
+            ..fail(StdStatus::Infeasible)
+        };
     }
     // Drive the artificials out of the basis; a row of B⁻¹A with no
     // structural entry left is linearly dependent, and its artificial stays
@@ -327,7 +378,10 @@ pub fn solve_standard(a: &[f64], b: &[f64], c: &[f64]) -> StdSolution {
             d[q] = 1.0;
             for (k, &j) in lp.basis.iter().enumerate() {
                 if j < cols {
-                    d[j] = -w[k];
+                    // No entry of w exceeds PIVOT_TOL here (no ratio test
+                    // row); the ones in (0, PIVOT_TOL] are round-off of
+                    // zeros. The caller verifies `A d = 0` all the same.
+                    d[j] = (-w[k]).max(0.0);
                 }
             }
             StdSolution {

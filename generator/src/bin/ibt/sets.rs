@@ -19,39 +19,23 @@ pub struct Args {
     json: bool,
 }
 
-struct SetSummary {
-    vertices: Vec<nalgebra::DVector<f64>>,
-    volume: f64,
-}
-
-fn summary(p: &Polytope) -> Result<SetSummary, Failure> {
-    let vertices = p
-        .vertices()
-        .map_err(|e| Failure::Internal(format!("vertex enumeration: {e}")))?;
-    let volume = p
-        .volume()
-        .map_err(|e| Failure::Internal(format!("volume: {e}")))?;
-    Ok(SetSummary { vertices, volume })
-}
-
 fn rows(m: &DMatrix<f64>) -> Value {
     json!((0..m.nrows())
         .map(|i| m.row(i).iter().copied().collect::<Vec<f64>>())
         .collect::<Vec<_>>())
 }
 
-fn set_json(p: &Polytope, s: &SetSummary) -> Value {
+fn set_json(p: &Polytope, vertices: &[nalgebra::DVector<f64>], volume: f64) -> Value {
     let mut v = json!({
         "F": rows(p.f()),
         "g": p.g().iter().copied().collect::<Vec<f64>>(),
         "facets": p.rows(),
-        "vertices": s.vertices.len(),
-        "volume": s.volume,
+        "vertices": vertices.len(),
+        "volume": volume,
     });
     // Vertex coordinates for pictures and checks (DESIGN.md §4: 2-D/3-D).
     if p.dim() <= 3 {
-        v["V"] = json!(s
-            .vertices
+        v["V"] = json!(vertices
             .iter()
             .map(|x| x.iter().copied().collect::<Vec<f64>>())
             .collect::<Vec<_>>());
@@ -67,7 +51,6 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
     let d = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
-    let (si, so) = (summary(&d.inner)?, summary(&d.outer)?);
     if args.json {
         let out = json!({
             "system": sys.name,
@@ -75,15 +58,16 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "m": sys.m(),
             "K": rows(&d.lqr.k),
             "lqr": {"residual": d.lqr.residual, "closed_loop_radius": d.lqr.closed_loop_radius},
-            "inner": set_json(&d.inner, &si),
-            "outer": set_json(&d.outer, &so),
+            "inner": set_json(&d.inner, &d.inner_vertices.vertices, d.inner_volume),
+            "outer": set_json(&d.outer, &d.outer_vertices.vertices, d.outer_volume),
             "inner_steps": d.inner_steps,
             "outer_steps": d.outer_report.steps,
             "outer_converged": d.outer_report.converged,
-            "certificates": d.certificates.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess})).collect::<Vec<_>>(),
+            "certificates": d.certificates.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess, "detail": c.detail})).collect::<Vec<_>>(),
             "timings_ms": {
                 "lqr": ms(d.timings.lqr), "inner": ms(d.timings.inner),
-                "outer": ms(d.timings.outer), "certificates": ms(d.timings.certificates),
+                "outer": ms(d.timings.outer), "vertices": ms(d.timings.vertices),
+                "certificates": ms(d.timings.certificates),
             },
         });
         println!(
@@ -102,8 +86,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         println!(
             "inner set Ωo = O∞:     {:4} facets, {:4} vertices, volume {:.6}  (determined after {} steps)  [{:.2} ms]",
             d.inner.rows(),
-            si.vertices.len(),
-            si.volume,
+            d.inner_vertices.vertices.len(),
+            d.inner_volume,
             d.inner_steps,
             ms(d.timings.inner)
         );
@@ -111,8 +95,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "outer set Ωv = C_{}(Ωo): {:4} facets, {:4} vertices, volume {:.6}  ({})  [{:.2} ms]",
             sys.steps,
             d.outer.rows(),
-            so.vertices.len(),
-            so.volume,
+            d.outer_vertices.vertices.len(),
+            d.outer_volume,
             if d.outer_report.converged {
                 format!(
                     "converged after {} steps: maximal controlled invariant set",
@@ -123,18 +107,23 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             },
             ms(d.timings.outer)
         );
+        println!("vertices and volumes  [{:.2} ms]", ms(d.timings.vertices));
         println!("certificates  [{:.2} ms]:", ms(d.timings.certificates));
         for c in &d.certificates {
             println!(
-                "  {:4} {}  (worst excess {:.2e})",
+                "  {:4} {}  (worst excess {:.2e}){}",
                 if c.ok { "ok" } else { "FAIL" },
                 c.name,
-                c.excess
+                c.excess,
+                c.detail
+                    .as_ref()
+                    .map(|d| format!(": {d}"))
+                    .unwrap_or_default()
             );
         }
     }
-    if !d.certified() {
-        return Err(Failure::Internal("a certificate failed".into()));
+    if let Some(c) = d.certificates.iter().find(|c| !c.ok) {
+        return Err(Failure::Internal(format!("certificate failed: {}", c.name)));
     }
     Ok(())
 }

@@ -1,0 +1,270 @@
+//! Vertices of an H-polytope, right on degenerate input: vertices where
+//! many facets meet, nearly parallel facets, sliver faces.
+//!
+//! The method is a walk on the vertex–edge graph (Balinski: the graph of a
+//! polytope is connected), with vertices identified by their *tight sets*
+//! rather than by pivots through degenerate bases:
+//!
+//! 1. An LP vertex, with its optimal basis as the first tight set.
+//! 2. At a vertex `v` with tight rows `T`, the edges leave along the extreme
+//!    rays of the tangent cone `{d : F_T d ≤ 0}`: `−F_T⁻¹` when `|T| = n`,
+//!    the double description of that small cone otherwise.
+//! 3. Along each ray, the ratio test over the other rows gives the next
+//!    vertex; its tight set is every row with slack within [`TIGHT_TOL`],
+//!    and its coordinates are re-solved from those rows (least squares), so
+//!    no error accumulates along the walk.
+//! 4. A vertex within [`MERGE_TOL`] of a known one is that vertex.
+//!
+//! All of it runs in coordinates centred at the Chebyshev centre and scaled
+//! so that the set has unit size: the tolerances are relative to the set.
+
+use crate::polytope::{double_description, Polytope, PolytopeError};
+use nalgebra::{DMatrix, DVector};
+use std::collections::VecDeque;
+
+/// A row is tight at a vertex when its slack is below this, relative to the
+/// set's size. Vertices are computed from exact row data (a ratio test
+/// along an accurate edge, then re-solved on the tight rows), so a row
+/// through a vertex has slack at round-off level (1e-16 · cond). A looser
+/// tolerance is harmful: where facets nearly meet (within 1e-7, as on the
+/// slivers of `C_N`), a whole stretch of points is "tight" on `n` rows, and
+/// each would be taken for a vertex.
+pub const TIGHT_TOL: f64 = 1e-11;
+/// Points closer than this (relative to the set's size) are one vertex: the
+/// numerical images of a vertex where more than `n` facets meet. Distinct
+/// vertices of the shipped sets lie at least 1e-8 apart.
+pub const MERGE_TOL: f64 = 1e-7;
+/// An edge direction with `f'd` below this does not meet row `f`.
+pub const RATE_TOL: f64 = 1e-12;
+/// Singular values below this, relative to the largest, mean "rank
+/// deficient": tight rows that do not determine a point.
+pub const RANK_TOL: f64 = 1e-10;
+/// Cap on the vertex count, so that a runaway enumeration ends with a clear
+/// error instead of exhausting memory.
+pub const MAX_VERTICES: usize = 2_000_000;
+
+/// The vertices of a polytope with, for each, the rows tight there.
+#[derive(Debug, Clone)]
+pub struct VRep {
+    pub vertices: Vec<DVector<f64>>,
+    /// `incidence[k]`: sorted rows of `F x ≤ g` tight at vertex `k`.
+    pub incidence: Vec<Vec<usize>>,
+}
+
+impl VRep {
+    /// For each of `rows` rows, the vertices on it (sorted).
+    pub fn on_rows(&self, rows: usize) -> Vec<Vec<usize>> {
+        let mut on = vec![Vec::new(); rows];
+        for (v, t) in self.incidence.iter().enumerate() {
+            for &i in t {
+                on[i].push(v);
+            }
+        }
+        on
+    }
+}
+
+/// The polytope in local coordinates `x = c + s ξ`: rows of unit norm,
+/// `F ξ ≤ h` with `0 < h ≤ 1`.
+struct Local {
+    f: DMatrix<f64>,
+    h: DVector<f64>,
+    centre: DVector<f64>,
+    scale: f64,
+}
+
+impl Local {
+    fn new(p: &Polytope) -> Result<Local, PolytopeError> {
+        let (centre, radius) = p.chebyshev_ball()?;
+        if radius <= 0.0 {
+            return Err(PolytopeError::NotFullDimensional(radius));
+        }
+        let (rows, n) = (p.rows(), p.dim());
+        let mut f = DMatrix::zeros(rows, n);
+        let mut slack = DVector::zeros(rows);
+        for i in 0..rows {
+            let fi = p.f().row(i);
+            let norm = fi.norm();
+            f.row_mut(i).copy_from(&(fi / norm));
+            slack[i] = (p.g()[i] - fi.dot(&centre.transpose())) / norm;
+        }
+        let scale = slack.max();
+        Ok(Local {
+            f,
+            h: slack / scale,
+            centre,
+            scale,
+        })
+    }
+
+    fn slack(&self, i: usize, x: &DVector<f64>) -> f64 {
+        self.h[i] - self.f.row(i).transpose().dot(x)
+    }
+
+    fn tight(&self, x: &DVector<f64>, tol: f64) -> Vec<usize> {
+        (0..self.f.nrows())
+            .filter(|&i| self.slack(i, x) <= tol)
+            .collect()
+    }
+
+    /// `x` moved onto the rows `t` (tight there to [`TIGHT_TOL`]) by the
+    /// least-norm correction, if those rows determine a point (rank `n`).
+    /// Where they are ill-conditioned (nearly parallel facets) the
+    /// correction is large and meaningless: then `x` is kept as it is,
+    /// already within the tolerance of every row in `t`.
+    fn polish(&self, x: &DVector<f64>, t: &[usize]) -> Option<DVector<f64>> {
+        let n = self.f.ncols();
+        if t.len() < n {
+            return None;
+        }
+        let ft = DMatrix::from_fn(t.len(), n, |r, c| self.f[(t[r], c)]);
+        let residual = DVector::from_fn(t.len(), |r, _| self.slack(t[r], x));
+        let svd = ft.svd(true, true);
+        let smax = svd.singular_values.max();
+        if svd.singular_values.min() <= RANK_TOL * smax {
+            return None;
+        }
+        let delta = svd.solve(&residual, 0.0).ok()?;
+        Some(if delta.amax() <= MERGE_TOL {
+            x + delta
+        } else {
+            x.clone()
+        })
+    }
+
+    /// A vertex at `x` (near one): its tight rows at `tol`, and the point
+    /// polished onto them; a looser tolerance is tried once if they do not
+    /// determine a point.
+    fn vertex_near(&self, x: &DVector<f64>) -> Option<(DVector<f64>, Vec<usize>)> {
+        for tol in [TIGHT_TOL, 100.0 * TIGHT_TOL] {
+            let t = self.tight(x, tol);
+            if let Some(v) = self.polish(x, &t) {
+                let t = self.tight(&v, tol);
+                if self.polish(&v, &t).is_some() {
+                    return Some((v, t));
+                }
+            }
+        }
+        None
+    }
+
+    /// Extreme rays of the tangent cone `{d : F_T d ≤ 0}` at a vertex.
+    fn edge_directions(&self, t: &[usize]) -> Result<Vec<DVector<f64>>, PolytopeError> {
+        let n = self.f.ncols();
+        if t.len() == n {
+            let ft = DMatrix::from_fn(n, n, |r, c| self.f[(t[r], c)]);
+            let inv = ft.try_inverse().ok_or(PolytopeError::Numerical(
+                "a simple vertex whose tight rows are singular".into(),
+            ))?;
+            return Ok((0..n).map(|k| -inv.column(k).normalize()).collect());
+        }
+        let cons: Vec<DVector<f64>> = t.iter().map(|&i| self.f.row(i).transpose()).collect();
+        // The double description's rays are sums of sums: re-solve each
+        // from the rows it is tight on (its null space), so that it leaves
+        // every row of T by round-off only.
+        let mut rays = Vec::new();
+        for r in double_description(&cons, n)? {
+            let on: Vec<&DVector<f64>> = cons.iter().filter(|a| a.dot(&r).abs() <= 1e-9).collect();
+            if on.len() + 1 < n {
+                continue;
+            }
+            // Zero rows pad the matrix to at least n × n, so that the thin
+            // SVD still holds the whole right singular basis.
+            let rows = on.len().max(n);
+            let m = DMatrix::from_fn(rows, n, |i, j| if i < on.len() { on[i][j] } else { 0.0 });
+            let svd = m.svd(false, true);
+            let v_t = svd
+                .v_t
+                .ok_or(PolytopeError::Numerical("SVD failed".into()))?;
+            let (k, _) = svd.singular_values.argmin();
+            let mut d = v_t.row(k).transpose();
+            if d.dot(&r) < 0.0 {
+                d = -d;
+            }
+            if cons.iter().all(|a| a.dot(&d) <= RATE_TOL) {
+                rays.push(d);
+            }
+        }
+        Ok(rays)
+    }
+}
+
+/// The vertices of a bounded, full-dimensional polytope, with their tight
+/// rows (module documentation). Redundant rows do no harm: a strictly
+/// redundant row is never tight, a weakly redundant one is listed where it
+/// touches.
+pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
+    let n = p.dim();
+    let local = Local::new(p)?;
+    let rows = local.f.nrows();
+    // A generic direction, so that the LP optimum is a vertex.
+    let d = DVector::from_fn(n, |i, _| {
+        1.0 + 0.5 * ((i + 1) as f64 * 0.7548776662).fract()
+    });
+    let lp = Polytope::new(local.f.clone(), local.h.clone())?;
+    let x0 = lp.support_point(&d)?.ok_or(PolytopeError::Unbounded)?;
+    let (v0, t0) = local
+        .vertex_near(&x0)
+        .ok_or_else(|| PolytopeError::Numerical("the LP optimum is not a vertex".into()))?;
+
+    let mut out = VRep {
+        vertices: vec![v0],
+        incidence: vec![t0],
+    };
+    // Vertices by row, to find a known vertex near a new point quickly.
+    let mut by_row: Vec<Vec<usize>> = vec![Vec::new(); rows];
+    for &i in &out.incidence[0] {
+        by_row[i].push(0);
+    }
+    let mut queue = VecDeque::from([0usize]);
+    while let Some(k) = queue.pop_front() {
+        let v = out.vertices[k].clone();
+        let t = out.incidence[k].clone();
+        for dir in local.edge_directions(&t)? {
+            // Ratio test over the rows not tight at v.
+            let mut step = f64::INFINITY;
+            for i in 0..rows {
+                let rate = local.f.row(i).transpose().dot(&dir);
+                if rate > RATE_TOL && t.binary_search(&i).is_err() {
+                    step = step.min(local.slack(i, &v).max(0.0) / rate);
+                }
+            }
+            if !step.is_finite() {
+                return Err(PolytopeError::Unbounded);
+            }
+            let Some((w, tw)) = local.vertex_near(&(&v + &dir * step)) else {
+                // The ray was not an edge (a non-extreme ray of a degenerate
+                // cone ends inside a face): nothing to add.
+                continue;
+            };
+            // A vertex seen before shares the rows solidly tight at w, but
+            // a row near the tightness threshold may be listed at one probe
+            // and not at the other: search the lists of every tight row.
+            let known = tw.iter().find_map(|&i| {
+                by_row[i]
+                    .iter()
+                    .copied()
+                    .find(|&u| (&out.vertices[u] - &w).amax() <= MERGE_TOL)
+            });
+            if known.is_none() {
+                if out.vertices.len() >= MAX_VERTICES {
+                    return Err(PolytopeError::Numerical(format!(
+                        "more than {MAX_VERTICES} vertices"
+                    )));
+                }
+                let id = out.vertices.len();
+                for &i in &tw {
+                    by_row[i].push(id);
+                }
+                out.vertices.push(w);
+                out.incidence.push(tw);
+                queue.push_back(id);
+            }
+        }
+    }
+    // Back to the user's coordinates.
+    for v in out.vertices.iter_mut() {
+        *v = &local.centre + &*v * local.scale;
+    }
+    Ok(out)
+}

@@ -1,0 +1,181 @@
+//! The face lattice of a polytope, built from its vertex–facet incidence:
+//! the check that a vertex list is complete, and the exact volume.
+//!
+//! Faces are vertex sets. The facets are the vertex sets of the rows; the
+//! facets of a `k`-face `H` are its intersections with the facets of the
+//! polytope whose affine hull has dimension `k − 1`.
+//!
+//! **Completeness.** The face lattice of a polytope is *thin* (the diamond
+//! property): inside every `k`-face, each `(k − 2)`-face lies in exactly two
+//! `(k − 1)`-faces — every edge has two vertices, every vertex of a polygon
+//! two edges, every ridge of a facet two neighbours. A vertex list with a
+//! vertex missing breaks it where that vertex was (the edges to it are left
+//! with one end; the polygons around it, with a vertex in one edge only),
+//! and so does a row listed as a facet that is not one.
+//!
+//! **Volume.** The pyramid decomposition, memoized over the lattice:
+//! `vol(H) = Σ_G dist(c_H, aff G) · vol(G) / dim H` over the facets `G` of
+//! `H`, `c_H` the mean of its vertices.
+
+use crate::polytope::affine_basis;
+use nalgebra::DVector;
+use std::collections::HashMap;
+
+/// A face lattice: `faces[k]` the `k`-faces (sorted vertex sets) and
+/// `facets_of[k][i]` the indices in `faces[k − 1]` of the facets of face
+/// `i` of `faces[k]`.
+#[derive(Debug, Clone)]
+pub struct Lattice {
+    pub faces: Vec<Vec<Vec<usize>>>,
+    pub facets_of: Vec<Vec<Vec<usize>>>,
+}
+
+impl Lattice {
+    /// The lattice of a full-dimensional polytope in `R^n` with these
+    /// vertices and, per row, the vertices on it. Rows whose vertices span
+    /// less than `n − 1` dimensions are not facets; they are reported by
+    /// [`Lattice::check`] through [`not_facets`].
+    pub fn new(vertices: &[DVector<f64>], on_row: &[Vec<usize>], n: usize) -> Lattice {
+        let mut faces: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n];
+        let mut facets_of: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n];
+        let facets: Vec<Vec<usize>> = on_row
+            .iter()
+            .filter(|s| !s.is_empty() && affine_basis(vertices, s).ncols() + 1 == n)
+            .cloned()
+            .collect();
+        let mut index: HashMap<Vec<usize>, usize> = HashMap::new();
+        for f in &facets {
+            if !index.contains_key(f) {
+                index.insert(f.clone(), faces[n - 1].len());
+                faces[n - 1].push(f.clone());
+            }
+        }
+        for k in (1..n).rev() {
+            let mut below: HashMap<Vec<usize>, usize> = HashMap::new();
+            let mut children_all = Vec::with_capacity(faces[k].len());
+            for h in &faces[k] {
+                let mut children: Vec<usize> = Vec::new();
+                for f in &facets {
+                    let sub: Vec<usize> = h
+                        .iter()
+                        .copied()
+                        .filter(|v| f.binary_search(v).is_ok())
+                        .collect();
+                    if sub.is_empty() || sub.len() == h.len() || sub.len() < k {
+                        continue;
+                    }
+                    if affine_basis(vertices, &sub).ncols() + 1 != k {
+                        continue;
+                    }
+                    let next = below.len();
+                    let id = *below.entry(sub).or_insert(next);
+                    if !children.contains(&id) {
+                        children.push(id);
+                    }
+                }
+                children_all.push(children);
+            }
+            let mut level = vec![Vec::new(); below.len()];
+            for (face, id) in below {
+                level[id] = face;
+            }
+            faces[k - 1] = level;
+            facets_of[k] = children_all;
+        }
+        Lattice { faces, facets_of }
+    }
+
+    /// The diamond property (module documentation): `Err` names the first
+    /// face where it fails.
+    pub fn check(&self) -> Result<(), String> {
+        let n = self.faces.len();
+        for k in 1..n {
+            for (i, children) in self.facets_of[k].iter().enumerate() {
+                if k == 1 {
+                    if children.len() != 2 {
+                        return Err(format!(
+                            "an edge with {} vertices (vertices {:?})",
+                            children.len(),
+                            self.faces[1][i]
+                        ));
+                    }
+                    continue;
+                }
+                let mut count: HashMap<usize, usize> = HashMap::new();
+                for &c in children {
+                    for &g in &self.facets_of[k - 1][c] {
+                        *count.entry(g).or_default() += 1;
+                    }
+                }
+                if let Some((g, c)) = count.iter().find(|(_, &c)| c != 2) {
+                    return Err(format!(
+                        "a {}-face of a {k}-face lies in {c} of its facets, not 2 (vertices {:?})",
+                        k - 2,
+                        self.faces[k - 2][*g]
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The volume of the polytope (module documentation).
+    pub fn volume(&self, vertices: &[DVector<f64>]) -> f64 {
+        let n = self.faces.len();
+        if n == 0 {
+            return 1.0;
+        }
+        // vol[k][i]: the k-volume of face i of dimension k.
+        let mut vol: Vec<Vec<f64>> = vec![vec![1.0; self.faces[0].len()]];
+        for k in 1..n {
+            let level: Vec<f64> = (0..self.faces[k].len())
+                .map(|i| {
+                    self.pyramid(
+                        vertices,
+                        k,
+                        &self.faces[k][i],
+                        &self.facets_of[k][i],
+                        &vol[k - 1],
+                    )
+                })
+                .collect();
+            vol.push(level);
+        }
+        let all: Vec<usize> = (0..vertices.len()).collect();
+        let top: Vec<usize> = (0..self.faces[n - 1].len()).collect();
+        self.pyramid(vertices, n, &all, &top, &vol[n - 1])
+    }
+
+    fn pyramid(
+        &self,
+        vertices: &[DVector<f64>],
+        k: usize,
+        face: &[usize],
+        children: &[usize],
+        child_volume: &[f64],
+    ) -> f64 {
+        let dim = vertices[0].len();
+        let centre = face
+            .iter()
+            .fold(DVector::zeros(dim), |s, &v| s + &vertices[v])
+            / face.len() as f64;
+        let below = &self.faces[k - 1];
+        children
+            .iter()
+            .map(|&c| {
+                let g = &below[c];
+                let basis = affine_basis(vertices, g);
+                let r = &centre - &vertices[g[0]];
+                let dist = (&r - &basis * (basis.transpose() * &r)).norm();
+                dist * child_volume[c] / k as f64
+            })
+            .sum()
+    }
+}
+
+/// Rows whose vertices do not span `n − 1` dimensions: not facets.
+pub fn not_facets(vertices: &[DVector<f64>], on_row: &[Vec<usize>], n: usize) -> Vec<usize> {
+    (0..on_row.len())
+        .filter(|&i| on_row[i].is_empty() || affine_basis(vertices, &on_row[i]).ncols() + 1 != n)
+        .collect()
+}
