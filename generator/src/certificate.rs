@@ -20,12 +20,13 @@
 use crate::hull::{VRep, RANK_TOL};
 use crate::lattice::{not_facets, Lattice};
 use crate::lp::{Lp, LpStatus};
-use crate::polytope::{Polytope, PolytopeError, Support};
+use crate::polytope::{row_scale, Polytope, PolytopeError, Support};
 use nalgebra::{DMatrix, DVector};
 
-/// Accepted excess in a certificate, in units of a row's norm: the sets
-/// are built with `SET_TOL = 1e-9` per operation, and a handful of
-/// operations compound, so the check allows ten times that.
+/// Accepted excess in a certificate, relative to the row's offset (a
+/// dimensionless gauge excess, the same in any units): the sets are built
+/// with `SET_TOL = 1e-9` per operation, and a handful of operations
+/// compound, so the check allows ten times that.
 pub const CERT_TOL: f64 = 1e-8;
 
 /// A row counts as tight at a reported vertex within this slack, relative
@@ -55,13 +56,13 @@ impl Certificate {
     }
 }
 
-/// `max_j (h_P(f_j M) − g_j)/‖f_j M‖` for `P = {F x ≤ g}`: how far `M P`
-/// leaves `P` (≤ 0 means `M P ⊂ P`).
+/// `max_j (h_P(f_j M) − g_j)/g_j` for `P = {F x ≤ g}`: how far `M P`
+/// leaves `P`, relative (≤ 0 means `M P ⊂ P`).
 fn invariance_excess(p: &Polytope, map: &DMatrix<f64>) -> Result<f64, PolytopeError> {
     let mut worst = f64::NEG_INFINITY;
     for j in 0..p.rows() {
         let d = (p.f().row(j) * map).transpose();
-        let scale = p.f().row(j).norm();
+        let scale = row_scale(&p.f().row(j).transpose(), p.g()[j]);
         match p.support(&d)? {
             Support::Finite(h) => worst = worst.max((h - p.g()[j]) / scale),
             Support::Unbounded => return Ok(f64::INFINITY),

@@ -6,8 +6,9 @@ use crate::certificate::{self, Certificate};
 use crate::hull::{self, VRep};
 use crate::invariant::{inner_set, outer_set, OuterReport, SetError};
 use crate::lattice::Lattice;
+use crate::lp::pow2;
 use crate::lqr::{lqr, Lqr, LqrError};
-use crate::polytope::{Polytope, PolytopeError};
+use crate::polytope::{Polytope, PolytopeError, Support};
 use crate::system::System;
 use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
 use nalgebra::{DMatrix, DVector};
@@ -22,8 +23,8 @@ pub enum DesignError {
     Inner(SetError),
     #[error("outer set: {0}")]
     Outer(SetError),
-    #[error("certificates: {0}")]
-    Certificate(#[from] PolytopeError),
+    #[error("{0}")]
+    Geometry(#[from] PolytopeError),
 }
 
 /// Wall-clock time of each design step.
@@ -58,41 +59,49 @@ pub struct Design {
 }
 
 impl Design {
+    /// The design of `sys`, computed in the coordinates of [`Scaling`] and
+    /// mapped back; the certificates run on the mapped sets, in the user's
+    /// units, which is what the controller uses.
     pub fn compute(sys: &System) -> Result<Design, DesignError> {
         let mut timings = Timings::default();
+        let scaling = Scaling::of(sys)?;
+        let hat = scaling.system(sys);
         let t = Instant::now();
-        let lqr = lqr(&sys.a, &sys.b, &sys.q_lqr, &sys.r_lqr)?;
+        let lqr_hat = lqr(&hat.a, &hat.b, &hat.q_lqr, &hat.r_lqr)?;
+        let lqr = scaling.lqr(&lqr_hat);
         timings.lqr = t.elapsed();
 
         let t = Instant::now();
-        let ak = &sys.a - &sys.b * &lqr.k;
-        let (inner, inner_steps) =
-            inner_set(&ak, &lqr.k, &sys.state, &sys.input).map_err(DesignError::Inner)?;
-        let inner = inner
+        let ak_hat = &hat.a - &hat.b * &lqr_hat.k;
+        let (inner_hat, inner_steps) = inner_set(&ak_hat, &lqr_hat.k, &hat.state, &hat.input)
+            .map_err(DesignError::Inner)?;
+        let inner_hat = inner_hat
             .normalized()
             .map_err(|e| DesignError::Inner(e.into()))?;
         timings.inner = t.elapsed();
 
         let t = Instant::now();
-        let (outer, outer_report) =
-            outer_set(&inner, &sys.a, &sys.b, &sys.state, &sys.input, sys.steps)
+        let (outer_hat, outer_report) =
+            outer_set(&inner_hat, &hat.a, &hat.b, &hat.state, &hat.input, sys.steps)
                 .map_err(DesignError::Outer)?;
-        let outer = outer
+        let outer_hat = outer_hat
             .normalized()
             .map_err(|e| DesignError::Outer(e.into()))?;
         timings.outer = t.elapsed();
 
         let t = Instant::now();
-        let inner_vertices = hull::vertices(&inner)?;
-        let outer_vertices = hull::vertices(&outer)?;
         let volume = |p: &Polytope, v: &VRep| {
             Lattice::new(&v.vertices, &v.on_rows(p.rows()), p.dim()).volume(&v.vertices)
         };
-        let (inner_volume, outer_volume) = (
-            volume(&inner, &inner_vertices),
-            volume(&outer, &outer_vertices),
-        );
+        let inner_vertices = hull::vertices(&inner_hat)?;
+        let outer_vertices = hull::vertices(&outer_hat)?;
+        let inner_volume = volume(&inner_hat, &inner_vertices) * scaling.det_x();
+        let outer_volume = volume(&outer_hat, &outer_vertices) * scaling.det_x();
+        let (inner, inner_vertices) = scaling.set(&inner_hat, inner_vertices);
+        let (outer, outer_vertices) = scaling.set(&outer_hat, outer_vertices);
         timings.vertices = t.elapsed();
+
+        let ak = &sys.a - &sys.b * &lqr.k;
 
         let t = Instant::now();
         let certificates = vec![
@@ -154,4 +163,92 @@ pub fn to_matrix(m: &DMatrix<f64>) -> Matrix {
 
 pub fn to_dvector(v: &[f64]) -> DVector<f64> {
     DVector::from_column_slice(v)
+}
+
+/// Coordinates in which `X` and `U` have unit size: `x = Dx x̂`, `u = Du û`
+/// with `Dx`, `Du` diagonal, each entry the power of two nearest the half
+/// extent of `X` (`U`) along that axis. Every tolerance of the geometry is
+/// then relative to the sets, so the design does not depend on the units
+/// the system file was written in (DESIGN.md §4); and a power of two
+/// scales without round-off, so a system rescaled by powers of two gives
+/// bit-for-bit the transformed design.
+#[derive(Debug, Clone)]
+pub struct Scaling {
+    pub dx: DVector<f64>,
+    pub du: DVector<f64>,
+    /// The LQR weights are divided by this common power of two, which
+    /// leaves `K` unchanged and keeps the Riccati iteration at unit size.
+    pub weight: f64,
+}
+
+impl Scaling {
+    pub fn of(sys: &System) -> Result<Scaling, PolytopeError> {
+        let half_extent = |p: &Polytope| -> Result<DVector<f64>, PolytopeError> {
+            let n = p.dim();
+            let mut e = DVector::zeros(n);
+            for i in 0..n {
+                let mut d = DVector::zeros(n);
+                d[i] = 1.0;
+                let hi = p.support(&d)?;
+                let lo = p.support(&-&d)?;
+                match (hi, lo) {
+                    (Support::Finite(h), Support::Finite(l)) => e[i] = pow2(0.5 * (h + l)),
+                    _ => return Err(PolytopeError::Unbounded),
+                }
+            }
+            Ok(e)
+        };
+        let dx = half_extent(&sys.state)?;
+        let du = half_extent(&sys.input)?;
+        let q = DMatrix::from_diagonal(&dx) * &sys.q_lqr * DMatrix::from_diagonal(&dx);
+        let r = DMatrix::from_diagonal(&du) * &sys.r_lqr * DMatrix::from_diagonal(&du);
+        let weight = pow2(q.amax().max(r.amax()));
+        Ok(Scaling { dx, du, weight })
+    }
+
+    /// The system in the scaled coordinates: `Â = Dx⁻¹ A Dx`,
+    /// `B̂ = Dx⁻¹ B Du`, `X̂ = {Fx Dx x̂ ≤ gx}`, `Û = {Fu Du û ≤ gu}`,
+    /// `Q̂ = Dx Q Dx / w`, `R̂ = Du R Du / w`, `Q̂g = Dx Qg Dx`.
+    pub fn system(&self, sys: &System) -> System {
+        let dx = DMatrix::from_diagonal(&self.dx);
+        let du = DMatrix::from_diagonal(&self.du);
+        let dx_inv = DMatrix::from_diagonal(&self.dx.map(|v| 1.0 / v));
+        System {
+            name: sys.name.clone(),
+            a: &dx_inv * &sys.a * &dx,
+            b: &dx_inv * &sys.b * &du,
+            state: Polytope::new(sys.state.f() * &dx, sys.state.g().clone()).expect("sizes"),
+            input: Polytope::new(sys.input.f() * &du, sys.input.g().clone()).expect("sizes"),
+            q_lqr: &dx * &sys.q_lqr * &dx / self.weight,
+            r_lqr: &du * &sys.r_lqr * &du / self.weight,
+            steps: sys.steps,
+            q_gov: &dx * &sys.q_gov * &dx,
+        }
+    }
+
+    /// `K = Du K̂ Dx⁻¹` and `P = w Dx⁻¹ P̂ Dx⁻¹` (`w` the weights' divisor).
+    pub fn lqr(&self, hat: &Lqr) -> Lqr {
+        let du = DMatrix::from_diagonal(&self.du);
+        let dx_inv = DMatrix::from_diagonal(&self.dx.map(|v| 1.0 / v));
+        Lqr {
+            k: &du * &hat.k * &dx_inv,
+            p: &dx_inv * &hat.p * &dx_inv * self.weight,
+            ..hat.clone()
+        }
+    }
+
+    /// A set `{F̂ x̂ ≤ g}` and its vertices back in the user's coordinates:
+    /// `{F̂ Dx⁻¹ x ≤ g}`, `v = Dx v̂` (the tight rows are the same).
+    pub fn set(&self, hat: &Polytope, mut vrep: VRep) -> (Polytope, VRep) {
+        let dx_inv = DMatrix::from_diagonal(&self.dx.map(|v| 1.0 / v));
+        for v in vrep.vertices.iter_mut() {
+            v.component_mul_assign(&self.dx);
+        }
+        let set = Polytope::new(hat.f() * &dx_inv, hat.g().clone()).expect("sizes");
+        (set, vrep)
+    }
+
+    pub fn det_x(&self) -> f64 {
+        self.dx.iter().product()
+    }
 }

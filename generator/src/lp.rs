@@ -393,7 +393,7 @@ fn row_value(m: &DMatrix<f64>, i: usize, x: &DVector<f64>) -> (f64, f64) {
 
 /// Powers of two nearest `v`: scaling by them is exact in floating point,
 /// so scaling never adds round-off of its own.
-fn pow2(v: f64) -> f64 {
+pub fn pow2(v: f64) -> f64 {
     if v > 0.0 && v.is_finite() {
         2f64.powi(v.log2().round() as i32)
     } else {
@@ -421,18 +421,36 @@ impl Scaled {
         let mut row_a = vec![1.0; p];
         let mut row_e = vec![1.0; q];
         let mut col = vec![1.0; n];
-        // Two rounds of row then column equilibration (∞-norms).
-        for _ in 0..2 {
-            for (m, r) in [(&mut a, &mut row_a), (&mut e, &mut row_e)] {
+        // Geometric-mean scaling (rows, then columns, by `1/√(max·min)` of
+        // their non-zero magnitudes) evens out a column whose entries span
+        // many orders, then a final ∞-norm equilibration. A row is scaled
+        // with its right-hand side (`|u| ≤ 5e9` becomes `2e-10·u ≤ 1`), so
+        // that the columns see each variable's natural size, not only its
+        // coefficients.
+        for round in 0..4 {
+            let geometric = round < 3;
+            let factor = |v: &mut dyn Iterator<Item = f64>| {
+                let (lo, hi) = v
+                    .filter(|x| *x != 0.0)
+                    .fold((f64::INFINITY, 0.0_f64), |(l, h), x| (l.min(x), h.max(x)));
+                if hi == 0.0 {
+                    1.0
+                } else if geometric {
+                    pow2(1.0 / (lo * hi).sqrt())
+                } else {
+                    pow2(1.0 / hi)
+                }
+            };
+            for (m, r, rhs) in [(&mut a, &mut row_a, &lp.b), (&mut e, &mut row_e, &lp.f)] {
                 for i in 0..m.nrows() {
-                    let s = pow2(1.0 / m.row(i).amax());
+                    let b_i = (rhs[i] * r[i]).abs();
+                    let s = factor(&mut m.row(i).iter().map(|x| x.abs()).chain([b_i]));
                     m.row_mut(i).scale_mut(s);
                     r[i] *= s;
                 }
             }
             for j in 0..n {
-                let big = a.column(j).amax().max(e.column(j).amax());
-                let s = pow2(1.0 / big);
+                let s = factor(&mut a.column(j).iter().chain(e.column(j).iter()).map(|x| x.abs()));
                 a.column_mut(j).scale_mut(s);
                 e.column_mut(j).scale_mut(s);
                 col[j] *= s;

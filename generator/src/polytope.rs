@@ -149,15 +149,21 @@ impl Polytope {
             a[(i, n)] = self.f.row(i).norm();
             b[i] = self.g[i];
         }
+        // The bound on r in the set's own units (the largest distance of a
+        // row from the origin), so that the LP is the same in any units.
         a[(p, n)] = -1.0;
-        b[p] = 1.0;
+        b[p] = (0..p)
+            .map(|i| self.g[i].abs() / self.f.row(i).norm().max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        let r_bound = b[p];
         let mut c = DVector::zeros(n + 1);
         c[n] = -1.0;
         let s = Lp::inequalities(c, a, b).solve()?;
         match s.status {
             LpStatus::Optimal => {
                 let r = s.x[n];
-                if r < -SET_TOL {
+                if r < -SET_TOL * r_bound {
                     Err(PolytopeError::Empty)
                 } else {
                     Ok((s.x.rows(0, n).into_owned(), r.max(0.0)))
@@ -218,13 +224,16 @@ impl Polytope {
     }
 
     /// `other ⊂ self`: `h_other(f_i) ≤ g_i` for every row of `self`.
-    /// Returns the largest excess (≤ tolerance means contained).
+    /// Returns the largest excess relative to the row's offset, `(h − g_i)
+    /// / g_i` (dimensionless, so the same in any units; the sets of ibt hold
+    /// the origin inside, `g_i > 0`), or to `‖f_i‖` where `g_i ≤ 0`.
+    /// `≤` a tolerance means contained.
     pub fn containment_excess(&self, other: &Polytope) -> Result<f64, PolytopeError> {
         let mut worst = f64::NEG_INFINITY;
         for i in 0..self.rows() {
             let fi = self.f.row(i).transpose();
             match other.support(&fi)? {
-                Support::Finite(h) => worst = worst.max((h - self.g[i]) / fi.norm()),
+                Support::Finite(h) => worst = worst.max((h - self.g[i]) / row_scale(&fi, self.g[i])),
                 Support::Unbounded => return Ok(f64::INFINITY),
                 Support::Empty => return Ok(f64::NEG_INFINITY),
             }
@@ -496,6 +505,16 @@ impl Polytope {
     }
 }
 
+/// What a row's excess is measured against: its offset where positive (a
+/// dimensionless excess), else its norm.
+pub(crate) fn row_scale(f: &DVector<f64>, g: f64) -> f64 {
+    if g > 0.0 {
+        g
+    } else {
+        f.norm().max(f64::MIN_POSITIVE)
+    }
+}
+
 /// Ray shooting from the origin (interior: every `slack > 0`) towards `x`:
 /// the row first crossed, if it is unique. A tie means the ray meets a
 /// lower-dimensional face, where the crossing row is not certainly a facet.
@@ -545,7 +564,9 @@ pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f6
         .iter()
         .map(|&v| &verts[v] - &verts[face[0]])
         .collect();
-    let scale = rest.iter().map(|v| v.norm()).fold(1.0, f64::max);
+    // Relative to the face's own size, so that the rank does not depend on
+    // the units.
+    let scale = rest.iter().map(|v| v.norm()).fold(f64::MIN_POSITIVE, f64::max);
     let mut basis: Vec<DVector<f64>> = Vec::new();
     while basis.len() < n {
         let Some((k, norm)) = rest
