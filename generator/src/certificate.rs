@@ -18,7 +18,7 @@
 //! must be `≤ CERT_TOL`.
 
 use crate::hull::{VRep, RANK_TOL};
-use crate::lattice::{not_facets, Lattice};
+use crate::lattice::{Lattice, UnitView};
 use crate::lp::{Lp, LpStatus};
 use crate::polytope::{row_scale, Polytope, PolytopeError, Support};
 use nalgebra::{DMatrix, DVector};
@@ -28,12 +28,6 @@ use nalgebra::{DMatrix, DVector};
 /// with `SET_TOL = 1e-9` per operation, and a handful of operations
 /// compound, so the check allows ten times that.
 pub const CERT_TOL: f64 = 1e-8;
-
-/// A row counts as tight at a reported vertex within this slack, relative
-/// to the set's size: a hundred times the walk's own tolerance
-/// ([`crate::hull::TIGHT_TOL`]), so that the check does not depend on
-/// which side of that threshold a round-off fell.
-pub const VERTEX_TIGHT_TOL: f64 = 1e-9;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Certificate {
@@ -159,57 +153,44 @@ pub fn nested(
 /// the enumeration.
 pub fn vertex_list(name: &'static str, p: &Polytope, vrep: &VRep) -> Certificate {
     let n = p.dim();
-    let verts = &vrep.vertices;
     let fail = |why: String| Certificate {
         detail: Some(why),
         ok: false,
         ..Certificate::new(name, f64::INFINITY)
     };
-    if verts.len() <= n {
-        return fail(format!("{} vertices cannot span R^{n}", verts.len()));
+    if vrep.vertices.len() <= n {
+        return fail(format!(
+            "{} vertices cannot span R^{n}",
+            vrep.vertices.len()
+        ));
     }
-    let size = verts
-        .iter()
-        .flat_map(|v| verts.iter().map(move |w| (v - w).amax()))
-        .take(10_000)
-        .fold(f64::MIN_POSITIVE, f64::max);
-    let mut worst = f64::NEG_INFINITY;
-    let mut on_row = vec![Vec::new(); p.rows()];
-    for (k, v) in verts.iter().enumerate() {
-        let mut tight = Vec::new();
-        for i in 0..p.rows() {
-            let fi = p.f().row(i);
-            let slack = (p.g()[i] - fi.dot(&v.transpose())) / fi.norm() / size;
-            worst = worst.max(-slack);
-            if slack.abs() <= VERTEX_TIGHT_TOL {
-                tight.push(i);
-                on_row[i].push(k);
-            }
-        }
-        let ft = nalgebra::DMatrix::from_fn(tight.len().max(n), n, |r, c| {
-            tight
-                .get(r)
-                .map_or(0.0, |&i| p.f()[(i, c)] / p.f().row(i).norm())
+    let view = UnitView::new(p, &vrep.vertices);
+    if view.worst_violation > CERT_TOL {
+        return fail(format!(
+            "a vertex violates a row by {:.2e} (relative)",
+            view.worst_violation
+        ));
+    }
+    for (k, t) in view.tight.iter().enumerate() {
+        let ft = DMatrix::from_fn(t.len().max(n), n, |r, c| {
+            t.get(r).map_or(0.0, |&i| view.rows[i][c])
         });
         let sv = ft.singular_values();
         if sv.min() <= RANK_TOL * sv.max() {
             return fail(format!(
                 "vertex {k} is tight on {} rows of rank < {n}",
-                tight.len()
+                t.len()
             ));
         }
     }
-    if worst > CERT_TOL {
-        return fail(format!("a vertex violates a row by {worst:.2e} (relative)"));
-    }
-    if let Some(&i) = not_facets(verts, &on_row, n).first() {
+    if let Some(&i) = view.not_facets().first() {
         return fail(format!(
             "row {i} holds {} vertices, not n affinely independent",
-            on_row[i].len()
+            view.on_row[i].len()
         ));
     }
-    if let Err(why) = Lattice::new(verts, &on_row, n).check() {
+    if let Err(why) = Lattice::new(&view.vertices, &view.on_row, n).check() {
         return fail(why);
     }
-    Certificate::new(name, worst)
+    Certificate::new(name, view.worst_violation)
 }

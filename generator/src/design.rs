@@ -63,6 +63,15 @@ impl Design {
     /// mapped back; the certificates run on the mapped sets, in the user's
     /// units, which is what the controller uses.
     pub fn compute(sys: &System) -> Result<Design, DesignError> {
+        Design::compute_with(sys, &mut |_, _| {})
+    }
+
+    /// [`Design::compute`], calling `progress(step, facets)` after each
+    /// step of the outer-set recursion.
+    pub fn compute_with(
+        sys: &System,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Design, DesignError> {
         let mut timings = Timings::default();
         let scaling = Scaling::of(sys)?;
         let hat = scaling.system(sys);
@@ -73,17 +82,25 @@ impl Design {
 
         let t = Instant::now();
         let ak_hat = &hat.a - &hat.b * &lqr_hat.k;
-        let (inner_hat, inner_steps) = inner_set(&ak_hat, &lqr_hat.k, &hat.state, &hat.input)
-            .map_err(DesignError::Inner)?;
+        let (inner_hat, inner_steps) =
+            inner_set(&ak_hat, &lqr_hat.k, &hat.state, &hat.input).map_err(DesignError::Inner)?;
         let inner_hat = inner_hat
             .normalized()
             .map_err(|e| DesignError::Inner(e.into()))?;
         timings.inner = t.elapsed();
 
         let t = Instant::now();
-        let (outer_hat, outer_report) =
-            outer_set(&inner_hat, &hat.a, &hat.b, &hat.state, &hat.input, sys.steps)
-                .map_err(DesignError::Outer)?;
+        let (outer_hat, outer_report) = outer_set(
+            &inner_hat,
+            &hat.a,
+            &hat.b,
+            &hat.state,
+            &hat.input,
+            sys.steps,
+            sys.max_facets,
+            progress,
+        )
+        .map_err(DesignError::Outer)?;
         let outer_hat = outer_hat
             .normalized()
             .map_err(|e| DesignError::Outer(e.into()))?;
@@ -222,6 +239,7 @@ impl Scaling {
             q_lqr: &dx * &sys.q_lqr * &dx / self.weight,
             r_lqr: &du * &sys.r_lqr * &du / self.weight,
             steps: sys.steps,
+            max_facets: sys.max_facets,
             q_gov: &dx * &sys.q_gov * &dx,
         }
     }

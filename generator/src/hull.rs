@@ -31,8 +31,12 @@ use std::collections::VecDeque;
 /// each would be taken for a vertex.
 pub const TIGHT_TOL: f64 = 1e-11;
 /// Points closer than this (relative to the set's size) are one vertex: the
-/// numerical images of a vertex where more than `n` facets meet. Distinct
-/// vertices of the shipped sets lie at least 1e-8 apart.
+/// numerical images of a vertex where more than `n` facets meet. Larger
+/// sets of `C_N` carry micro-facets from round-off (rows a few 1e-9 apart
+/// in angle), each with its cluster of vertices 1e-9…1e-8 apart; a finer
+/// merge enumerates those clusters one by one (46,000 vertices and still
+/// counting for a 4-state, 2-input `S(2)` of 2,290 true vertices). A list
+/// that merging made incomplete is caught by the vertex-list certificate.
 pub const MERGE_TOL: f64 = 1e-7;
 /// An edge direction with `f'd` below this does not meet row `f`.
 pub const RATE_TOL: f64 = 1e-12;

@@ -15,6 +15,12 @@ pub const MAX_GILBERT_TAN_STEPS: usize = 1000;
 pub enum SetError {
     #[error("O∞ not finitely determined within {0} steps (closed loop too close to instability)")]
     IterationCap(usize),
+    #[error("step {step} of the outer set has {facets} facets, over the limit of {limit} (outer.max_facets or --max-facets; a smaller outer.steps also helps)")]
+    FacetLimit {
+        step: usize,
+        facets: usize,
+        limit: usize,
+    },
     #[error("{0}")]
     Polytope(#[from] PolytopeError),
 }
@@ -100,7 +106,9 @@ pub fn pre(
 }
 
 /// `C_N(Ωo)` with `N = steps`, minimal. Stops early when the recursion has
-/// reached a fixed point (then `S(N) = S(i)` for every later `N`).
+/// reached a fixed point (then `S(N) = S(i)` for every later `N`), and with
+/// [`SetError::FacetLimit`] when an iterate has more than `max_facets`
+/// facets. `progress(i, facets)` is called after each step.
 pub fn outer_set(
     inner: &Polytope,
     a: &DMatrix<f64>,
@@ -108,10 +116,20 @@ pub fn outer_set(
     state: &Polytope,
     input: &Polytope,
     steps: usize,
+    max_facets: usize,
+    progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Polytope, OuterReport), SetError> {
     let mut s = inner.clone();
     for i in 1..=steps {
         let next = pre(&s, a, b, input)?.intersect(state)?.minimal()?;
+        if next.rows() > max_facets {
+            return Err(SetError::FacetLimit {
+                step: i,
+                facets: next.rows(),
+                limit: max_facets,
+            });
+        }
+        progress(i, next.rows());
         // S(i) ⊂ S(i+1) always holds (S0 is controlled invariant), so
         // S(i+1) ⊂ S(i) means equality.
         if s.contains(&next)? {

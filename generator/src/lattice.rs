@@ -17,7 +17,7 @@
 //! `vol(H) = Σ_G dist(c_H, aff G) · vol(G) / dim H` over the facets `G` of
 //! `H`, `c_H` the mean of its vertices.
 
-use crate::polytope::affine_basis;
+use crate::polytope::{affine_basis, Polytope};
 use nalgebra::DVector;
 use std::collections::HashMap;
 
@@ -178,4 +178,75 @@ pub fn not_facets(vertices: &[DVector<f64>], on_row: &[Vec<usize>], n: usize) ->
     (0..on_row.len())
         .filter(|&i| on_row[i].is_empty() || affine_basis(vertices, &on_row[i]).ncols() + 1 != n)
         .collect()
+}
+
+/// A row counts as tight at a vertex within this slack, in the coordinates
+/// of [`UnitView`]: a hundred times the walk's own tolerance
+/// ([`crate::hull::TIGHT_TOL`]), so that a decision does not depend on which
+/// side of that threshold a round-off fell.
+pub const VERTEX_TIGHT_TOL: f64 = 1e-9;
+
+/// A polytope and a vertex list seen in coordinates where the vertex cloud
+/// has unit half extent along every axis (powers of two, so without
+/// round-off): slacks and ranks there are the same in any units. The
+/// incidence is recomputed from the H-representation.
+pub struct UnitView {
+    /// The vertices in unit coordinates.
+    pub vertices: Vec<DVector<f64>>,
+    /// For each row, the vertices on it.
+    pub on_row: Vec<Vec<usize>>,
+    /// For each vertex, the rows tight there.
+    pub tight: Vec<Vec<usize>>,
+    /// The rows of `F` in unit coordinates, normalized.
+    pub rows: Vec<DVector<f64>>,
+    /// The largest violation of a row by a vertex (a distance in unit
+    /// coordinates; ≤ 0 when every vertex is inside).
+    pub worst_violation: f64,
+}
+
+impl UnitView {
+    pub fn new(p: &Polytope, vertices: &[DVector<f64>]) -> UnitView {
+        let n = p.dim();
+        let mut lo = DVector::from_element(n, f64::INFINITY);
+        let mut hi = DVector::from_element(n, f64::NEG_INFINITY);
+        for v in vertices {
+            lo = lo.inf(v);
+            hi = hi.sup(v);
+        }
+        let d = DVector::from_fn(n, |j, _| crate::lp::pow2(0.5 * (hi[j] - lo[j])));
+        let unit: Vec<DVector<f64>> = vertices.iter().map(|v| v.component_div(&d)).collect();
+        let (rows, offsets): (Vec<DVector<f64>>, Vec<f64>) = (0..p.rows())
+            .map(|i| {
+                let f = p.f().row(i).transpose().component_mul(&d);
+                let norm = f.norm().max(f64::MIN_POSITIVE);
+                (f / norm, p.g()[i] / norm)
+            })
+            .unzip();
+        let mut on_row = vec![Vec::new(); rows.len()];
+        let mut tight = vec![Vec::new(); unit.len()];
+        let mut worst_violation = f64::NEG_INFINITY;
+        for (k, v) in unit.iter().enumerate() {
+            for (i, f) in rows.iter().enumerate() {
+                let slack = offsets[i] - f.dot(v);
+                worst_violation = worst_violation.max(-slack);
+                if slack.abs() <= VERTEX_TIGHT_TOL {
+                    tight[k].push(i);
+                    on_row[i].push(k);
+                }
+            }
+        }
+        UnitView {
+            vertices: unit,
+            on_row,
+            tight,
+            rows,
+            worst_violation,
+        }
+    }
+
+    /// Rows whose vertices do not span `n − 1` dimensions: not facets.
+    pub fn not_facets(&self) -> Vec<usize> {
+        let n = self.rows.first().map_or(0, |r| r.len());
+        not_facets(&self.vertices, &self.on_row, n)
+    }
 }

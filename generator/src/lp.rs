@@ -24,10 +24,12 @@
 //!    duality gap, an infeasibility by its Farkas ray, an unboundedness by a
 //!    feasible point and an improving ray — each relative to the size of the
 //!    terms it sums ([`VERIFY_TOL`]).
-//! 3. **Fallback.** An answer that fails verification is re-solved with
-//!    Bland's rule on every degenerate pivot (another pivot path). If that
-//!    answer fails too, the solve is an error ([`LpError::Unverified`]) that
-//!    says by how much: never a silent wrong answer.
+//! 3. **Fallback.** An answer that fails verification (or a pivot limit) is
+//!    re-solved on a perturbed right-hand side ([`Pricing::Perturbed`]),
+//!    which makes every vertex simple, and its basis evaluated on the true
+//!    data. If that answer fails too, the solve is an error
+//!    ([`LpError::Unverified`]) that says by how much: never a silent wrong
+//!    answer.
 
 use crate::simplex::{solve_standard_with, Pricing, StdSolution, StdStatus};
 use nalgebra::{DMatrix, DVector};
@@ -143,11 +145,27 @@ impl Lp {
             },
             Err(e) => e.to_string(),
         };
-        let second = scaled.lp.solve_unscaled(Pricing::Bland)?;
+        if std::env::var("IBT_DEBUG").is_ok() {
+            let l = self;
+            std::fs::write(
+                "/tmp/badlp.json",
+                format!(
+                    "{{\"c\":{:?},\"a\":{:?},\"b\":{:?},\"rows\":{},\"cols\":{}}}",
+                    l.c.as_slice(),
+                    l.a.transpose().as_slice(),
+                    l.b.as_slice(),
+                    l.a.nrows(),
+                    l.a.ncols()
+                ),
+            )
+            .unwrap();
+            eprintln!("bad LP dumped: {why}");
+        }
+        let second = scaled.lp.solve_unscaled(Pricing::Perturbed)?;
         match scaled.lp.verify(&second) {
             Ok(()) => Ok(scaled.unscale(second)),
             Err(why2) => Err(LpError::Unverified(format!(
-                "Dantzig: {why}; Bland: {why2}"
+                "{why}; perturbed re-solve: {why2}"
             ))),
         }
     }
@@ -450,7 +468,13 @@ impl Scaled {
                 }
             }
             for j in 0..n {
-                let s = factor(&mut a.column(j).iter().chain(e.column(j).iter()).map(|x| x.abs()));
+                let s = factor(
+                    &mut a
+                        .column(j)
+                        .iter()
+                        .chain(e.column(j).iter())
+                        .map(|x| x.abs()),
+                );
                 a.column_mut(j).scale_mut(s);
                 e.column_mut(j).scale_mut(s);
                 col[j] *= s;

@@ -118,7 +118,10 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 fn write_atomically(path: &Path, draw: impl FnOnce(&Path) -> PlotResult) -> PlotResult {
     let tmp = path.with_extension("svg.tmp");
-    draw(&tmp)?;
+    if let Err(e) = draw(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     std::fs::rename(&tmp, path).map_err(err)
 }
 
@@ -323,7 +326,11 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
     })
 }
 
-/// All three pictures into `dir`, named `{prefix}sets.svg` etc.
+/// The pictures into `dir`, named `{prefix}sets.svg` etc.: all three, or
+/// the two over time when the state has one coordinate (the sets picture
+/// is a plane). All or nothing: each is drawn to a temporary name, and
+/// renamed only when every one has been drawn; on a failure the temporary
+/// files are removed and the error names the file.
 pub fn all(
     dir: &Path,
     prefix: &str,
@@ -333,16 +340,40 @@ pub fn all(
     input: &Polytope,
     runs: &[Run],
 ) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(err)?;
-    let paths = [
-        dir.join(format!("{prefix}sets.svg")),
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    type Draw<'a> = Box<dyn Fn(&Path) -> PlotResult + 'a>;
+    let mut pictures: Vec<(PathBuf, Draw)> = Vec::new();
+    if outer.dim() >= 2 {
+        pictures.push((
+            dir.join(format!("{prefix}sets.svg")),
+            Box::new(|p: &Path| sets(p, outer, inner, runs)),
+        ));
+    }
+    pictures.push((
         dir.join(format!("{prefix}alpha_c.svg")),
+        Box::new(|p: &Path| alpha_c(p, runs)),
+    ));
+    pictures.push((
         dir.join(format!("{prefix}states_input.svg")),
-    ];
-    sets(&paths[0], outer, inner, runs)?;
-    alpha_c(&paths[1], runs)?;
-    states_input(&paths[2], state, input, runs)?;
-    Ok(paths.to_vec())
+        Box::new(|p: &Path| states_input(p, state, input, runs)),
+    ));
+    let temporary = |p: &Path| p.with_extension("svg.tmp");
+    let mut drawn = Vec::new();
+    for (path, draw) in &pictures {
+        let tmp = temporary(path);
+        let result = draw(&tmp);
+        drawn.push(tmp);
+        if let Err(e) = result {
+            for t in &drawn {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(format!("{}: {e}", path.display()));
+        }
+    }
+    for (path, _) in &pictures {
+        std::fs::rename(temporary(path), path).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(pictures.into_iter().map(|(p, _)| p).collect())
 }
 
 #[cfg(test)]

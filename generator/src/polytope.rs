@@ -18,6 +18,11 @@ use thiserror::Error;
 pub const SET_TOL: f64 = 1e-9;
 /// A Chebyshev radius below this means "not full-dimensional".
 pub const MIN_RADIUS: f64 = 1e-7;
+/// A point adds a dimension to an affine hull when its distance from the
+/// hull so far exceeds this, relative to the points' spread. Vertices come
+/// from exact row data (`hull`), accurate to ~1e-14; the sliver facets of
+/// `C_N` are 1e-10 thin, so a looser threshold takes them for ridges.
+pub const AFFINE_RANK_TOL: f64 = 1e-9;
 /// Relative size under which a coefficient is treated as zero in
 /// Fourier–Motzkin and double description.
 pub const ZERO_TOL: f64 = 1e-11;
@@ -233,7 +238,9 @@ impl Polytope {
         for i in 0..self.rows() {
             let fi = self.f.row(i).transpose();
             match other.support(&fi)? {
-                Support::Finite(h) => worst = worst.max((h - self.g[i]) / row_scale(&fi, self.g[i])),
+                Support::Finite(h) => {
+                    worst = worst.max((h - self.g[i]) / row_scale(&fi, self.g[i]))
+                }
                 Support::Unbounded => return Ok(f64::INFINITY),
                 Support::Empty => return Ok(f64::NEG_INFINITY),
             }
@@ -558,15 +565,22 @@ pub(crate) fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
 /// column-pivoted modified Gram–Schmidt, orthogonalized twice: a
 /// rank-revealing QR whose basis stays orthonormal to machine precision even
 /// for sliver faces (nalgebra's SVD vectors lose accuracy there).
+/// An empty face has an empty basis.
 pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
-    let n = verts[face[0]].len();
+    let Some(&first) = face.first() else {
+        return DMatrix::zeros(verts.first().map_or(0, |v| v.len()), 0);
+    };
+    let n = verts[first].len();
     let mut rest: Vec<DVector<f64>> = face[1..]
         .iter()
         .map(|&v| &verts[v] - &verts[face[0]])
         .collect();
     // Relative to the face's own size, so that the rank does not depend on
     // the units.
-    let scale = rest.iter().map(|v| v.norm()).fold(f64::MIN_POSITIVE, f64::max);
+    let scale = rest
+        .iter()
+        .map(|v| v.norm())
+        .fold(f64::MIN_POSITIVE, f64::max);
     let mut basis: Vec<DVector<f64>> = Vec::new();
     while basis.len() < n {
         let Some((k, norm)) = rest
@@ -577,7 +591,7 @@ pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f6
         else {
             break;
         };
-        if norm <= 1e-9 * scale {
+        if norm <= AFFINE_RANK_TOL * scale {
             break;
         }
         let mut q = rest.swap_remove(k) / norm;

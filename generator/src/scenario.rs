@@ -34,6 +34,23 @@ pub struct Scenario {
     pub reference: Vec<DVector<f64>>,
 }
 
+/// Cap on a scenario's length: the run is held in memory (a few hundred
+/// bytes per step), so a typo such as `steps = 1e9` would otherwise end in
+/// an out-of-memory abort instead of a message.
+pub const MAX_STEPS: usize = 1_000_000;
+
+/// Refuses a key the format does not define, so that a typo does not fall
+/// back to a default silently.
+fn only_keys(t: &Table, prefix: &str, allowed: &[&str]) -> Result<(), String> {
+    match t.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(k) => Err(err(
+            &format!("{prefix}{k}"),
+            format!("unknown key (expected one of: {})", allowed.join(", ")),
+        )),
+        None => Ok(()),
+    }
+}
+
 fn err(key: &str, msg: impl Into<String>) -> String {
     format!("{key}: {}", msg.into())
 }
@@ -79,8 +96,15 @@ impl Scenario {
         let root: Table = text
             .parse()
             .map_err(|e: toml::de::Error| format!("not valid TOML: {e}"))?;
+        only_keys(&root, "", &["steps", "x0", "virtual0", "reference"])?;
         let steps = match root.get("steps") {
-            Some(Value::Integer(s)) if *s >= 1 => *s as usize,
+            Some(Value::Integer(s)) if *s >= 1 && *s as u64 <= MAX_STEPS as u64 => *s as usize,
+            Some(Value::Integer(s)) if *s >= 1 => {
+                return Err(err(
+                    "steps",
+                    format!("{s} is over the limit of {MAX_STEPS} steps per run"),
+                ))
+            }
             _ => return Err(err("steps", "missing or not an integer ≥ 1")),
         };
         let x0 = DVector::from_vec(numbers(root.get("x0"), "x0", n)?);
@@ -94,7 +118,16 @@ impl Scenario {
             return Err(err("reference", "missing table"));
         };
         let kind = match r.get("kind") {
-            Some(Value::String(s)) => s.as_str(),
+            Some(Value::String(s)) => {
+                let allowed: &[&str] = match s.as_str() {
+                    "csv" => &["kind", "file"],
+                    "sinusoid" => &["kind", "offset", "amplitude", "period", "phase"],
+                    "steps" => &["kind", "at", "values"],
+                    _ => &["kind", "x0", "amplitude", "period", "phase"],
+                };
+                only_keys(r, "reference.", allowed)?;
+                s.as_str()
+            }
             _ => {
                 return Err(err(
                     "reference.kind",

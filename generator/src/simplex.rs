@@ -26,6 +26,11 @@ pub const OPT_TOL: f64 = 1e-10;
 /// to `1 + ‖b‖∞`.
 pub const FEAS_TOL: f64 = 1e-9;
 
+/// Consecutive degenerate pivots (per row, plus ten) after which a run is
+/// taken for a cycle of Bland's rule on round-off: the solve stops, and the
+/// front end re-solves on a perturbed right-hand side.
+pub const STALL_LIMIT: usize = 50;
+
 /// How far below zero Harris' ratio test lets a basic variable go (scaled
 /// data): two orders below the front end's verification tolerance, so that
 /// clamping such a basic to zero at the end stays invisible to it.
@@ -38,16 +43,25 @@ pub const HARRIS_TOL: f64 = 1e-11;
 /// long run still admits none.
 pub const BLAND_AFTER: usize = 2;
 
-/// Which entering column the simplex picks.
+/// How the simplex treats degeneracy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Pricing {
     /// Dantzig's rule, Bland's after a long degenerate run (the default:
-    /// fast, and it cannot cycle).
+    /// fast, and in exact arithmetic it cannot cycle).
     DantzigThenBland,
-    /// Bland's rule on every pivot: slow but the simplest rule that cannot
-    /// cycle; the re-solve when a Dantzig answer fails verification.
-    Bland,
+    /// The same on a right-hand side perturbed by [`PERTURBATION`]
+    /// (relative, a fixed pseudo-random pattern), then the final basis
+    /// evaluated on the true one. In floating point Bland's rule can still
+    /// cycle on a vertex where hundreds of rows meet (a 3,219-row support
+    /// LP of a 5-state set stalled for 160,000 pivots): the perturbation
+    /// makes every vertex simple, so every pivot makes progress.
+    Perturbed,
 }
+
+/// Relative size of the perturbation of [`Pricing::Perturbed`]: far above
+/// round-off, so that it separates the rows meeting at a vertex, and far
+/// below the front end's verification tolerance.
+pub const PERTURBATION: f64 = 1e-11;
 
 /// How a standard-form solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,7 +106,6 @@ struct Revised<'a> {
     a: &'a [f64],
     b: &'a [f64],
     basis: Vec<usize>, // column index; `cols + i` is the artificial of row i
-    pricing: Pricing,
 }
 
 /// Basis quantities at one iteration.
@@ -218,7 +231,12 @@ impl Revised<'_> {
             let mut leave = self.leaving(&pt, q, false);
             if matches!(leave, Some((_, ratio, _)) if ratio <= FEAS_TOL) {
                 stall += 1;
-                if self.pricing == Pricing::Bland || stall > BLAND_AFTER * self.rows {
+                if stall > STALL_LIMIT * (self.rows + 10) {
+                    // Bland's rule cycling on round-off: give up, for the
+                    // perturbed re-solve.
+                    return Err(IterEnd::Limit);
+                }
+                if stall > BLAND_AFTER * self.rows {
                     // A long run of degenerate steps: Bland's rule, under
                     // which the run cannot cycle.
                     q = reduced
@@ -274,13 +292,18 @@ pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) ->
         }
     }
     let sb: Vec<f64> = b.iter().zip(&sign).map(|(v, s)| v * s).collect();
+    let perturbed: Vec<f64> = match pricing {
+        Pricing::DantzigThenBland => sb.clone(),
+        Pricing::Perturbed => (0..rows)
+            .map(|i| sb[i] + PERTURBATION * (1.0 + sb[i]) * (0.5 + (i as f64 * 0.618_034).fract()))
+            .collect(),
+    };
     let mut lp = Revised {
         rows,
         cols,
         a: &sa,
-        b: &sb,
+        b: &perturbed,
         basis: (cols..cols + rows).collect(),
-        pricing,
     };
     let mut budget = 50 * (rows + cols) + 1000;
     let fail = |status: StdStatus| StdSolution {
@@ -346,7 +369,14 @@ pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) ->
 
     // Phase two on the true costs; artificials may not re-enter.
     let phase2 = |j: usize| if j < cols { c[j] } else { 0.0 };
-    let end = lp.iterate(&phase2, &|j| j < cols, &mut budget);
+    let mut end = lp.iterate(&phase2, &|j| j < cols, &mut budget);
+    if pricing == Pricing::Perturbed {
+        // The optimal basis of the perturbed problem, on the true data.
+        lp.b = &sb;
+        if end.is_ok() {
+            end = lp.factor(&phase2).ok_or(IterEnd::Singular);
+        }
+    }
     let basis: Vec<Option<usize>> = lp.basis.iter().map(|&j| (j < cols).then_some(j)).collect();
     let primal = |pt: &Point| {
         let mut x = vec![0.0; cols];

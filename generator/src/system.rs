@@ -15,6 +15,12 @@ use toml::{Table, Value};
 /// and the governor's Hessian ill-conditioned.
 pub const PD_TOL: f64 = 1e-12;
 
+/// Default cap on the facets of an outer-set iterate: far above the shipped
+/// systems (344 for the triple integrator at N = 10), low enough that a
+/// runaway recursion stops in seconds with a message instead of filling the
+/// memory.
+pub const DEFAULT_MAX_FACETS: usize = 20_000;
+
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SystemError {
     #[error("cannot read {path}: {message}")]
@@ -46,6 +52,9 @@ pub struct System {
     pub r_lqr: DMatrix<f64>,
     /// `N` of `C_N(Ωo)`.
     pub steps: usize,
+    /// The outer-set recursion stops with an error when a set has more
+    /// facets than this (`[outer] max_facets`, or `--max-facets`).
+    pub max_facets: usize,
     /// The governor weight `Qg` (identity when absent).
     pub q_gov: DMatrix<f64>,
 }
@@ -104,7 +113,21 @@ impl System {
         let lqr = table(&root, "lqr", "lqr")?;
         let q_lqr = weight(lqr, "q", "lqr.q", n)?;
         let r_lqr = weight(lqr, "r", "lqr.r", m)?;
+        only_keys(
+            &root,
+            "",
+            &[
+                "name", "a", "b", "state", "input", "lqr", "outer", "governor",
+            ],
+        )?;
+        only_keys(lqr, "lqr.", &["q", "r"])?;
         let outer = table(&root, "outer", "outer")?;
+        only_keys(outer, "outer.", &["steps", "max_facets"])?;
+        let max_facets = match outer.get("max_facets") {
+            None => DEFAULT_MAX_FACETS,
+            Some(Value::Integer(s)) if *s >= 1 => *s as usize,
+            Some(_) => return Err(key_err("outer.max_facets", "must be an integer ≥ 1")),
+        };
         let steps = match outer.get("steps") {
             None => {
                 return Err(key_err(
@@ -120,8 +143,13 @@ impl System {
         };
         let q_gov = match root.get("governor") {
             None => DMatrix::identity(n, n),
-            Some(Value::Table(g)) if g.get("q").is_none() => DMatrix::identity(n, n),
-            Some(Value::Table(g)) => weight(g, "q", "governor.q", n)?,
+            Some(Value::Table(g)) => {
+                only_keys(g, "governor.", &["q"])?;
+                match g.get("q") {
+                    None => DMatrix::identity(n, n),
+                    Some(_) => weight(g, "q", "governor.q", n)?,
+                }
+            }
             Some(_) => return Err(key_err("governor", "must be a table")),
         };
         check_stabilizable(&a, &b).map_err(|e| match e {
@@ -140,8 +168,21 @@ impl System {
             q_lqr,
             r_lqr,
             steps,
+            max_facets,
             q_gov,
         })
+    }
+}
+
+/// Refuses a key the format does not define: a typo must not fall back to
+/// a default silently.
+fn only_keys(t: &Table, prefix: &str, allowed: &[&str]) -> Result<(), SystemError> {
+    match t.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(k) => Err(key_err(
+            &format!("{prefix}{k}"),
+            format!("unknown key (expected one of: {})", allowed.join(", ")),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -231,6 +272,7 @@ fn weight(t: &Table, name: &str, key: &str, dim: usize) -> Result<DMatrix<f64>, 
 /// must be non-empty, bounded, with the origin in its interior.
 fn set(root: &Table, name: &str, dim: usize) -> Result<Polytope, SystemError> {
     let t = table(root, name, name)?;
+    only_keys(t, &format!("{name}."), &["lower", "upper", "f", "g"])?;
     let has = |k: &str| t.contains_key(k);
     let (p, key) = if has("lower") || has("upper") {
         if has("f") || has("g") {

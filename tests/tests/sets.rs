@@ -304,3 +304,228 @@ fn vertex_enumeration_matches_brute_force() {
         }
     }
 }
+
+/// Degenerate polytopes, where a vertex walk through tolerance-defined
+/// tight sets can go wrong: vertices where many facets meet, weakly
+/// redundant rows through vertices, duplicated and rescaled rows, nearly
+/// parallel facets (a sliver). The walk's vertices equal the brute-force
+/// ones, and the vertex-list certificate accepts them.
+#[test]
+fn vertex_walk_is_right_on_degenerate_polytopes() {
+    let mut cases: Vec<(&str, Polytope)> = Vec::new();
+    // A pyramid over a 12-gon: 12 facets through the apex.
+    let k = 12;
+    let mut f = DMatrix::zeros(k + 1, 3);
+    let mut g = DVector::zeros(k + 1);
+    for i in 0..k {
+        let t = 2.0 * std::f64::consts::PI * i as f64 / k as f64;
+        f[(i, 0)] = t.cos();
+        f[(i, 1)] = t.sin();
+        f[(i, 2)] = 1.0;
+        g[i] = 1.0;
+    }
+    f[(k, 2)] = -1.0;
+    g[k] = 1.0;
+    cases.push(("pyramid", Polytope::new(f, g).unwrap()));
+    // The cube with rows through its corners and edges, and repeats.
+    let cube = Polytope::from_box(&[-1.0; 3], &[1.0; 3]);
+    let extra = Polytope::new(
+        DMatrix::from_row_slice(
+            5,
+            3,
+            &[
+                1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 2.0, 0.0, 0.0, -1.0, -1.0, 1.0, 0.0, 3.0, 3.0,
+            ],
+        ),
+        DVector::from_vec(vec![3.0, 2.0, 2.0, 3.0, 6.0]),
+    )
+    .unwrap();
+    cases.push((
+        "cube with weakly redundant rows",
+        cube.intersect(&extra).unwrap(),
+    ));
+    // A sliver: the square cut by two nearly parallel lines 1e-5 apart in
+    // angle, meeting inside it.
+    let e = 1e-5;
+    let sliver = Polytope::new(
+        DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0 + e]),
+        DVector::from_vec(vec![1.0, 1.0]),
+    )
+    .unwrap();
+    let square = Polytope::from_box(&[-1.0; 2], &[1.0; 2]);
+    cases.push(("sliver", square.intersect(&sliver).unwrap()));
+    // A 4-D cross-polytope (16 facets, each vertex on 8 of them).
+    let mut rows = Vec::new();
+    for s in 0..16u32 {
+        rows.extend((0..4).map(|j| if s >> j & 1 == 1 { 1.0 } else { -1.0 }));
+    }
+    let cross = Polytope::new(
+        DMatrix::from_row_slice(16, 4, &rows),
+        DVector::from_element(16, 1.0),
+    )
+    .unwrap();
+    cases.push(("cross-polytope", cross));
+    for (name, p) in &cases {
+        let vrep = ibt::hull::vertices(p).unwrap();
+        let brute = brute_force_vertices(p);
+        assert_eq!(vrep.vertices.len(), brute.len(), "{name}");
+        for v in &vrep.vertices {
+            assert!(brute.iter().any(|w| (w - v).amax() < 1e-9), "{name}: {v}");
+        }
+        let minimal = p.minimal().unwrap();
+        let vrep = ibt::hull::vertices(&minimal).unwrap();
+        let c = ibt::certificate::vertex_list("test", &minimal, &vrep);
+        assert!(c.ok, "{name}: {:?}", c.detail);
+    }
+}
+
+/// The vertex-list certificate fails on what it exists to catch: a vertex
+/// missing, a point that is not a vertex, a vertex moved off its facets,
+/// and a row moved so that it is no longer a facet of the listed vertices.
+#[test]
+fn vertex_list_certificate_rejects_wrong_lists() {
+    use ibt::certificate::vertex_list;
+    for name in ["triple_integrator", "two_input", "four_state"] {
+        let (_, d) = ibt_tests::shipped(name);
+        let (p, v) = (&d.outer, &d.outer_vertices);
+        assert!(vertex_list("x", p, v).ok, "{name}: the complete list");
+        // One vertex missing (each of several).
+        for k in (0..v.vertices.len()).step_by(v.vertices.len() / 5 + 1) {
+            let mut w = v.clone();
+            w.vertices.remove(k);
+            w.incidence.remove(k);
+            assert!(!vertex_list("x", p, &w).ok, "{name}: vertex {k} missing");
+        }
+        // An interior point listed as a vertex.
+        let mut w = v.clone();
+        let centre = v
+            .vertices
+            .iter()
+            .fold(DVector::zeros(p.dim()), |s, x| s + x)
+            / v.vertices.len() as f64;
+        w.vertices.push(centre);
+        w.incidence.push(Vec::new());
+        assert!(!vertex_list("x", p, &w).ok, "{name}: interior point");
+        // A vertex moved outward by 1e-6 of the set's size.
+        let mut w = v.clone();
+        w.vertices[0] *= 1.0 + 1e-6;
+        assert!(!vertex_list("x", p, &w).ok, "{name}: moved vertex");
+        // A facet moved outward: the listed vertices no longer lie on it.
+        let mut g = p.g().clone();
+        g[0] *= 1.0 + 1e-6;
+        let q = Polytope::new(p.f().clone(), g).unwrap();
+        assert!(!vertex_list("x", &q, v).ok, "{name}: moved facet");
+    }
+}
+
+/// The shipped triple integrator at every horizon up to 15: every
+/// certificate holds, and at N = 9 and 10 the sizes and volumes are those
+/// of an independent computation (qhull on Fourier–Motzkin projections, in
+/// the issue that asked for this check).
+#[test]
+fn triple_integrator_at_every_horizon() {
+    let (base, _) = ibt_tests::shipped("triple_integrator");
+    for steps in 1..=15 {
+        let sys = System {
+            steps,
+            ..base.clone()
+        };
+        let d = Design::compute(&sys).unwrap_or_else(|e| panic!("N = {steps}: {e}"));
+        for c in &d.certificates {
+            assert!(c.ok, "N = {steps}: {} ({:?})", c.name, c.detail);
+        }
+        let expected = match steps {
+            9 => Some((306, 378, 73.234)),
+            10 => Some((344, 420, 75.389)),
+            _ => None,
+        };
+        if let Some((facets, vertices, volume)) = expected {
+            assert_eq!(d.outer.rows(), facets, "N = {steps}");
+            assert_eq!(d.outer_vertices.vertices.len(), vertices, "N = {steps}");
+            assert!(
+                (d.outer_volume - volume).abs() < 1e-3,
+                "N = {steps}: {}",
+                d.outer_volume
+            );
+        }
+    }
+}
+
+/// The same system in other units gives the same sets, transformed: `X`
+/// and `U` scaled together by 1e-9 … 1e9, and a diagonal change of state
+/// and input coordinates (`x = D x'`, `u = E u'`, with `A`, `B`, the sets
+/// and the weights transformed). Facet and vertex counts are equal, `K`,
+/// the support functions and the volume agree to 1e-9 relative.
+#[test]
+fn units_do_not_matter() {
+    let mut rng = Rng::new(77);
+    for (name, sys) in shipped_systems() {
+        let d = Design::compute(&sys).unwrap();
+        let (n, m) = (sys.n(), sys.m());
+        let mut changes: Vec<(DVector<f64>, DVector<f64>)> = [1e-9, 3.7e-5, 1e9]
+            .iter()
+            .map(|&s| (DVector::from_element(n, s), DVector::from_element(m, s)))
+            .collect();
+        changes.push((
+            DVector::from_fn(n, |i, _| [1000.0, 0.01, 7.0, 0.3][i % 4]),
+            DVector::from_fn(m, |i, _| [0.001, 50.0][i % 2]),
+        ));
+        for (dx, du) in &changes {
+            let (dxm, dum) = (DMatrix::from_diagonal(dx), DMatrix::from_diagonal(du));
+            let (dxi, dui) = (
+                DMatrix::from_diagonal(&dx.map(|v| 1.0 / v)),
+                DMatrix::from_diagonal(&du.map(|v| 1.0 / v)),
+            );
+            // In new coordinates x' = Dx⁻¹... : here x = Dx x', so the new
+            // system is A' = Dx⁻¹ A Dx, B' = Dx⁻¹ B Du, X' = {Fx Dx x' ≤ g}.
+            let other = System {
+                a: &dxi * &sys.a * &dxm,
+                b: &dxi * &sys.b * &dum,
+                state: Polytope::new(sys.state.f() * &dxm, sys.state.g().clone()).unwrap(),
+                input: Polytope::new(sys.input.f() * &dum, sys.input.g().clone()).unwrap(),
+                q_lqr: &dxm * &sys.q_lqr * &dxm,
+                r_lqr: &dum * &sys.r_lqr * &dum,
+                q_gov: &dxm * &sys.q_gov * &dxm,
+                ..sys.clone()
+            };
+            let e = Design::compute(&other).unwrap_or_else(|e| panic!("{name} {dx}: {e}"));
+            let what = format!("{name}, x = diag({:?}) x'", dx.as_slice());
+            assert!(e.certified(), "{what}");
+            assert_eq!(e.inner.rows(), d.inner.rows(), "{what}");
+            assert_eq!(e.outer.rows(), d.outer.rows(), "{what}");
+            assert_eq!(
+                e.outer_vertices.vertices.len(),
+                d.outer_vertices.vertices.len(),
+                "{what}"
+            );
+            let det: f64 = dx.iter().product();
+            let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
+            assert!(
+                rel(e.outer_volume * det, d.outer_volume) < 1e-9,
+                "{what}: volume"
+            );
+            assert!(
+                rel(e.inner_volume * det, d.inner_volume) < 1e-9,
+                "{what}: volume"
+            );
+            // K' = Du⁻¹ K Dx.
+            let k = &dui * &d.lqr.k * &dxm;
+            assert!((&e.lqr.k - &k).amax() <= 1e-9 * k.amax(), "{what}: K");
+            // h_{Ω'}(Dx c) = h_Ω(c) for random directions c.
+            for _ in 0..10 {
+                let c = rng.vector(n);
+                for (p, q) in [(&d.outer, &e.outer), (&d.inner, &e.inner)] {
+                    let (h, h2) = (support(p, &c), support(q, &(&dxm * &c)));
+                    assert!(rel(h2, h) < 1e-9, "{what}: support {h} vs {h2}");
+                }
+            }
+        }
+    }
+}
+
+fn support(p: &Polytope, c: &DVector<f64>) -> f64 {
+    match p.support(c).unwrap() {
+        ibt::polytope::Support::Finite(h) => h,
+        other => panic!("support {other:?}"),
+    }
+}

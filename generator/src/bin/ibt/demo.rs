@@ -2,7 +2,6 @@
 //! loop in both modes, a summary, the CSVs and the pictures.
 
 use crate::Failure;
-use ibt::design::Design;
 use ibt::online::{Mode, OnlineController};
 use ibt::plot::{self, Run};
 use ibt::scenario::Scenario;
@@ -31,7 +30,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
     let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
-    let d = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    let d = crate::design(&sys)?;
     println!(
         "system {} (n = {}, m = {}), scenario {}",
         sys.name,
@@ -61,7 +60,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             crate::simulate::policy(args.alpha_policy),
         );
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-            .map_err(|e| Failure::Internal(e.to_string()))?;
+            .map_err(|e| crate::simulate::failure(e, &args.scenario))?;
         println!(
             "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.1}",
             mode.name(),
@@ -71,10 +70,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             s.max_violation.max(0.0),
             s.time_per_step.as_secs_f64() * 1e6
         );
-        let csv = args.output.join(format!("{}.csv", mode.name()));
-        write_csv(&csv, &rows, sys.n(), sys.m())
-            .map_err(|e| Failure::Input(format!("cannot write {}: {e}", csv.display())))?;
         trajectories.push((mode.name(), rows));
+    }
+    // Files only once both runs have succeeded: a failed demo leaves no
+    // CSV behind (each is written to a temporary name and renamed).
+    for (name, rows) in &trajectories {
+        let csv = args.output.join(format!("{name}.csv"));
+        write_csv(&csv, rows, sys.n(), sys.m())
+            .map_err(|e| Failure::Input(format!("cannot write {}: {e}", csv.display())))?;
     }
     let runs: Vec<Run> = trajectories
         .iter()

@@ -55,6 +55,38 @@ pub enum Failure {
     Internal(String),
 }
 
+/// The offline design of `sys`, with its progress on stderr when that is a
+/// terminal and the outer set takes over a second; a facet limit reached
+/// is bad input (exit 2: the system asks for more than the limit allows),
+/// anything else an internal failure.
+pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure> {
+    use std::io::{IsTerminal, Write};
+    let start = std::time::Instant::now();
+    let terminal = std::io::stderr().is_terminal();
+    let mut shown = false;
+    let mut progress = |step: usize, facets: usize| {
+        if terminal && start.elapsed().as_secs_f64() > 1.0 {
+            eprint!(
+                "\r  outer set: step {step} of {}, {facets} facets, {:.1} s   ",
+                sys.steps,
+                start.elapsed().as_secs_f64()
+            );
+            let _ = std::io::stderr().flush();
+            shown = true;
+        }
+    };
+    let d = ibt::design::Design::compute_with(sys, &mut progress);
+    if shown {
+        eprintln!();
+    }
+    d.map_err(|e| match e {
+        ibt::design::DesignError::Outer(ibt::invariant::SetError::FacetLimit { .. }) => {
+            Failure::Input(format!("{}: {e}", sys.name))
+        }
+        e => Failure::Internal(e.to_string()),
+    })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

@@ -1,7 +1,6 @@
 //! `ibt plot SYSTEM --csv RUN.csv [--csv RUN2.csv …] -o DIR`.
 
 use crate::Failure;
-use ibt::design::Design;
 use ibt::plot::{self, Run};
 use ibt::simulate::read_csv;
 use ibt::system::System;
@@ -28,7 +27,7 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<(), Failure> {
     let sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
-    let design = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    let design = crate::design(&sys)?;
     let trajectories: Vec<_> = args
         .csvs
         .iter()

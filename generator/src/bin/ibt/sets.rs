@@ -1,7 +1,6 @@
 //! `ibt sets SYSTEM [--json]`.
 
 use crate::Failure;
-use ibt::design::Design;
 use ibt::polytope::Polytope;
 use ibt::system::System;
 use nalgebra::DMatrix;
@@ -17,6 +16,11 @@ pub struct Args {
     /// certificates, timings_ms.
     #[arg(long)]
     json: bool,
+    /// Stop with exit status 2 when an outer-set iterate has more facets
+    /// than this (overrides the system file's outer.max_facets; default
+    /// 20000).
+    #[arg(long, value_name = "N")]
+    max_facets: Option<usize>,
 }
 
 fn rows(m: &DMatrix<f64>) -> Value {
@@ -48,9 +52,12 @@ fn ms(d: Duration) -> f64 {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
+    let mut sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
-    let d = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    if let Some(limit) = args.max_facets {
+        sys.max_facets = limit;
+    }
+    let d = crate::design(&sys)?;
     if args.json {
         let out = json!({
             "system": sys.name,

@@ -1,7 +1,6 @@
 //! `ibt simulate SYSTEM --scenario S --mode standard|extended --solver online [-o CSV]`.
 
 use crate::Failure;
-use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
 use ibt::scenario::Scenario;
 use ibt::simulate::{simulate, write_csv, SimError};
@@ -81,7 +80,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     }
     let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
-    let design = Design::compute(&sys).map_err(|e| Failure::Internal(e.to_string()))?;
+    let design = crate::design(&sys)?;
     let mode = match args.mode {
         ModeArg::Standard => Mode::Standard,
         ModeArg::Extended => Mode::Extended,
@@ -91,10 +90,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         mode,
         policy(args.alpha_policy),
     );
-    let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| match e {
-        SimError::Start(_) => Failure::Input(format!("{}: {e}", args.scenario.display())),
-        SimError::Step(..) => Failure::Internal(e.to_string()),
-    })?;
+    let (rows, s) =
+        simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| failure(e, &args.scenario))?;
     if let Some(out) = &args.output {
         write_csv(out, &rows, sys.n(), sys.m())
             .map_err(|e| Failure::Input(format!("cannot write {}: {e}", out.display())))?;
@@ -135,4 +132,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// A bad start is bad input (exit 2), a step that fails after it an
+/// internal failure (exit 1): the same for `simulate` and `demo`.
+pub fn failure(e: SimError, scenario: &std::path::Path) -> Failure {
+    match e {
+        SimError::Start(_) => Failure::Input(format!("{}: {e}", scenario.display())),
+        SimError::Step(..) => Failure::Internal(e.to_string()),
+    }
 }
