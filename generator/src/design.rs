@@ -4,7 +4,7 @@
 
 use crate::certificate::{self, Certificate};
 use crate::hull::{self, VRep};
-use crate::invariant::{inner_set, outer_set, OuterReport, SetError};
+use crate::invariant::{inner_set, outer_set, Horizon, OuterReport, SetError};
 use crate::lattice::Lattice;
 use crate::lp::pow2;
 use crate::lqr::{lqr, Lqr, LqrError};
@@ -96,8 +96,10 @@ impl Design {
             &hat.b,
             &hat.state,
             &hat.input,
-            sys.steps,
-            sys.max_facets,
+            Horizon {
+                steps: sys.steps,
+                max_facets: sys.max_facets,
+            },
             progress,
         )
         .map_err(DesignError::Outer)?;

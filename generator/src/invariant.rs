@@ -25,6 +25,14 @@ pub enum SetError {
     Polytope(#[from] PolytopeError),
 }
 
+/// How far the outer-set recursion goes: `N` steps, each iterate at most
+/// `max_facets` facets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Horizon {
+    pub steps: usize,
+    pub max_facets: usize,
+}
+
 /// How the outer-set recursion ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OuterReport {
@@ -105,7 +113,7 @@ pub fn pre(
     Ok(Polytope::new(f, g)?.project_out(m)?)
 }
 
-/// `C_N(Ωo)` with `N = steps`, minimal. Stops early when the recursion has
+/// `C_N(Ωo)` with `N = horizon.steps`, minimal. Stops early when the recursion has
 /// reached a fixed point (then `S(N) = S(i)` for every later `N`), and with
 /// [`SetError::FacetLimit`] when an iterate has more than `max_facets`
 /// facets. `progress(i, facets)` is called after each step.
@@ -115,10 +123,10 @@ pub fn outer_set(
     b: &DMatrix<f64>,
     state: &Polytope,
     input: &Polytope,
-    steps: usize,
-    max_facets: usize,
+    horizon: Horizon,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Polytope, OuterReport), SetError> {
+    let Horizon { steps, max_facets } = horizon;
     let mut s = inner.clone();
     for i in 1..=steps {
         let next = pre(&s, a, b, input)?.intersect(state)?.minimal()?;

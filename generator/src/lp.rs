@@ -145,22 +145,6 @@ impl Lp {
             },
             Err(e) => e.to_string(),
         };
-        if std::env::var("IBT_DEBUG").is_ok() {
-            let l = self;
-            std::fs::write(
-                "/tmp/badlp.json",
-                format!(
-                    "{{\"c\":{:?},\"a\":{:?},\"b\":{:?},\"rows\":{},\"cols\":{}}}",
-                    l.c.as_slice(),
-                    l.a.transpose().as_slice(),
-                    l.b.as_slice(),
-                    l.a.nrows(),
-                    l.a.ncols()
-                ),
-            )
-            .unwrap();
-            eprintln!("bad LP dumped: {why}");
-        }
         let second = scaled.lp.solve_unscaled(Pricing::Perturbed)?;
         match scaled.lp.verify(&second) {
             Ok(()) => Ok(scaled.unscale(second)),
@@ -290,7 +274,8 @@ impl Lp {
         let worst = (0..stat.len())
             .map(|j| stat[j].abs() / size[j].max(floor))
             .fold(0.0, f64::max);
-        if !(value < -VERIFY_TOL.sqrt() * value_size) || worst > VERIFY_TOL {
+        let proves = value < -VERIFY_TOL.sqrt() * value_size;
+        if !proves || worst > VERIFY_TOL {
             return Err(format!(
                 "Farkas ray not certified (b'y + f'z = {value:.2e}, residual {worst:.2e})"
             ));
@@ -302,7 +287,8 @@ impl Lp {
     fn verify_ray(&self, d: &DVector<f64>) -> Result<(), String> {
         let cd = self.c.dot(d);
         let cd_size = self.c.abs().dot(&d.abs());
-        if !(cd < -VERIFY_TOL.sqrt() * cd_size) {
+        let improves = cd < -VERIFY_TOL.sqrt() * cd_size;
+        if !improves {
             return Err(format!("ray does not improve (c'd = {cd:.2e})"));
         }
         let floor = d.amax().max(f64::MIN_POSITIVE);

@@ -47,7 +47,7 @@ pub fn project_out(p: &Polytope, k: usize) -> Result<Polytope, PolytopeError> {
         .collect();
     let size = cloud_size(&points);
     if k == 0 {
-        return Ok(from_rows(n, &rows).minimal()?);
+        return from_rows(n, &rows).minimal();
     }
     for d in ((n - k + 1)..=n).rev() {
         let tight = incidence(&rows, &points, size);

@@ -178,3 +178,60 @@ fn fully_degenerate_vertex() {
     assert_eq!(s.status, LpStatus::Optimal);
     assert!(s.objective.abs() < 1e-12 && s.x.amax() < 1e-12);
 }
+
+/// The same random LPs written in other units: every row and every column
+/// scaled by an independent factor in 1e-6 … 1e6 (`x = D x'`, rows times
+/// `R`). The status must not change and the objective, which such a change
+/// leaves invariant, must agree with the unscaled solve to 1e-9 relative;
+/// the scaled point maps back to the unscaled one's objective.
+#[test]
+fn scaled_lps_give_the_same_answers() {
+    let mut rng = Rng::new(909);
+    let kinds = [
+        Kind::Bounded,
+        Kind::Degenerate,
+        Kind::Infeasible,
+        Kind::Unbounded,
+        Kind::WithEqualities,
+    ];
+    for t in 0..1000 {
+        let (lp, expected) = random_lp(&mut rng, kinds[t % kinds.len()]);
+        let n = lp.c.len();
+        let pow = |rng: &mut Rng| 10f64.powf(rng.range(-6.0, 6.0));
+        let d = DVector::from_fn(n, |_, _| pow(&mut rng));
+        let r = DVector::from_fn(lp.a.nrows(), |_, _| pow(&mut rng));
+        let re = DVector::from_fn(lp.e.nrows(), |_, _| pow(&mut rng));
+        let dm = DMatrix::from_diagonal(&d);
+        let scaled = Lp {
+            c: &dm * &lp.c,
+            a: DMatrix::from_diagonal(&r) * &lp.a * &dm,
+            b: lp.b.component_mul(&r),
+            e: DMatrix::from_diagonal(&re) * &lp.e * &dm,
+            f: lp.f.component_mul(&re),
+        };
+        let ours = lp.solve().expect("no numerical failure");
+        let theirs = scaled
+            .solve()
+            .unwrap_or_else(|e| panic!("LP {t}, scaled: {e}"));
+        assert_eq!(ours.status, expected, "LP {t}");
+        assert_eq!(theirs.status, expected, "LP {t}, scaled");
+        if expected == LpStatus::Optimal {
+            let rel = (ours.objective - theirs.objective).abs() / ours.objective.abs().max(1.0);
+            assert!(
+                rel <= 1e-9,
+                "LP {t}: {} vs {}",
+                ours.objective,
+                theirs.objective
+            );
+            // The scaled optimum, mapped back, is feasible for the original.
+            let x = theirs.x.component_mul(&d);
+            let slack = &lp.b - &lp.a * &x;
+            let tol = 1e-9 * (1.0 + lp.b.amax() + (lp.a.abs() * x.abs()).amax());
+            assert!(
+                slack.min() >= -tol,
+                "LP {t}: mapped point infeasible by {}",
+                -slack.min()
+            );
+        }
+    }
+}
