@@ -13,14 +13,15 @@
 //!    vertex; its tight set is every row with slack within [`TIGHT_TOL`],
 //!    and its coordinates are re-solved from those rows (least squares), so
 //!    no error accumulates along the walk.
-//! 4. A vertex within [`MERGE_TOL`] of a known one is that vertex.
+//! 4. A vertex with the tight set of a known one, or within [`MERGE_TOL`]
+//!    of it, is that vertex.
 //!
 //! All of it runs in coordinates centred at the Chebyshev centre and scaled
 //! so that the set has unit size: the tolerances are relative to the set.
 
 use crate::polytope::{double_description, Polytope, PolytopeError};
 use nalgebra::{DMatrix, DVector};
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 
 /// A row is tight at a vertex when its slack is below this, relative to the
 /// set's size. Vertices are computed from exact row data (a ratio test
@@ -31,13 +32,17 @@ use std::collections::VecDeque;
 /// each would be taken for a vertex.
 pub const TIGHT_TOL: f64 = 1e-11;
 /// Points closer than this (relative to the set's size) are one vertex: the
-/// numerical images of a vertex where more than `n` facets meet. Larger
-/// sets of `C_N` carry micro-facets from round-off (rows a few 1e-9 apart
-/// in angle), each with its cluster of vertices 1e-9…1e-8 apart; a finer
-/// merge enumerates those clusters one by one (46,000 vertices and still
-/// counting for a 4-state, 2-input `S(2)` of 2,290 true vertices). A list
-/// that merging made incomplete is caught by the vertex-list certificate.
-pub const MERGE_TOL: f64 = 1e-7;
+/// numerical images of a vertex where more than `n` facets meet. Points
+/// with the same tight set are one vertex at any distance (the walk keeps
+/// them in a map), so this only has to absorb round-off: distinct vertices
+/// of the sets of `C_N` come 1e-8 apart.
+pub const MERGE_TOL: f64 = 1e-9;
+/// The largest correction a re-solve on the tight rows may make (relative
+/// to the set's size). The probe lies on every tight row within
+/// [`TIGHT_TOL`], so the exact vertex is within `TIGHT_TOL/σ_min` of it:
+/// 1e-6 for the nearly parallel facets (σ_min ≈ 1e-5) of a 4-state
+/// `C_3`. A larger correction means the rows do not meet in one point.
+pub const POLISH_LIMIT: f64 = 1e-5;
 /// An edge direction with `f'd` below this does not meet row `f`.
 pub const RATE_TOL: f64 = 1e-12;
 /// Singular values below this, relative to the largest, mean "rank
@@ -129,7 +134,7 @@ impl Local {
             return None;
         }
         let delta = svd.solve(&residual, 0.0).ok()?;
-        Some(if delta.amax() <= MERGE_TOL {
+        Some(if delta.amax() <= POLISH_LIMIT {
             x + delta
         } else {
             x.clone()
@@ -220,6 +225,7 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
     for &i in &out.incidence[0] {
         by_row[i].push(0);
     }
+    let mut by_tight: HashMap<Vec<usize>, usize> = HashMap::from([(out.incidence[0].clone(), 0)]);
     let mut queue = VecDeque::from([0usize]);
     while let Some(k) = queue.pop_front() {
         let v = out.vertices[k].clone();
@@ -244,11 +250,18 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
             // A vertex seen before shares the rows solidly tight at w, but
             // a row near the tightness threshold may be listed at one probe
             // and not at the other: search the lists of every tight row.
-            let known = tw.iter().find_map(|&i| {
-                by_row[i]
-                    .iter()
-                    .copied()
-                    .find(|&u| (&out.vertices[u] - &w).amax() <= MERGE_TOL)
+            //
+            // The same tight set is the same vertex, however far apart the
+            // two probes: rows of rank n meet in one point, and where they
+            // are nearly parallel (a cluster of near-duplicate facets) the
+            // probes of that point can differ by more than MERGE_TOL.
+            let known = by_tight.get(&tw).copied().or_else(|| {
+                tw.iter().find_map(|&i| {
+                    by_row[i]
+                        .iter()
+                        .copied()
+                        .find(|&u| (&out.vertices[u] - &w).amax() <= MERGE_TOL)
+                })
             });
             if known.is_none() {
                 if out.vertices.len() >= MAX_VERTICES {
@@ -260,6 +273,7 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
                 for &i in &tw {
                     by_row[i].push(id);
                 }
+                by_tight.insert(tw.clone(), id);
                 out.vertices.push(w);
                 out.incidence.push(tw);
                 queue.push_back(id);
