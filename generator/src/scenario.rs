@@ -42,7 +42,7 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// Refuses a key the format does not define, so that a typo does not fall
 /// back to a default silently.
 fn only_keys(t: &Table, prefix: &str, allowed: &[&str]) -> Result<(), String> {
-    match t.keys().find(|k| !allowed.contains(&k.as_str())) {
+    match crate::system::unknown_key(t, allowed) {
         Some(k) => Err(err(
             &format!("{prefix}{k}"),
             format!("unknown key (expected one of: {})", allowed.join(", ")),

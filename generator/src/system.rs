@@ -174,10 +174,15 @@ impl System {
     }
 }
 
-/// Refuses a key the format does not define: a typo must not fall back to
-/// a default silently.
+/// The first key of `t` not among `allowed` (system and scenario files
+/// refuse it: a typo must not fall back to a default silently).
+pub(crate) fn unknown_key<'a>(t: &'a Table, allowed: &[&str]) -> Option<&'a String> {
+    t.keys().find(|k| !allowed.contains(&k.as_str()))
+}
+
+/// Refuses a key the format does not define.
 fn only_keys(t: &Table, prefix: &str, allowed: &[&str]) -> Result<(), SystemError> {
-    match t.keys().find(|k| !allowed.contains(&k.as_str())) {
+    match unknown_key(t, allowed) {
         Some(k) => Err(key_err(
             &format!("{prefix}{k}"),
             format!("unknown key (expected one of: {})", allowed.join(", ")),

@@ -17,6 +17,14 @@ enum Kind {
     WithEqualities,
 }
 
+const KINDS: [Kind; 5] = [
+    Kind::Bounded,
+    Kind::Degenerate,
+    Kind::Infeasible,
+    Kind::Unbounded,
+    Kind::WithEqualities,
+];
+
 /// A random LP of the given kind, with its expected status.
 fn random_lp(rng: &mut Rng, kind: Kind) -> (Lp, LpStatus) {
     let n = 1 + rng.below(6);
@@ -89,13 +97,7 @@ fn random_lp(rng: &mut Rng, kind: Kind) -> (Lp, LpStatus) {
 #[test]
 fn simplex_agrees_with_clarabel_on_random_lps() {
     let mut rng = Rng::new(2026);
-    let kinds = [
-        Kind::Bounded,
-        Kind::Degenerate,
-        Kind::Infeasible,
-        Kind::Unbounded,
-        Kind::WithEqualities,
-    ];
+    let kinds = KINDS;
     let mut counts = [0usize; 5];
     for t in 0..1500 {
         let k = t % kinds.len();
@@ -187,13 +189,7 @@ fn fully_degenerate_vertex() {
 #[test]
 fn scaled_lps_give_the_same_answers() {
     let mut rng = Rng::new(909);
-    let kinds = [
-        Kind::Bounded,
-        Kind::Degenerate,
-        Kind::Infeasible,
-        Kind::Unbounded,
-        Kind::WithEqualities,
-    ];
+    let kinds = KINDS;
     for t in 0..1000 {
         let (lp, expected) = random_lp(&mut rng, kinds[t % kinds.len()]);
         let n = lp.c.len();
