@@ -250,3 +250,117 @@ fn simulate_refuses_a_table_without_the_explicit_solver() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--solver explicit"));
 }
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ibt-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn facet_limit_is_bad_input_with_a_message() {
+    let out = ibt()
+        .args(["sets", "--max-facets", "50"])
+        .arg(data("systems/triple_integrator.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("over the limit of 50"), "{err}");
+}
+
+#[test]
+fn scenario_typos_and_runaway_lengths_are_refused() {
+    let dir = temp_dir("scenario");
+    for (text, key) in [
+        ("steps = 10\nx0 = [0.0, 0.0]\nvirtual = \"state\"\n[reference]\nkind = \"csv\"\nfile = \"r.csv\"\n", "virtual"),
+        ("steps = 1000000000\nx0 = [0.0, 0.0]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[1.0, 0.0]]\n", "steps"),
+        ("steps = 10\nx0 = [0.0, 0.0]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[1.0, 0.0]]\nperiod = [3]\n", "reference.period"),
+    ] {
+        let p = dir.join("s.toml");
+        std::fs::write(&p, text).unwrap();
+        let out = ibt()
+            .args(["simulate"])
+            .arg(data("systems/double_integrator.toml"))
+            .arg("--scenario")
+            .arg(&p)
+            .args(["--mode", "standard", "--solver", "online"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{text}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(key) && !err.contains("panicked"), "{err}");
+    }
+}
+
+/// A one-state system runs through sets, the simulator and the pictures
+/// (the plane picture is skipped), and a demo that cannot start exits 2
+/// like `simulate` and leaves no file behind.
+#[test]
+fn one_state_demo_and_a_bad_start() {
+    let dir = temp_dir("one");
+    let sys = dir.join("one.toml");
+    std::fs::write(
+        &sys,
+        "a = [[1.1]]\nb = [[0.5]]\n[state]\nlower = [-3.0]\nupper = [3.0]\n[input]\nlower = [-1.0]\nupper = [1.0]\n[lqr]\nq = [[1.0]]\nr = [[1.0]]\n[outer]\nsteps = 5\n",
+    )
+    .unwrap();
+    let sc = dir.join("sc.toml");
+    std::fs::write(
+        &sc,
+        "steps = 30\nx0 = [0.5]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[2.0]]\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out = ibt()
+        .arg("demo")
+        .arg(&sys)
+        .arg("--scenario")
+        .arg(&sc)
+        .arg("-o")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "standard.csv",
+        "extended.csv",
+        "alpha_c.svg",
+        "states_input.svg",
+    ] {
+        assert!(out_dir.join(f).exists(), "{f}");
+    }
+    assert!(!out_dir.join("sets.svg").exists());
+    // x0 = 2.9 is inside X but outside Ωv (half-width about 2.54).
+    std::fs::write(
+        &sc,
+        "steps = 30\nx0 = [2.9]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[2.0]]\n",
+    )
+    .unwrap();
+    let bad_dir = dir.join("bad");
+    let out = ibt()
+        .arg("demo")
+        .arg(&sys)
+        .arg("--scenario")
+        .arg(&sc)
+        .arg("-o")
+        .arg(&bad_dir)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let left: Vec<_> = std::fs::read_dir(&bad_dir)
+        .map(|d| d.count())
+        .into_iter()
+        .collect();
+    assert!(left.iter().all(|&c| c == 0), "files left behind: {left:?}");
+}

@@ -138,6 +138,36 @@ pub const CASES: &[(&str, &str, &str, &str)] = &[
         "",
         "input",
     ),
+    (
+        "typo in governor",
+        "steps = 10",
+        "steps = 10\n[governor]\nqq = [[1.0, 0.0], [0.0, 1.0]]",
+        "governor.qq",
+    ),
+    (
+        "typo in outer",
+        "steps = 10",
+        "steps = 10\nmax_facet = 5",
+        "outer.max_facet",
+    ),
+    (
+        "unknown top key",
+        "steps = 10",
+        "steps = 10\n[extra]\nx = 1",
+        "extra",
+    ),
+    (
+        "typo in state",
+        "lower = [-2.6, -3.0]",
+        "lowr = [-2.6, -3.0]",
+        "state.lowr",
+    ),
+    (
+        "max_facets zero",
+        "steps = 10",
+        "steps = 10\nmax_facets = 0",
+        "outer.max_facets",
+    ),
 ];
 
 pub fn case_text(from: &str, to: &str) -> String {
