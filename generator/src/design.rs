@@ -27,6 +27,17 @@ pub enum DesignError {
     Geometry(#[from] PolytopeError),
 }
 
+/// Where [`Design::compute_with`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// Step `step` of the outer-set recursion is done; `facets` so far.
+    OuterStep { step: usize, facets: usize },
+    /// Enumerating the vertices of both sets, and their volumes.
+    Vertices,
+    /// Running the certificates.
+    Certificates,
+}
+
 /// Wall-clock time of each design step.
 #[derive(Debug, Clone, Default)]
 pub struct Timings {
@@ -63,14 +74,13 @@ impl Design {
     /// mapped back; the certificates run on the mapped sets, in the user's
     /// units, which is what the controller uses.
     pub fn compute(sys: &System) -> Result<Design, DesignError> {
-        Design::compute_with(sys, &mut |_, _| {})
+        Design::compute_with(sys, &mut |_| {})
     }
 
-    /// [`Design::compute`], calling `progress(step, facets)` after each
-    /// step of the outer-set recursion.
+    /// [`Design::compute`], telling `progress` where it is.
     pub fn compute_with(
         sys: &System,
-        progress: &mut dyn FnMut(usize, usize),
+        progress: &mut dyn FnMut(Progress),
     ) -> Result<Design, DesignError> {
         let mut timings = Timings::default();
         let scaling = Scaling::of(sys)?;
@@ -100,7 +110,7 @@ impl Design {
                 steps: sys.steps,
                 max_facets: sys.max_facets,
             },
-            progress,
+            &mut |step, facets| progress(Progress::OuterStep { step, facets }),
         )
         .map_err(DesignError::Outer)?;
         let outer_hat = outer_hat
@@ -108,6 +118,7 @@ impl Design {
             .map_err(|e| DesignError::Outer(e.into()))?;
         timings.outer = t.elapsed();
 
+        progress(Progress::Vertices);
         let t = Instant::now();
         let volume = |p: &Polytope, v: &VRep| {
             Lattice::new(&v.vertices, &v.on_rows(p.rows()), p.dim()).volume(&v.vertices)
@@ -122,6 +133,7 @@ impl Design {
 
         let ak = &sys.a - &sys.b * &lqr.k;
 
+        progress(Progress::Certificates);
         let t = Instant::now();
         let certificates = vec![
             certificate::inner_invariant(&inner, &ak)?,

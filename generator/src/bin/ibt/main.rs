@@ -64,11 +64,17 @@ pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure>
     let start = std::time::Instant::now();
     let terminal = std::io::stderr().is_terminal();
     let mut shown = false;
-    let mut progress = |step: usize, facets: usize| {
+    let mut progress = |p: ibt::design::Progress| {
         if terminal && start.elapsed().as_secs_f64() > 1.0 {
+            let what = match p {
+                ibt::design::Progress::OuterStep { step, facets } => {
+                    format!("outer set: step {step} of {}, {facets} facets", sys.steps)
+                }
+                ibt::design::Progress::Vertices => "vertices and volumes".into(),
+                ibt::design::Progress::Certificates => "certificates".into(),
+            };
             eprint!(
-                "\r  outer set: step {step} of {}, {facets} facets, {:.1} s   ",
-                sys.steps,
+                "\r  {what}, {:.1} s          ",
                 start.elapsed().as_secs_f64()
             );
             let _ = std::io::stderr().flush();
