@@ -73,10 +73,8 @@ pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure>
                 ibt::design::Progress::Vertices => "vertices and volumes".into(),
                 ibt::design::Progress::Certificates => "certificates".into(),
             };
-            eprint!(
-                "\r  {what}, {:.1} s          ",
-                start.elapsed().as_secs_f64()
-            );
+            let line = format!("{what}, {:.1} s", start.elapsed().as_secs_f64());
+            eprint!("\r  {line:<64}");
             let _ = std::io::stderr().flush();
             shown = true;
         }
