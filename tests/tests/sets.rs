@@ -233,47 +233,65 @@ fn brute_force_vertices(p: &Polytope) -> Vec<DVector<f64>> {
 /// vertices, so our vertices must be among them and all of them inside.
 #[test]
 fn pre_matches_projection_of_lifted_vertices() {
-    for (name, sys, d) in designs().into_iter().filter(|(_, s, _)| s.n() + s.m() <= 4) {
-        let ours = pre(&d.inner, &sys.a, &sys.b, &sys.input)
-            .unwrap()
-            .intersect(&sys.state)
-            .unwrap();
-        let ours_v = ours.vertices().unwrap();
-        let (n, m) = (sys.n(), sys.m());
-        // Lifted: F_S(Ax + Bu) ≤ g_S, F_u u ≤ g_u, F_x x ≤ g_x.
-        let (ps, pu, px) = (d.inner.rows(), sys.input.rows(), sys.state.rows());
-        let mut f = DMatrix::zeros(ps + pu + px, n + m);
-        f.view_mut((0, 0), (ps, n))
-            .copy_from(&(d.inner.f() * &sys.a));
-        f.view_mut((0, n), (ps, m))
-            .copy_from(&(d.inner.f() * &sys.b));
-        f.view_mut((ps, n), (pu, m)).copy_from(sys.input.f());
-        f.view_mut((ps + pu, 0), (px, n)).copy_from(sys.state.f());
-        let g = DVector::from_iterator(
-            ps + pu + px,
-            d.inner
-                .g()
-                .iter()
-                .chain(sys.input.g().iter())
-                .chain(sys.state.g().iter())
-                .copied(),
-        );
-        let lifted = Polytope::new(f, g).unwrap();
-        let projected: Vec<DVector<f64>> = brute_force_vertices(&lifted)
-            .iter()
-            .map(|v| v.rows(0, n).into_owned())
-            .collect();
-        for v in &ours_v {
-            assert!(
-                projected.iter().any(|w| (w - v).amax() < 1e-6),
-                "{name}: vertex {v:?} is not a projected vertex"
-            );
+    for (name, sys0, d) in designs().into_iter().filter(|(_, s, _)| s.n() + s.m() <= 4) {
+        // The system's box U (the zonotope path of `pre`) and, with two or
+        // more inputs, U cut by a diagonal row (the lifted projection path).
+        let mut inputs = vec![sys0.input.clone()];
+        if sys0.m() >= 2 {
+            let mut row = DMatrix::zeros(1, sys0.m());
+            row.fill(1.0);
+            let bound = 0.5 * sys0.input.g().iter().take(2).sum::<f64>();
+            let cut = Polytope::new(row, DVector::from_element(1, bound)).unwrap();
+            let u = sys0.input.intersect(&cut).unwrap();
+            assert!(u.as_box().is_none());
+            inputs.push(u);
         }
-        for w in &projected {
-            assert!(
-                ours.violation(w) <= 1e-7,
-                "{name}: projected vertex {w:?} outside Pre ∩ X"
+        for input in inputs {
+            let sys = System {
+                input,
+                ..sys0.clone()
+            };
+            let ours = pre(&d.inner, &sys.a, &sys.b, &sys.input)
+                .unwrap()
+                .intersect(&sys.state)
+                .unwrap();
+            let ours_v = ours.vertices().unwrap();
+            let (n, m) = (sys.n(), sys.m());
+            // Lifted: F_S(Ax + Bu) ≤ g_S, F_u u ≤ g_u, F_x x ≤ g_x.
+            let (ps, pu, px) = (d.inner.rows(), sys.input.rows(), sys.state.rows());
+            let mut f = DMatrix::zeros(ps + pu + px, n + m);
+            f.view_mut((0, 0), (ps, n))
+                .copy_from(&(d.inner.f() * &sys.a));
+            f.view_mut((0, n), (ps, m))
+                .copy_from(&(d.inner.f() * &sys.b));
+            f.view_mut((ps, n), (pu, m)).copy_from(sys.input.f());
+            f.view_mut((ps + pu, 0), (px, n)).copy_from(sys.state.f());
+            let g = DVector::from_iterator(
+                ps + pu + px,
+                d.inner
+                    .g()
+                    .iter()
+                    .chain(sys.input.g().iter())
+                    .chain(sys.state.g().iter())
+                    .copied(),
             );
+            let lifted = Polytope::new(f, g).unwrap();
+            let projected: Vec<DVector<f64>> = brute_force_vertices(&lifted)
+                .iter()
+                .map(|v| v.rows(0, n).into_owned())
+                .collect();
+            for v in &ours_v {
+                assert!(
+                    projected.iter().any(|w| (w - v).amax() < 1e-6),
+                    "{name}: vertex {v:?} is not a projected vertex"
+                );
+            }
+            for w in &projected {
+                assert!(
+                    ours.violation(w) <= 1e-7,
+                    "{name}: projected vertex {w:?} outside Pre ∩ X"
+                );
+            }
         }
     }
 }
