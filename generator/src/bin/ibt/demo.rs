@@ -43,7 +43,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         d.inner.rows(),
         d.outer.rows(),
         if d.certified() { "ok" } else { "FAILED" },
-        (d.timings.lqr + d.timings.inner + d.timings.outer + d.timings.certificates).as_secs_f64()
+        (d.timings.lqr
+            + d.timings.inner
+            + d.timings.outer
+            + d.timings.vertices
+            + d.timings.certificates)
+            .as_secs_f64()
             * 1e3
     );
     std::fs::create_dir_all(&args.output)
