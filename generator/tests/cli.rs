@@ -306,26 +306,31 @@ fn one_state_demo_and_a_bad_start() {
         "a = [[1.1]]\nb = [[0.5]]\n[state]\nlower = [-3.0]\nupper = [3.0]\n[input]\nlower = [-1.0]\nupper = [1.0]\n[lqr]\nq = [[1.0]]\nr = [[1.0]]\n[outer]\nsteps = 5\n",
     )
     .unwrap();
-    let sc = dir.join("sc.toml");
-    std::fs::write(
-        &sc,
-        "steps = 30\nx0 = [0.5]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[2.0]]\n",
-    )
-    .unwrap();
-    let out_dir = dir.join("out");
-    let out = ibt()
-        .arg("demo")
-        .arg(&sys)
-        .arg("--scenario")
-        .arg(&sc)
-        .arg("-o")
-        .arg(&out_dir)
-        .output()
+    // The demo from x0 into the folder `out`.
+    let demo = |x0: f64, out: &str| {
+        let sc = dir.join(format!("{out}.toml"));
+        std::fs::write(
+            &sc,
+            format!("steps = 30\nx0 = [{x0}]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[2.0]]\n"),
+        )
         .unwrap();
+        let out_dir = dir.join(out);
+        let run = ibt()
+            .arg("demo")
+            .arg(&sys)
+            .arg("--scenario")
+            .arg(&sc)
+            .arg("-o")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        (run, out_dir)
+    };
+    let (run, out_dir) = demo(0.5, "out");
     assert!(
-        out.status.success(),
+        run.status.success(),
         "{}",
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&run.stderr)
     );
     for f in [
         "standard.csv",
@@ -337,30 +342,13 @@ fn one_state_demo_and_a_bad_start() {
     }
     assert!(!out_dir.join("sets.svg").exists());
     // x0 = 2.9 is inside X but outside Ωv (half-width about 2.54).
-    std::fs::write(
-        &sc,
-        "steps = 30\nx0 = [2.9]\n[reference]\nkind = \"steps\"\nat = [0]\nvalues = [[2.0]]\n",
-    )
-    .unwrap();
-    let bad_dir = dir.join("bad");
-    let out = ibt()
-        .arg("demo")
-        .arg(&sys)
-        .arg("--scenario")
-        .arg(&sc)
-        .arg("-o")
-        .arg(&bad_dir)
-        .output()
-        .unwrap();
+    let (run, bad_dir) = demo(2.9, "bad");
     assert_eq!(
-        out.status.code(),
+        run.status.code(),
         Some(2),
         "{}",
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&run.stderr)
     );
-    let left: Vec<_> = std::fs::read_dir(&bad_dir)
-        .map(|d| d.count())
-        .into_iter()
-        .collect();
-    assert!(left.iter().all(|&c| c == 0), "files left behind: {left:?}");
+    let left = std::fs::read_dir(&bad_dir).map_or(0, |d| d.count());
+    assert_eq!(left, 0, "files left behind");
 }
