@@ -35,6 +35,22 @@ use crate::simplex::{solve_standard_with, Pricing, StdSolution, StdStatus};
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
+thread_local! {
+    /// The LPs solved on this thread while [`record`] runs.
+    static RECORDING: std::cell::RefCell<Option<Vec<Lp>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` and returns, with its result, every LP solved meanwhile on this
+/// thread: the corpus the tests compare against a second solver.
+pub fn record<R>(f: impl FnOnce() -> R) -> (R, Vec<Lp>) {
+    RECORDING.with(|r| *r.borrow_mut() = Some(Vec::new()));
+    let out = f();
+    let lps = RECORDING
+        .with(|r| r.borrow_mut().take())
+        .unwrap_or_default();
+    (out, lps)
+}
+
 /// Accepted residual of a verified answer, relative to the magnitude of the
 /// terms the residual sums (a backward error). The simplex refactors its
 /// basis at every pivot, so on the scaled data its residuals are round-off
@@ -137,6 +153,11 @@ impl Lp {
     /// with Bland's rule if verification fails (module documentation).
     pub fn solve(&self) -> Result<LpSolution, LpError> {
         self.check()?;
+        RECORDING.with(|r| {
+            if let Some(list) = r.borrow_mut().as_mut() {
+                list.push(self.clone());
+            }
+        });
         let scaled = Scaled::new(self);
         let why = match scaled.lp.solve_unscaled(Pricing::DantzigThenBland) {
             Ok(sol) => match scaled.lp.verify(&sol) {

@@ -231,3 +231,39 @@ fn scaled_lps_give_the_same_answers() {
         }
     }
 }
+
+/// Every LP that the design of the shipped systems solves (recorded while
+/// `Design::compute` runs; a spread sample of at most 400 per system),
+/// against clarabel: the same status, the optimum to 1e-8 relative to the
+/// objective's terms.
+#[test]
+fn design_lps_agree_with_clarabel() {
+    for (name, sys) in ibt_tests::shipped_systems() {
+        let (design, lps) = ibt::lp::record(|| ibt::design::Design::compute(&sys));
+        design.unwrap();
+        assert!(!lps.is_empty(), "{name}: no LP recorded");
+        println!("{name}: {} LPs recorded", lps.len());
+        let stride = lps.len().div_ceil(400);
+        for (k, lp) in lps.iter().enumerate().step_by(stride) {
+            let ours = lp.solve().unwrap_or_else(|e| panic!("{name} LP {k}: {e}"));
+            let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
+            let their_status = match theirs.status {
+                RefStatus::Optimal => LpStatus::Optimal,
+                RefStatus::Infeasible => LpStatus::Infeasible,
+                RefStatus::Unbounded => LpStatus::Unbounded,
+                RefStatus::Failed => panic!("{name} LP {k}: clarabel failed"),
+            };
+            assert_eq!(ours.status, their_status, "{name} LP {k}");
+            if ours.status == LpStatus::Optimal {
+                let size = lp.c.abs().dot(&ours.x.abs()).max(1e-300);
+                let diff = (ours.objective - theirs.objective).abs();
+                assert!(
+                    diff <= 1e-8 * size.max(ours.objective.abs()),
+                    "{name} LP {k}: ours {} clarabel {}",
+                    ours.objective,
+                    theirs.objective
+                );
+            }
+        }
+    }
+}
