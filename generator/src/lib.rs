@@ -3,12 +3,18 @@
 //! set `Ωo = O∞` and the outer set `Ωv = C_N(Ωo)` with certificates.
 //!
 //! Modules, bottom up:
-//! - [`simplex`], [`lp`]: our own dense simplex (exact bases) for every LP;
+//! - [`simplex`], [`lp`]: our own dense simplex (exact bases) for every LP,
+//!   scaled and verified;
 //! - [`polytope`]: H-polytopes and their operations;
+//! - [`hull`]: vertices (a walk on tight sets); [`lattice`]: the face
+//!   lattice, volume and the completeness check; [`projection`]:
+//!   projections and the zonotope sums behind `Pre`;
 //! - [`lqr`]: the DARE and the gain `K`;
 //! - [`invariant`]: `O∞` (Gilbert–Tan) and `C_N` (`Pre(·) ∩ X`);
-//! - [`certificate`]: the LP checks of invariance and inclusion;
-//! - [`system`]: system files; [`design`]: the whole offline design;
+//! - [`certificate`]: the LP checks of invariance and inclusion, and of
+//!   the reported vertex lists;
+//! - [`system`]: system files; [`design`]: the whole offline design, in
+//!   coordinates where `X` and `U` have unit size;
 //! - [`reference`]: clarabel, the independent solver used for cross-checks.
 
 // Index loops mirror the equations (rows i, columns j) in numerical code.
