@@ -150,7 +150,8 @@ impl Lp {
     }
 
     /// Solves the LP: scaled, solved through its dual, verified, re-solved
-    /// with Bland's rule if verification fails (module documentation).
+    /// on a perturbed right-hand side if verification fails (module
+    /// documentation).
     pub fn solve(&self) -> Result<LpSolution, LpError> {
         self.check()?;
         RECORDING.with(|r| {

@@ -38,13 +38,7 @@ pub fn project_out(p: &Polytope, k: usize) -> Result<Polytope, PolytopeError> {
         )));
     }
     let mut points = hull::vertices(p)?.vertices;
-    let mut rows: Vec<(DVector<f64>, f64)> = (0..p.rows())
-        .filter_map(|i| {
-            let f = p.f().row(i).transpose();
-            let norm = f.norm();
-            (norm > 0.0).then(|| (f / norm, p.g()[i] / norm))
-        })
-        .collect();
+    let mut rows = unit_rows(p, &DVector::zeros(n));
     let size = cloud_size(&points);
     if k == 0 {
         return from_rows(n, &rows).minimal();
@@ -81,10 +75,10 @@ pub fn project_out(p: &Polytope, k: usize) -> Result<Polytope, PolytopeError> {
                 let (fp, gp) = &rows[ip];
                 let (fq, gq) = &rows[iq];
                 let (ap, aq) = (fp[d - 1], -fq[d - 1]);
-                let f = fp.rows(0, d - 1) / ap + fq.rows(0, d - 1) / aq;
-                let g = gp / ap + gq / aq;
-                let norm = f.norm();
-                next.push((f / norm, g / norm));
+                next.push(unit(
+                    fp.rows(0, d - 1) / ap + fq.rows(0, d - 1) / aq,
+                    gp / ap + gq / aq,
+                ));
             }
         }
         rows = without_repeats(next, size);
@@ -148,13 +142,7 @@ pub fn plus_zonotope(
 ) -> Result<Polytope, PolytopeError> {
     let n = p.dim();
     let mut points = hull::vertices(p)?.vertices;
-    let mut rows: Vec<(DVector<f64>, f64)> = (0..p.rows())
-        .filter_map(|i| {
-            let f = p.f().row(i).transpose();
-            let norm = f.norm();
-            (norm > 0.0).then(|| (&f / norm, (p.g()[i] + f.dot(centre)) / norm))
-        })
-        .collect();
+    let mut rows = unit_rows(p, centre);
     for v in points.iter_mut() {
         *v += centre;
     }
@@ -185,16 +173,32 @@ pub fn plus_zonotope(
                 let (fi, gi) = &rows[i];
                 let (fj, gj) = &rows[j];
                 let (ai, aj) = (rate[i], -rate[j]);
-                let f = fi * aj + fj * ai;
-                let g = gi * aj + gj * ai;
-                let norm = f.norm();
-                next.push((f / norm, g / norm));
+                next.push(unit(fi * aj + fj * ai, gi * aj + gj * ai));
             }
         }
         rows = without_repeats(next, size);
         points = points.iter().flat_map(|v| [v + b, v - b]).collect();
     }
     Ok(from_rows(n, &rows))
+}
+
+/// The rows of `p` moved by `shift` (`{x : F (x − shift) ≤ g}`), each
+/// scaled to unit norm; zero rows dropped.
+fn unit_rows(p: &Polytope, shift: &DVector<f64>) -> Vec<(DVector<f64>, f64)> {
+    (0..p.rows())
+        .filter(|&i| p.f().row(i).norm() > 0.0)
+        .map(|i| {
+            let f = p.f().row(i).transpose();
+            let g = p.g()[i] + f.dot(shift);
+            unit(f, g)
+        })
+        .collect()
+}
+
+/// `f'x ≤ g` with `f` scaled to unit norm.
+fn unit(f: DVector<f64>, g: f64) -> (DVector<f64>, f64) {
+    let norm = f.norm();
+    (f / norm, g / norm)
 }
 
 /// The largest coordinate distance from the points' mean: the size that

@@ -105,12 +105,7 @@ fn simplex_agrees_with_clarabel_on_random_lps() {
         let ours = lp.solve().expect("no numerical failure");
         assert_eq!(ours.status, expected, "LP {t} ({:?})", kinds[k]);
         let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
-        let their_status = match theirs.status {
-            RefStatus::Optimal => LpStatus::Optimal,
-            RefStatus::Infeasible => LpStatus::Infeasible,
-            RefStatus::Unbounded => LpStatus::Unbounded,
-            RefStatus::Failed => panic!("clarabel failed on LP {t}"),
-        };
+        let their_status = clarabel_status(theirs.status, &format!("LP {t}"));
         assert_eq!(ours.status, their_status, "LP {t} ({:?}): status", kinds[k]);
         if ours.status == LpStatus::Optimal {
             let rel = (ours.objective - theirs.objective).abs() / ours.objective.abs().max(1.0);
@@ -125,6 +120,16 @@ fn simplex_agrees_with_clarabel_on_random_lps() {
         counts[k] += 1;
     }
     assert!(counts.iter().all(|&c| c >= 300));
+}
+
+/// Clarabel's status as ours; a clarabel failure fails the test.
+fn clarabel_status(s: RefStatus, what: &str) -> LpStatus {
+    match s {
+        RefStatus::Optimal => LpStatus::Optimal,
+        RefStatus::Infeasible => LpStatus::Infeasible,
+        RefStatus::Unbounded => LpStatus::Unbounded,
+        RefStatus::Failed => panic!("{what}: clarabel failed"),
+    }
 }
 
 /// Primal and dual feasibility, stationarity, complementary slackness, and
@@ -247,12 +252,7 @@ fn design_lps_agree_with_clarabel() {
         for (k, lp) in lps.iter().enumerate().step_by(stride) {
             let ours = lp.solve().unwrap_or_else(|e| panic!("{name} LP {k}: {e}"));
             let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
-            let their_status = match theirs.status {
-                RefStatus::Optimal => LpStatus::Optimal,
-                RefStatus::Infeasible => LpStatus::Infeasible,
-                RefStatus::Unbounded => LpStatus::Unbounded,
-                RefStatus::Failed => panic!("{name} LP {k}: clarabel failed"),
-            };
+            let their_status = clarabel_status(theirs.status, &format!("{name} LP {k}"));
             assert_eq!(ours.status, their_status, "{name} LP {k}");
             if ours.status == LpStatus::Optimal {
                 let size = lp.c.abs().dot(&ours.x.abs()).max(1e-300);
