@@ -189,7 +189,7 @@ pub fn vertex_list(name: &'static str, p: &Polytope, vrep: &VRep) -> Certificate
             view.on_row[i].len()
         ));
     }
-    if let Err(why) = Lattice::new(&view.vertices, &view.on_row, n).check() {
+    if let Err(why) = Lattice::new(&view.on_row, n).check() {
         return fail(why);
     }
     Certificate::new(name, view.worst_violation)

@@ -121,7 +121,7 @@ impl Design {
         progress(Progress::Vertices);
         let t = Instant::now();
         let volume = |p: &Polytope, v: &VRep| {
-            Lattice::new(&v.vertices, &v.on_rows(p.rows()), p.dim()).volume(&v.vertices)
+            Lattice::new(&v.on_rows(p.rows()), p.dim()).volume(&v.vertices)
         };
         let inner_vertices = hull::vertices(&inner_hat)?;
         let outer_vertices = hull::vertices(&outer_hat)?;

@@ -17,7 +17,7 @@
 //! `vol(H) = Σ_G dist(c_H, aff G) · vol(G) / dim H` over the facets `G` of
 //! `H`, `c_H` the mean of its vertices.
 
-use crate::polytope::{affine_basis, Polytope};
+use crate::polytope::{affine_basis, affine_frame, Polytope};
 use nalgebra::DVector;
 use std::collections::HashMap;
 
@@ -32,47 +32,47 @@ pub struct Lattice {
 
 impl Lattice {
     /// The lattice of a full-dimensional polytope in `R^n` with these
-    /// vertices and, per row, the vertices on it. Rows whose vertices span
-    /// less than `n − 1` dimensions are not facets; they are reported by
-    /// [`Lattice::check`] through [`not_facets`].
-    pub fn new(vertices: &[DVector<f64>], on_row: &[Vec<usize>], n: usize) -> Lattice {
+    /// vertices and, per row, the vertices on it.
+    ///
+    /// Built from the incidence alone, with no rank decision: the facets
+    /// are the inclusion-maximal row sets, and the facets of a face `H` are
+    /// the inclusion-maximal proper, non-empty intersections `H ∩ G` over
+    /// the facets `G` (every face of a polytope is the intersection of the
+    /// facets containing it, so each proper `H ∩ G` lies in a facet of `H`).
+    /// A rank test would have to separate faces a few 1e-10 wide from
+    /// round-off of a few 1e-12; the combinatorics need not. Rows that are
+    /// not facets are reported by [`not_facets`].
+    pub fn new(on_row: &[Vec<usize>], n: usize) -> Lattice {
         let mut faces: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n];
         let mut facets_of: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n];
-        let facets: Vec<Vec<usize>> = on_row
-            .iter()
-            .filter(|s| !s.is_empty() && affine_basis(vertices, s).ncols() + 1 == n)
-            .cloned()
-            .collect();
-        let mut index: HashMap<Vec<usize>, usize> = HashMap::new();
-        for f in &facets {
-            if !index.contains_key(f) {
-                index.insert(f.clone(), faces[n - 1].len());
-                faces[n - 1].push(f.clone());
-            }
-        }
+        let mut rows: Vec<Vec<usize>> = on_row.iter().filter(|s| !s.is_empty()).cloned().collect();
+        rows.sort();
+        rows.dedup();
+        let facets = maximal(rows);
+        faces[n - 1] = facets.clone();
         for k in (1..n).rev() {
             let mut below: HashMap<Vec<usize>, usize> = HashMap::new();
             let mut children_all = Vec::with_capacity(faces[k].len());
             for h in &faces[k] {
-                let mut children: Vec<usize> = Vec::new();
-                for f in &facets {
-                    let sub: Vec<usize> = h
-                        .iter()
-                        .copied()
-                        .filter(|v| f.binary_search(v).is_ok())
-                        .collect();
-                    if sub.is_empty() || sub.len() == h.len() || sub.len() < k {
-                        continue;
-                    }
-                    if affine_basis(vertices, &sub).ncols() + 1 != k {
-                        continue;
-                    }
-                    let next = below.len();
-                    let id = *below.entry(sub).or_insert(next);
-                    if !children.contains(&id) {
-                        children.push(id);
-                    }
-                }
+                let mut subs: Vec<Vec<usize>> = facets
+                    .iter()
+                    .map(|f| {
+                        h.iter()
+                            .copied()
+                            .filter(|v| f.binary_search(v).is_ok())
+                            .collect::<Vec<usize>>()
+                    })
+                    .filter(|sub| !sub.is_empty() && sub.len() < h.len())
+                    .collect();
+                subs.sort();
+                subs.dedup();
+                let children: Vec<usize> = maximal(subs)
+                    .into_iter()
+                    .map(|sub| {
+                        let next = below.len();
+                        *below.entry(sub).or_insert(next)
+                    })
+                    .collect();
                 children_all.push(children);
             }
             let mut level = vec![Vec::new(); below.len()];
@@ -164,13 +164,24 @@ impl Lattice {
             .iter()
             .map(|&c| {
                 let g = &below[c];
-                let basis = affine_basis(vertices, g);
+                let basis = affine_frame(vertices, g, k - 1);
                 let r = &centre - &vertices[g[0]];
                 let dist = (&r - &basis * (basis.transpose() * &r)).norm();
                 dist * child_volume[c] / k as f64
             })
             .sum()
     }
+}
+
+/// The inclusion-maximal sets among distinct sorted sets.
+fn maximal(sets: Vec<Vec<usize>>) -> Vec<Vec<usize>> {
+    let contains = |big: &[usize], small: &[usize]| {
+        big.len() > small.len() && small.iter().all(|v| big.binary_search(v).is_ok())
+    };
+    sets.iter()
+        .filter(|s| !sets.iter().any(|t| contains(t, s)))
+        .cloned()
+        .collect()
 }
 
 /// Rows whose vertices do not span `n − 1` dimensions: not facets.

@@ -506,8 +506,7 @@ impl Polytope {
     pub fn volume(&self) -> Result<f64, PolytopeError> {
         let p = self.minimal()?;
         let vrep = crate::hull::vertices(&p)?;
-        let lattice =
-            crate::lattice::Lattice::new(&vrep.vertices, &vrep.on_rows(p.rows()), p.dim());
+        let lattice = crate::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim());
         Ok(lattice.volume(&vrep.vertices))
     }
 }
@@ -567,6 +566,16 @@ pub(crate) fn from_rows(n: usize, rows: &[(DVector<f64>, f64)]) -> Polytope {
 /// for sliver faces (nalgebra's SVD vectors lose accuracy there).
 /// An empty face has an empty basis.
 pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f64> {
+    pivoted_basis(verts, face, usize::MAX, AFFINE_RANK_TOL)
+}
+
+/// The `dim` leading directions of [`affine_basis`], with no rank
+/// decision: for a face whose dimension is known from the face lattice.
+pub(crate) fn affine_frame(verts: &[DVector<f64>], face: &[usize], dim: usize) -> DMatrix<f64> {
+    pivoted_basis(verts, face, dim, 0.0)
+}
+
+fn pivoted_basis(verts: &[DVector<f64>], face: &[usize], limit: usize, tol: f64) -> DMatrix<f64> {
     let Some(&first) = face.first() else {
         return DMatrix::zeros(verts.first().map_or(0, |v| v.len()), 0);
     };
@@ -582,7 +591,7 @@ pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f6
         .map(|v| v.norm())
         .fold(f64::MIN_POSITIVE, f64::max);
     let mut basis: Vec<DVector<f64>> = Vec::new();
-    while basis.len() < n {
+    while basis.len() < n.min(limit) {
         let Some((k, norm)) = rest
             .iter()
             .enumerate()
@@ -591,7 +600,7 @@ pub(crate) fn affine_basis(verts: &[DVector<f64>], face: &[usize]) -> DMatrix<f6
         else {
             break;
         };
-        if norm <= AFFINE_RANK_TOL * scale {
+        if norm <= tol * scale || norm == 0.0 {
             break;
         }
         let mut q = rest.swap_remove(k) / norm;
