@@ -255,6 +255,7 @@ impl Scaling {
             steps: sys.steps,
             max_facets: sys.max_facets,
             q_gov: &dx * &sys.q_gov * &dx,
+            smoothing: sys.smoothing,
         }
     }
 

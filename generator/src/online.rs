@@ -11,8 +11,16 @@
 //! - Standard governor (7): the strictly convex QP in `ũ` at
 //!   `α_lo = γ_Ωv(x − x̃)`, then `α` from `[α_lo, α_hi]` by the policy.
 //! - Extended governor (11): `x̃+ = A x̃ + B ũ` is unique, the split is
-//!   not; the objective gets `μ(‖x̃ − x̃_pred‖² + ‖ũ‖²)` (`μ = 1e-6`,
-//!   nearest the previous prediction), then `α` by the policy.
+//!   not. A lexicographic sequence of least-squares stages (see
+//!   [`OnlineController::governor_extended`]): the tracking objective
+//!   (plus `μ‖x̃ − x̃_pred‖²_Qg` when smoothed), then the `x̃` nearest the
+//!   previous prediction in the `Qg` norm, then — only when `Qg` is
+//!   singular — in the norm `‖Fv x‖`, which no change of coordinates
+//!   alters. Then `α` by the policy.
+//!
+//! No silent fallbacks: a step whose selection could not be made exactly
+//! is refused ([`StepError::Fallback`]) unless the controller allows
+//! fallbacks, and then the step names them ([`Step::fallbacks`]).
 
 use crate::reference::{solve_qp, RefSolution, RefStatus};
 use ibt_runtime::problem::{self, Dims, QpBuffers};
@@ -27,6 +35,10 @@ use std::fmt;
 /// step, and on the boundary of the maximal controlled invariant set
 /// (nothing contracts there) it accumulates.
 pub const LEX_TOL: f64 = 0.0;
+/// `c*` within this of 1 (or 0) is 1 (or 0): the LP's own accuracy (its
+/// answers are verified to 1e-9 relative, and are exact to ~1e-15 in
+/// practice), so nothing that is not an endpoint is taken for one.
+pub const C_END_TOL: f64 = 1e-12;
 /// `α` below this counts as zero: the error is then zero and the
 /// regulation term vanishes (θ = ε/α is undefined).
 pub const ALPHA_ZERO: f64 = 1e-12;
@@ -38,6 +50,11 @@ pub const ALPHA_ZERO: f64 = 1e-12;
 /// 1e-13 proved too little room on the triple integrator, 1e-12 too much
 /// drift on the double integrator.
 pub const EXACT_ROOM: f64 = 3e-13;
+/// A feasible set narrower than this (relative to `1 + ‖z‖∞`) in every
+/// variable an objective sees is a point: the room added to thin sets
+/// (EXACT_ROOM) leaves widths of ~1e-12 behind, and a second stage on it
+/// cannot move the answer by more.
+pub const POINT_WIDTH: f64 = 1e-10;
 /// A feasible set whose largest uniform slack is below this has no interior
 /// an interior-point method can use.
 pub const THIN_SET: f64 = 1e-9;
@@ -49,10 +66,17 @@ pub const RESTORE_TOL: f64 = 1e-8;
 /// that could not be polished and is still used: its accuracy at its own
 /// tolerance (REFERENCE_TOL), no more.
 pub const UNPOLISHED_TOL: f64 = 1e-10;
-/// Weight of the split tie-break in the extended governor: small enough
-/// that the tracking cost moves by O(1e-6), large enough to keep the QP
-/// well conditioned for clarabel.
-pub const SPLIT_WEIGHT: f64 = 1e-6;
+/// A direction of a lexicographic stage's objective counts as new (not
+/// already fixed by an earlier stage) above this singular value, relative
+/// to the largest, in the dimensionless variables of
+/// [`OnlineController::var_scale`]: round-off of a projection is ~1e-15.
+pub const STAGE_RANK_TOL: f64 = 1e-10;
+/// `μ` of smoothed extended IBT when neither the system file nor the
+/// command line gives one: chosen from the sweep in the README.
+pub const DEFAULT_SMOOTHING: f64 = 1.0;
+/// Eigenvalues of `Qg` below this, relative to the largest, are zero: the
+/// weight is then semi-definite and a third stage breaks the tie left.
+pub const QG_RANK_TOL: f64 = 1e-12;
 
 /// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,6 +134,8 @@ pub enum StepError {
     },
     GovernorInfeasible,
     Solver(&'static str, RefStatus),
+    /// A selection could not be made exactly and fallbacks are not allowed.
+    Fallback(&'static str),
 }
 
 impl fmt::Display for StepError {
@@ -124,6 +150,11 @@ impl fmt::Display for StepError {
             }
             StepError::GovernorInfeasible => write!(f, "the reference governor is infeasible"),
             StepError::Solver(p, s) => write!(f, "no solver could solve the {p}: {s:?}"),
+            StepError::Fallback(what) => write!(
+                f,
+                "the {what} could not be solved exactly (a fallback would be needed; \
+                 allow it with --allow-fallback)"
+            ),
         }
     }
 }
@@ -144,6 +175,9 @@ pub struct Step {
     pub u: DVector<f64>,
     /// `x̃_{k+1} = A x̃ + B ũ`.
     pub xt_next: DVector<f64>,
+    /// The selections that fell back to a non-exact path (empty when the
+    /// step is exact; never empty without `allow_fallback`).
+    pub fallbacks: Vec<&'static str>,
 }
 
 /// Owned buffers for one assembled problem.
@@ -198,25 +232,33 @@ impl Assembled {
         let v = self.dims.vars;
         let (g, h) = (self.g_matrix(), self.h_vector());
         let zero = DMatrix::zeros(v, v);
+        let p = hess.unwrap_or(&zero);
+        let solution = |x: DVector<f64>| {
+            let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
+            RefSolution {
+                status: RefStatus::Optimal,
+                x,
+                objective,
+                polished: true,
+            }
+        };
+        // Our active-set method: the optimizer, or its last iterate.
         let exact = || {
-            let p = hess.unwrap_or(&zero);
             let (status, x) = match &self.start {
                 Some(z) => crate::qp::solve_from(p, lin, &g, &h, z.clone()),
                 None => crate::qp::solve(p, lin, &g, &h),
             };
-            (status == crate::qp::QpStatus::Optimal).then(|| {
-                let objective = lin.dot(&x) + hess.map_or(0.0, |p| 0.5 * x.dot(&(p * &x)));
-                RefSolution {
-                    status: RefStatus::Optimal,
-                    x,
-                    objective,
-                    polished: true,
-                }
-            })
+            if status == crate::qp::QpStatus::Optimal {
+                Ok(solution(x))
+            } else {
+                Err(x)
+            }
         };
+        let mut guesses: Vec<DVector<f64>> = Vec::new();
         if self.thin {
-            if let Some(s) = exact() {
-                return s;
+            match exact() {
+                Ok(s) => return s,
+                Err(x) => guesses.push(x),
             }
         }
         let mut s = solve_qp(hess, lin, &g, &h, &DMatrix::zeros(0, v), &DVector::zeros(0));
@@ -226,14 +268,35 @@ impl Assembled {
         // The exact method, unless it already failed above (it is
         // deterministic: a second try would fail the same way).
         if !self.thin {
-            if let Some(e) = exact() {
-                return e;
+            match exact() {
+                Ok(e) => return e,
+                Err(x) => guesses.push(x),
             }
         }
-        // Clarabel's unpolished point, the last resort, only when it is
-        // feasible to UNPOLISHED_TOL: on a degenerate vertex it can be off
-        // by 1e-6 (seen on the triple integrator), which would break the
-        // decomposition θ = c·θv + (1 − c)·θo downstream.
+        // The KKT conditions on an active set guessed from clarabel's point
+        // or the active-set method's last iterate, by the verified simplex:
+        // exact too, and indifferent to degenerate working sets.
+        if s.status == RefStatus::Optimal {
+            guesses.insert(0, s.x.clone());
+        }
+        for guess in &guesses {
+            if let Some(x) = crate::qp::solve_on_active_set(p, lin, &g, &h, guess) {
+                return solution(x);
+            }
+        }
+        // A feasible set that is a point in every variable the objective
+        // sees: its known feasible point is the optimizer, to the set's
+        // width (certified by LPs).
+        if let Some(z) = &self.start {
+            if point_like(p, lin, &g, &h, z) {
+                return solution(z.clone());
+            }
+        }
+        // Clarabel's unpolished point, the last resort (a fallback the
+        // caller reports), only when it is feasible to UNPOLISHED_TOL: on a
+        // degenerate vertex it can be off by 1e-6 (seen on the triple
+        // integrator), which would break the decomposition
+        // θ = c·θv + (1 − c)·θo downstream.
         let scale = 1.0 + h.amax();
         if s.status == RefStatus::Optimal && (&g * &s.x - &h).max() > UNPOLISHED_TOL * scale {
             s.status = RefStatus::Failed;
@@ -330,6 +393,36 @@ impl Assembled {
     }
 }
 
+/// Whether `{G z ≤ h}` has width below `POINT_WIDTH` (relative to
+/// `1 + ‖z‖∞`) along every variable that the objective `½z'Pz + q'z`
+/// sees, by two verified LPs per variable: then the feasible point `z` is
+/// an optimizer to that width. Variables the objective ignores (the
+/// governor's `α`, a second stage's `c`) may range freely.
+fn point_like(
+    p: &DMatrix<f64>,
+    q: &DVector<f64>,
+    g: &DMatrix<f64>,
+    h: &DVector<f64>,
+    z: &DVector<f64>,
+) -> bool {
+    let v = q.len();
+    let reach = POINT_WIDTH * (1.0 + z.amax());
+    (0..v)
+        .filter(|&j| q[j] != 0.0 || p.row(j).iter().any(|&x| x != 0.0))
+        .all(|j| {
+            [1.0, -1.0].iter().all(|&sign| {
+                let mut c = DVector::zeros(v);
+                c[j] = -sign; // maximize sign·z_j
+                match crate::lp::Lp::inequalities(c, g.clone(), h.clone()).solve() {
+                    Ok(s) if s.status == crate::lp::LpStatus::Optimal => {
+                        sign * (s.x[j] - z[j]) <= reach
+                    }
+                    _ => false,
+                }
+            })
+        })
+}
+
 fn ok(s: RefSolution, what: &'static str) -> Result<RefSolution, StepError> {
     match s.status {
         RefStatus::Optimal => Ok(s),
@@ -340,23 +433,79 @@ fn ok(s: RefSolution, what: &'static str) -> Result<RefSolution, StepError> {
     }
 }
 
-/// The online controller: system data plus the two choices.
+/// The online controller: system data plus its choices.
 pub struct OnlineController {
     pub data: ControllerData,
     pub mode: Mode,
     pub policy: AlphaPolicy,
+    /// `μ` of smoothed extended IBT (DESIGN.md §3); 0 is (11).
+    pub smoothing: f64,
+    /// Accept a selection that could not be made exactly (and say so in
+    /// the step) instead of refusing the step.
+    pub allow_fallback: bool,
     k: DMatrix<f64>,
+    /// `L` with `L'L = Qg`, full row rank (the eigenvectors of the non-zero
+    /// eigenvalues): the tracking and prediction stages are `‖L·‖²`.
+    qg_root: DMatrix<f64>,
+    /// The fallbacks taken during the current step.
+    log: std::sync::Mutex<Vec<&'static str>>,
 }
 
 impl OnlineController {
     pub fn new(data: ControllerData, mode: Mode, policy: AlphaPolicy) -> OnlineController {
         let k = DMatrix::from_row_slice(data.k.rows(), data.k.cols(), data.k.data());
+        let n = data.n();
+        let qg = DMatrix::from_row_slice(n, n, data.qg.data());
+        let eig = nalgebra::SymmetricEigen::new((&qg + qg.transpose()) * 0.5);
+        let top = eig.eigenvalues.amax();
+        let keep: Vec<usize> = (0..n)
+            .filter(|&i| eig.eigenvalues[i] > QG_RANK_TOL * top)
+            .collect();
+        let qg_root = DMatrix::from_fn(keep.len(), n, |r, c| {
+            eig.eigenvalues[keep[r]].sqrt() * eig.eigenvectors[(c, keep[r])]
+        });
         OnlineController {
             data,
             mode,
             policy,
+            smoothing: 0.0,
+            allow_fallback: false,
             k,
+            qg_root,
+            log: std::sync::Mutex::new(Vec::new()),
         }
+    }
+
+    /// The same controller with smoothing `μ ≥ 0` (extended mode only).
+    pub fn with_smoothing(mut self, mu: f64) -> OnlineController {
+        self.smoothing = mu;
+        self
+    }
+
+    /// The same controller, accepting fallbacks or not.
+    pub fn with_fallback(mut self, allow: bool) -> OnlineController {
+        self.allow_fallback = allow;
+        self
+    }
+
+    /// A selection that could not be made exactly: an error, or — when
+    /// allowed — a note in the step.
+    fn fallback(&self, what: &'static str) -> Result<(), StepError> {
+        if !self.allow_fallback {
+            return Err(StepError::Fallback(what));
+        }
+        self.log.lock().expect("not poisoned").push(what);
+        Ok(())
+    }
+
+    /// A solution from [`Assembled::solve_with`], refusing an unpolished
+    /// interior-point point unless fallbacks are allowed.
+    fn exact(&self, s: RefSolution, what: &'static str) -> Result<RefSolution, StepError> {
+        let s = ok(s, what)?;
+        if !s.polished {
+            self.fallback(what)?;
+        }
+        Ok(s)
     }
 
     /// One step at state `x`, virtual state `xt` (standard: `x̃_k`;
@@ -373,6 +522,7 @@ impl OnlineController {
                 return Err(StepError::NonFinite(what));
             }
         }
+        self.log.lock().expect("not poisoned").clear();
         let (xt, ut) = match self.mode {
             Mode::Standard => (xt.clone(), self.governor_standard(x, xt, r)?),
             Mode::Extended => self.governor_extended(x, xt, r)?,
@@ -417,6 +567,7 @@ impl OnlineController {
             kappa,
             u,
             xt_next: DVector::from_vec(xt_next),
+            fallbacks: std::mem::take(&mut *self.log.lock().expect("not poisoned")),
         })
     }
 
@@ -452,15 +603,29 @@ impl OnlineController {
             &mut a.buffers(),
         );
         a.restore()?;
-        Ok(ok(a.solve(), "governor QP")?.x)
+        Ok(self.exact(a.solve(), "governor QP")?.x)
     }
 
-    /// (11) with the tie-break for the split of `x̃+` into `(x̃, ũ)` folded
-    /// in: `‖r − A x̃ − B ũ‖²_Qg + μ(‖x̃ − x̃_pred‖² + ‖ũ‖²)`, `μ =
-    /// SPLIT_WEIGHT`. Strictly convex, so the optimizer is unique and
-    /// piecewise affine in the data; it is within O(μ) of the set of
-    /// optimizers of (11), at the one nearest the previous prediction.
-    fn governor_extended(
+    /// (11) with its selection, as lexicographic least-squares stages over
+    /// the feasible set of (11) in `z = (x̃, ũ, α)`:
+    ///
+    /// 1. `‖L(A x̃ + B ũ) − L r‖²` (+ `μ‖L(x̃ − x̃_pred)‖²` when smoothed),
+    ///    `L'L = Qg`: the governor's objective (11a);
+    /// 2. `‖L(x̃ − x̃_pred)‖²`: the `x̃` nearest the previous prediction
+    ///    (not needed when `μ > 0`, stage 1 already weighs it);
+    /// 3. only when `Qg` is singular, `‖Fv(x̃ − x̃_pred)‖²`, a norm that no
+    ///    change of coordinates alters (DESIGN.md §3 asks for one in which
+    ///    the constraint set is the unit ball; `X` is not part of the
+    ///    controller data, `Ωv ⊂ X` is).
+    ///
+    /// A least-squares objective has a unique optimal image `M z*`, so each
+    /// stage ends by fixing it (`M z = M z*`, two rows per new direction,
+    /// relaxed by the residual and `EXACT_ROOM`) and the next stage
+    /// minimizes over that optimal face. After the last stage `x̃` and `ũ`
+    /// are unique (`B'QgB ≻ 0`), and nothing depends on units: every
+    /// objective is written in `Qg` or `Fv`, and the rank decisions are made
+    /// in dimensionless variables.
+    pub fn governor_extended(
         &self,
         x: &DVector<f64>,
         xt_pred: &DVector<f64>,
@@ -468,18 +633,151 @@ impl OnlineController {
     ) -> Result<(DVector<f64>, DVector<f64>), StepError> {
         let d = &self.data;
         let (n, m) = (d.n(), d.m());
+        let v = n + m + 1;
         let mut a = Assembled::new(problem::governor_extended_dims(d));
         problem::governor_extended(d, x.as_slice(), r.as_slice(), &mut a.buffers());
         a.restore()?;
-        let v = a.dims.vars;
-        for i in 0..n + m {
-            a.hess[i * v + i] += 2.0 * SPLIT_WEIGHT;
+        let l = &self.qg_root;
+        let ab = DMatrix::from_fn(n, v, |i, j| {
+            if j < n {
+                d.a.get(i, j)
+            } else if j < n + m {
+                d.b.get(i, j - n)
+            } else {
+                0.0
+            }
+        });
+        let pick = DMatrix::from_fn(n, v, |i, j| if i == j { 1.0 } else { 0.0 });
+        let track = (l * &ab, l * r);
+        let near = (l * &pick, l * xt_pred);
+        let mu = self.smoothing;
+        let mut stages: Vec<(DMatrix<f64>, DVector<f64>)> = Vec::new();
+        if mu > 0.0 {
+            let s = mu.sqrt();
+            stages.push((
+                stack(&track.0, &(&near.0 * s)),
+                stack_v(&track.1, &(&near.1 * s)),
+            ));
+        } else {
+            stages.push(track);
+            stages.push(near);
         }
-        for i in 0..n {
-            a.lin[i] -= 2.0 * SPLIT_WEIGHT * xt_pred[i];
+        if l.nrows() < n {
+            let fv = DMatrix::from_row_slice(d.outer.facets(), n, d.outer.f().data());
+            stages.push((&fv * &pick, &fv * xt_pred));
         }
-        let s = ok(a.solve(), "extended governor QP")?;
-        Ok((s.x.rows(0, n).into_owned(), s.x.rows(n, m).into_owned()))
+        let scale = self.var_scale();
+        let mut fixed: Vec<DVector<f64>> = Vec::new(); // orthonormal, scaled vars
+        let mut z: Option<DVector<f64>> = None;
+        for (k, (mk, tk)) in stages.iter().enumerate() {
+            let what = match k {
+                0 => "extended governor QP",
+                _ => "extended governor tie-break",
+            };
+            let hess = mk.transpose() * mk * 2.0;
+            let lin = -(mk.transpose() * tk) * 2.0;
+            let s = match a.solve_with(Some(&hess), &lin) {
+                s if s.status == RefStatus::Optimal && (s.polished || k == 0) => s,
+                s if k == 0 => self.exact(s, what)?,
+                _ => {
+                    // The earlier stages' point is feasible and optimal for
+                    // them; it is not the selection.
+                    self.fallback(what)?;
+                    break;
+                }
+            };
+            if k == 0 && !s.polished {
+                self.fallback(what)?;
+            }
+            if k + 1 < stages.len() {
+                self.fix_image(&mut a, mk, &s.x, &scale, &mut fixed)?;
+            }
+            z = Some(s.x);
+        }
+        let z = z.expect("stage 1 either solved or returned");
+        Ok((z.rows(0, n).into_owned(), z.rows(n, m).into_owned()))
+    }
+
+    /// Dimensionless variables for rank decisions: `x̃_j` in units of
+    /// `1/‖Fv e_j‖`, `ũ_j` of `1/‖(Fu/gu) e_j‖`, `α` as it is. A diagonal
+    /// change of coordinates scales both the same way.
+    fn var_scale(&self) -> DVector<f64> {
+        let d = &self.data;
+        let (n, m) = (d.n(), d.m());
+        let col = |mat: &ibt_runtime::Matrix, j: usize, row_scale: &dyn Fn(usize) -> f64| {
+            (0..mat.rows())
+                .map(|i| (mat.get(i, j) / row_scale(i)).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        DVector::from_fn(n + m + 1, |j, _| {
+            let norm = if j < n {
+                col(d.outer.f(), j, &|_| 1.0)
+            } else if j < n + m {
+                col(&d.fu, j - n, &|i| d.gu[i])
+            } else {
+                1.0
+            };
+            1.0 / norm.max(f64::MIN_POSITIVE)
+        })
+    }
+
+    /// Ends a stage: the directions of `mk`'s row space not yet fixed (an
+    /// orthonormal basis in the scaled variables, extended from `fixed`)
+    /// are fixed at their values at the stage's optimizer `z`.
+    fn fix_image(
+        &self,
+        a: &mut Assembled,
+        mk: &DMatrix<f64>,
+        z: &DVector<f64>,
+        scale: &DVector<f64>,
+        fixed: &mut Vec<DVector<f64>>,
+    ) -> Result<(), StepError> {
+        // Rows of mk in scaled variables ẑ = z / scale: m̂ = mk · diag(scale).
+        let mut rows: Vec<DVector<f64>> = (0..mk.nrows())
+            .map(|i| mk.row(i).transpose().component_mul(scale))
+            .collect();
+        let top = rows.iter().map(|r| r.norm()).fold(0.0, f64::max);
+        for r in rows.iter_mut() {
+            for _ in 0..2 {
+                for e in fixed.iter() {
+                    *r -= e * e.dot(r);
+                }
+            }
+        }
+        let new: Vec<DVector<f64>> = {
+            let cand = DMatrix::from_fn(rows.len(), scale.len(), |i, j| rows[i][j]);
+            let svd = cand.svd(false, true);
+            let vt = svd.v_t.expect("requested");
+            (0..svd.singular_values.len())
+                .filter(|&i| svd.singular_values[i] > STAGE_RANK_TOL * top)
+                .map(|i| vt.row(i).transpose())
+                .collect()
+        };
+        // The rows so far are relaxed only by z's own residual (none, for
+        // a verified optimizer); the new slab gets EXACT_ROOM on each side.
+        // Relaxing every row again at every stage would widen the earlier
+        // slabs stage after stage, and the answer would then depend on
+        // which solver's residual happened to widen them.
+        let residual = (a.g_matrix() * z - a.h_vector()).max();
+        if residual > RESTORE_TOL {
+            return Err(StepError::GovernorInfeasible);
+        }
+        if residual > 0.0 {
+            a.h.iter_mut().for_each(|h| *h += residual);
+        }
+        let zhat = z.component_div(scale);
+        for e in &new {
+            let row: Vec<f64> = e.component_div(scale).iter().copied().collect();
+            let neg: Vec<f64> = row.iter().map(|x| -x).collect();
+            let value = e.dot(&zhat);
+            a.push_row(&row, value + EXACT_ROOM);
+            a.push_row(&neg, -value + EXACT_ROOM);
+        }
+        fixed.extend(new);
+        a.thin = true;
+        a.start = Some(z.clone());
+        Ok(())
     }
 
     /// (10) and its second stage: `(c*, ρ)`.
@@ -489,9 +787,24 @@ impl OnlineController {
         problem::ibc_lp(&self.data, theta.as_slice(), &mut a.buffers());
         let first = a.solve_lp_exact("IBC LP")?;
         let c_star = first[n].clamp(0.0, 1.0);
-        let rho = self
-            .second_stage(a, &first, "IBC second stage")
-            .unwrap_or_else(|_| first.rows(0, n).into_owned());
+        // The optimal face is a point at both ends: c* = 1 leaves
+        // θ − ρ ∈ 0·Ωo, so ρ = θ; c* = 0 leaves ρ ∈ 0·Ωv. A second stage on
+        // the relaxed rows there could only wander along a sliver (seen:
+        // ρ 3.6e-4 from θ at c* = 1 − 1e-16, and the state then left Ωv by
+        // 3e-9).
+        if c_star >= 1.0 - C_END_TOL {
+            return Ok((1.0, theta.clone()));
+        }
+        if c_star <= C_END_TOL {
+            return Ok((0.0, DVector::zeros(n)));
+        }
+        let rho = match self.second_stage(a, &first, "IBC second stage") {
+            Ok(rho) => rho,
+            Err(_) => {
+                self.fallback("IBC second stage (least-norm ρ)")?;
+                first.rows(0, n).into_owned()
+            }
+        };
         Ok((c_star, rho))
     }
 
@@ -501,9 +814,13 @@ impl OnlineController {
         let mut a = Assembled::new(problem::vertex_dims(&self.data));
         problem::vertex_lp(&self.data, y.as_slice(), &mut a.buffers());
         let first = a.solve_lp_exact("vertex LP")?;
-        Ok(self
-            .second_stage(a, &first, "vertex second stage")
-            .unwrap_or_else(|_| first.rows(0, m).into_owned()))
+        match self.second_stage(a, &first, "vertex second stage") {
+            Ok(w) => Ok(w),
+            Err(_) => {
+                self.fallback("vertex second stage (least-norm w)")?;
+                Ok(first.rows(0, m).into_owned())
+            }
+        }
     }
 
     /// The lexicographic second stage of an LP whose last variable `t` is
@@ -511,9 +828,9 @@ impl OnlineController {
     /// optimal face `t ≤ t* + LEX_TOL`, from the LP optimizer `first`. The
     /// face has no interior by construction, so the exact active-set method
     /// goes first, started at `first` (feasible once the rows are relaxed by
-    /// its own residual). Where every solver fails on it (seen only on a
-    /// 200-facet set, at a face reduced to a point), the callers keep the
-    /// exact LP optimizer: feasible and optimal, if not the least-norm one.
+    /// its own residual). Where every solver fails on it, the callers keep
+    /// the exact LP optimizer (feasible and optimal, if not the least-norm
+    /// one) only when fallbacks are allowed.
     fn second_stage(
         &self,
         mut a: Assembled,
@@ -531,6 +848,9 @@ impl OnlineController {
         let mut hess = DMatrix::identity(k + 1, k + 1);
         hess[(k, k)] = 0.0;
         let s = ok(a.solve_with(Some(&hess), &DVector::zeros(k + 1)), what)?;
+        if !s.polished {
+            return Err(StepError::Fallback(what));
+        }
         Ok(s.x.rows(0, k).into_owned())
     }
 
@@ -564,4 +884,18 @@ impl OnlineController {
         }
         Ok(kappa)
     }
+}
+
+fn stack(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut s = DMatrix::zeros(a.nrows() + b.nrows(), a.ncols());
+    s.rows_mut(0, a.nrows()).copy_from(a);
+    s.rows_mut(a.nrows(), b.nrows()).copy_from(b);
+    s
+}
+
+fn stack_v(a: &DVector<f64>, b: &DVector<f64>) -> DVector<f64> {
+    let mut s = DVector::zeros(a.len() + b.len());
+    s.rows_mut(0, a.len()).copy_from(a);
+    s.rows_mut(a.len(), b.len()).copy_from(b);
+    s
 }

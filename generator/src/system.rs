@@ -55,8 +55,11 @@ pub struct System {
     /// The outer-set recursion stops with an error when a set has more
     /// facets than this (`[outer] max_facets`, or `--max-facets`).
     pub max_facets: usize,
-    /// The governor weight `Qg` (identity when absent).
+    /// The governor weight `Qg` (identity when absent): positive
+    /// semi-definite with `B'QgB ≻ 0`, so that `ũ` is unique.
     pub q_gov: DMatrix<f64>,
+    /// `[governor] smoothing`: `μ` of smoothed extended IBT, when given.
+    pub smoothing: Option<f64>,
 }
 
 impl System {
@@ -141,17 +144,6 @@ impl System {
             }
             Some(_) => return Err(key_err("outer.steps", "must be an integer ≥ 1")),
         };
-        let q_gov = match root.get("governor") {
-            None => DMatrix::identity(n, n),
-            Some(Value::Table(g)) => {
-                only_keys(g, "governor.", &["q"])?;
-                match g.get("q") {
-                    None => DMatrix::identity(n, n),
-                    Some(_) => weight(g, "q", "governor.q", n)?,
-                }
-            }
-            Some(_) => return Err(key_err("governor", "must be a table")),
-        };
         check_stabilizable(&a, &b).map_err(|e| match e {
             LqrError::NotStabilizable(l) => key_err(
                 "a, b",
@@ -159,6 +151,30 @@ impl System {
             ),
             other => key_err("a, b", other.to_string()),
         })?;
+        let (q_gov, smoothing) = match root.get("governor") {
+            None => (DMatrix::identity(n, n), None),
+            Some(Value::Table(g)) => {
+                only_keys(g, "governor.", &["q", "smoothing"])?;
+                let q = match g.get("q") {
+                    None => DMatrix::identity(n, n),
+                    Some(_) => governor_weight(g, &b)?,
+                };
+                let mu = match g.get("smoothing") {
+                    None => None,
+                    Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
+                        Some(mu) if mu.is_finite() && mu >= 0.0 => Some(mu),
+                        _ => {
+                            return Err(key_err(
+                                "governor.smoothing",
+                                "must be a finite number ≥ 0",
+                            ))
+                        }
+                    },
+                };
+                (q, mu)
+            }
+            Some(_) => return Err(key_err("governor", "must be a table")),
+        };
         Ok(System {
             name,
             a,
@@ -170,6 +186,7 @@ impl System {
             steps,
             max_facets,
             q_gov,
+            smoothing,
         })
     }
 }
@@ -255,22 +272,57 @@ fn weight(t: &Table, name: &str, key: &str, dim: usize) -> Result<DMatrix<f64>, 
             format!("must be {dim}x{dim} (got {}x{})", w.nrows(), w.ncols()),
         ));
     }
-    let asym = (&w - w.transpose()).amax();
+    symmetric(&w, key)?;
+    if !positive_definite(&w) {
+        return Err(key_err(key, "must be positive definite"));
+    }
+    Ok(w)
+}
+
+/// `[governor] q`: symmetric, positive semi-definite, and `B'QgB ≻ 0` (the
+/// governor's `ũ` is then unique; a semi-definite `Qg` lets a set-point
+/// weigh only the states it cares about).
+fn governor_weight(g: &Table, b: &DMatrix<f64>) -> Result<DMatrix<f64>, SystemError> {
+    let key = "governor.q";
+    let n = b.nrows();
+    let w = matrix(g, "q", key)?;
+    if w.nrows() != n || w.ncols() != n {
+        return Err(key_err(
+            key,
+            format!("must be {n}x{n} (got {}x{})", w.nrows(), w.ncols()),
+        ));
+    }
+    symmetric(&w, key)?;
+    let eig = nalgebra::SymmetricEigen::new(w.clone());
+    let top = eig.eigenvalues.amax().max(f64::MIN_POSITIVE);
+    if eig.eigenvalues.min() < -PD_TOL * top {
+        return Err(key_err(key, "must be positive semi-definite"));
+    }
+    if !positive_definite(&(b.transpose() * &w * b)) {
+        return Err(key_err(
+            key,
+            "B'·Qg·B must be positive definite (else the governor's ũ is not unique)",
+        ));
+    }
+    Ok(w)
+}
+
+fn symmetric(w: &DMatrix<f64>, key: &str) -> Result<(), SystemError> {
+    let asym = (w - w.transpose()).amax();
     if asym > 1e-12 * w.amax().max(1.0) {
         return Err(key_err(
             key,
             format!("must be symmetric (asymmetry {asym:.3e})"),
         ));
     }
+    Ok(())
+}
+
+fn positive_definite(w: &DMatrix<f64>) -> bool {
     let scale = w.diagonal().amax().max(f64::MIN_POSITIVE);
-    let pd = w
-        .clone()
+    w.clone()
         .cholesky()
-        .is_some_and(|c| c.l().diagonal().iter().all(|d| d * d > PD_TOL * scale));
-    if !pd {
-        return Err(key_err(key, "must be positive definite"));
-    }
-    Ok(w)
+        .is_some_and(|c| c.l().diagonal().iter().all(|d| d * d > PD_TOL * scale))
 }
 
 /// `[state]` or `[input]`: `lower`/`upper` (a box) or `f`/`g` (a polytope);

@@ -165,7 +165,13 @@ fn closed_loop_run(
     let n = sys.n();
     let mut rng = Rng::new(((n as u64) << 32) + run as u64);
     let policy = AlphaPolicy::ALL[run % 3];
-    let ctl = OnlineController::new(d.controller_data(sys), mode, policy);
+    // Extended runs alternate between (11) and smoothed extended IBT.
+    let mu = if mode == Mode::Extended && (run / 2) % 2 == 1 {
+        ibt::online::DEFAULT_SMOOTHING
+    } else {
+        0.0
+    };
+    let ctl = OnlineController::new(d.controller_data(sys), mode, policy).with_smoothing(mu);
     let t = rng.uniform();
     let x0 = point_in_outer(&mut rng, d, t);
     let mut reference = Vec::new();
@@ -188,7 +194,10 @@ fn closed_loop_run(
         reference,
     };
     let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-        .unwrap_or_else(|e| panic!("{name} {mode:?} run {run}: {e}"));
+        .unwrap_or_else(|e| panic!("{name} {mode:?} μ = {mu} run {run}: {e}"));
+    // Without allow_fallback a fallback is an error above; the counter
+    // says the same.
+    assert_eq!(s.fallback_steps, 0, "{name} {mode:?} run {run}");
     assert!(
         s.max_violation <= tol,
         "{name} {mode:?} run {run}: violation {}",

@@ -96,21 +96,22 @@ fn reduced_governor_equals_full_qp() {
     }
 }
 
-/// The extended governor (11) with its split tie-break, built here from
-/// DESIGN.md §2 independently of `ibt_runtime::problem` and solved by
-/// clarabel, has the optimum the online controller finds; and because the
-/// standard solution is feasible for (11), the extended governor's (11a)
-/// never exceeds the standard one's at the same data (up to the tie-break
-/// weight `μ‖ũ_std‖²`).
+/// The extended governor (11) and its tie-break, built here from DESIGN.md
+/// §2–3 independently of `ibt_runtime::problem` and solved by clarabel in
+/// two stages — (11) itself, then the `x̃` nearest the previous prediction
+/// in the `Qg` norm among its optimizers (`A x̃ + B ũ` fixed at clarabel's
+/// optimum) — has the optimum the online controller selects, also with the
+/// state on the boundary of `Ωv` (α = 1 forced). Because the standard
+/// solution is feasible for (11), the extended objective never exceeds
+/// the standard one at the same data.
 #[test]
-fn extended_governor_matches_clarabel_and_never_loses_to_standard() {
+fn extended_governor_is_the_optimum_nearest_the_prediction() {
     for name in ["double_integrator", "two_input", "triple_integrator"] {
         let (sys, d) = shipped(name);
         let data = d.controller_data(&sys);
         let standard = OnlineController::new(data.clone(), Mode::Standard, AlphaPolicy::Smallest);
         let extended = OnlineController::new(data.clone(), Mode::Extended, AlphaPolicy::Smallest);
         let (n, m) = (sys.n(), sys.m());
-        let mu = ibt::online::SPLIT_WEIGHT;
         let fv = d
             .outer
             .f()
@@ -122,22 +123,17 @@ fn extended_governor_matches_clarabel_and_never_loses_to_standard() {
             ab.columns_mut(n, m).copy_from(&sys.b);
             ab
         };
-        let governor_cost = |xp: &DVector<f64>, r: &DVector<f64>| {
-            ((r - xp).transpose() * &sys.q_gov * (r - xp))[(0, 0)]
-        };
+        let qg = &sys.q_gov;
+        let governor_cost =
+            |xp: &DVector<f64>, r: &DVector<f64>| ((r - xp).transpose() * qg * (r - xp))[(0, 0)];
         let mut rng = Rng::new(29);
-        for _ in 0..30 {
-            let (x, xt, r) = governor_data(&mut rng, &d);
-            // (11) in z = (x̃, ũ, α).
+        for trial in 0..30 {
+            let (mut x, xt, r) = governor_data(&mut rng, &d);
+            // On ∂Ωv: the only feasible α is 1 and x̃ = 0 is forced.
+            if trial % 3 == 0 {
+                x = point_in_outer(&mut rng, &d, 1.0);
+            }
             let v = n + m + 1;
-            let mut hess = DMatrix::zeros(v, v);
-            let quad = ab.transpose() * &sys.q_gov * &ab + DMatrix::identity(n + m, n + m) * mu;
-            hess.view_mut((0, 0), (n + m, n + m))
-                .copy_from(&(quad * 2.0));
-            let mut lin = DVector::zeros(v);
-            lin.rows_mut(0, n + m)
-                .copy_from(&(ab.transpose() * &sys.q_gov * &r * -2.0));
-            lin.rows_mut(0, n).axpy(-2.0 * mu, &xt, 1.0);
             let (rv, ru) = (fv.nrows(), fu.nrows());
             let rows = 3 * rv + ru + 2;
             let mut g = DMatrix::zeros(rows, v);
@@ -172,33 +168,58 @@ fn extended_governor_matches_clarabel_and_never_loses_to_standard() {
             g[(rows - 2, n + m)] = -1.0;
             g[(rows - 1, n + m)] = 1.0;
             h[rows - 1] = 1.0;
-            let reference = solve_qp(
-                Some(&hess),
-                &lin,
-                &g,
-                &h,
-                &DMatrix::zeros(0, v),
-                &DVector::zeros(0),
-            );
-            assert_eq!(reference.status, RefStatus::Optimal, "{name}");
-            let ours = extended.step(&x, &xt, &r).unwrap();
-            let mut z = DVector::zeros(v);
-            z.rows_mut(0, n).copy_from(&ours.xt);
-            z.rows_mut(n, m).copy_from(&ours.ut);
-            let objective = |z: &DVector<f64>| lin.dot(z) + 0.5 * z.dot(&(&hess * z));
-            let (j_ours, j_ref) = (objective(&z), reference.objective);
+            // Stage 1: (11a) = ‖r − [A B] z‖²_Qg.
+            let mut hess = DMatrix::zeros(v, v);
+            hess.view_mut((0, 0), (n + m, n + m))
+                .copy_from(&(ab.transpose() * qg * &ab * 2.0));
+            let mut lin = DVector::zeros(v);
+            lin.rows_mut(0, n + m)
+                .copy_from(&(ab.transpose() * qg * &r * -2.0));
+            let none = (DMatrix::zeros(0, v), DVector::zeros(0));
+            let first = solve_qp(Some(&hess), &lin, &g, &h, &none.0, &none.1);
+            assert_eq!(first.status, RefStatus::Optimal, "{name}");
+            let z1 = first.x.rows(0, n + m).into_owned();
+            // Stage 2: ‖x̃ − x̃_pred‖²_Qg with [A B 0] z = [A B] z1.
+            let mut hess2 = DMatrix::zeros(v, v);
+            hess2.view_mut((0, 0), (n, n)).copy_from(&(qg * 2.0));
+            let mut lin2 = DVector::zeros(v);
+            lin2.rows_mut(0, n).copy_from(&(qg * &xt * -2.0));
+            let mut e = DMatrix::zeros(n, v);
+            e.columns_mut(0, n + m).copy_from(&ab);
+            let second = solve_qp(Some(&hess2), &lin2, &g, &h, &e, &(&ab * &z1));
+            assert_eq!(second.status, RefStatus::Optimal, "{name} trial {trial}");
+
+            let ours = extended
+                .step(&x, &xt, &r)
+                .unwrap_or_else(|e| panic!("{name} trial {trial}: {e}"));
+            assert!(ours.fallbacks.is_empty(), "{name}: {:?}", ours.fallbacks);
+            let scale = 1.0 + xt.amax() + second.x.amax();
+            let gap = (&ours.xt - second.x.rows(0, n)).amax();
             assert!(
-                (j_ours - j_ref).abs() <= 1e-7 * (1.0 + j_ref.abs()),
-                "{name}: extended objective {j_ours} vs clarabel {j_ref}"
+                gap <= 1e-6 * scale,
+                "{name} trial {trial}: x̃ {} vs two-stage clarabel {} (gap {gap:.2e})",
+                ours.xt,
+                second.x.rows(0, n)
             );
-            // Against the standard governor at the same (x, x̃, r).
-            let ut = standard.governor_standard(&x, &xt, &r).unwrap();
-            let j_std = governor_cost(&(&sys.a * &xt + &sys.b * &ut), &r);
+            let gap_u = (&ours.ut - second.x.rows(n, m)).amax();
+            assert!(
+                gap_u <= 1e-5 * (1.0 + gu.amax()),
+                "{name}: ũ gap {gap_u:.2e}"
+            );
             let j_ext = governor_cost(&ours.xt_next, &r);
             assert!(
-                j_ext <= j_std + mu * ut.norm_squared() + 1e-9 * (1.0 + j_std),
-                "{name}: extended {j_ext} above standard {j_std}"
+                (j_ext - first.objective - r.dot(&(qg * &r))).abs() <= 1e-7 * (1.0 + j_ext),
+                "{name}: extended objective {j_ext} vs clarabel {}",
+                first.objective + r.dot(&(qg * &r))
             );
+            // Against the standard governor at the same (x, x̃, r).
+            if let Ok(ut) = standard.governor_standard(&x, &xt, &r) {
+                let j_std = governor_cost(&(&sys.a * &xt + &sys.b * &ut), &r);
+                assert!(
+                    j_ext <= j_std + 1e-9 * (1.0 + j_std),
+                    "{name}: extended {j_ext} above standard {j_std}"
+                );
+            }
         }
     }
 }
