@@ -38,6 +38,69 @@ pub struct Summary {
     pub mean_alpha: f64,
     pub steps: usize,
     pub time_per_step: Duration,
+    /// Steps in which a selection fell back to a non-exact path (only with
+    /// `allow_fallback`; otherwise such a step is an error).
+    pub fallback_steps: usize,
+    pub chatter: Chatter,
+    /// `x_steps` and `xref_steps`: the CSV's terminal row.
+    pub terminal_x: DVector<f64>,
+    pub terminal_xref: DVector<f64>,
+}
+
+/// A change of the input smaller than this fraction of `U`'s half extent
+/// has no sign (round-off, or a saturated input at rest).
+pub const CHATTER_TOL: f64 = 1e-3;
+
+/// How much the input chatters, in units of `U`'s half extent per
+/// component (so without units).
+#[derive(Debug, Clone, Default)]
+pub struct Chatter {
+    /// Mean of `max_j |u_k,j − u_k−1,j| / du_j` over the steps `k ≥ 1`
+    /// whose reference `xref_k` lies outside `X` (0 when there are none).
+    pub mean_du_outside: f64,
+    /// Steps at which the reference lies outside `X`.
+    pub steps_outside: usize,
+    /// The longest run of consecutive sign alternations of `Δu_j` (any
+    /// component, changes below `CHATTER_TOL` ignored): a period-2
+    /// oscillation over `2p` steps gives about `2p`.
+    pub longest_alternation: usize,
+}
+
+impl Chatter {
+    /// The figures of a trajectory; `du` the half extents of `U`.
+    pub fn of(rows: &[Row], state: &Polytope, du: &DVector<f64>) -> Chatter {
+        let mut sum = 0.0;
+        let mut outside = 0;
+        let m = du.len();
+        let mut run = vec![0usize; m];
+        let mut last_sign = vec![0.0f64; m];
+        let mut longest = 0;
+        for w in rows.windows(2) {
+            let delta = (&w[1].u - &w[0].u).component_div(du);
+            if !state.contains_point(&w[1].xref) {
+                sum += delta.amax();
+                outside += 1;
+            }
+            for j in 0..m {
+                if delta[j].abs() <= CHATTER_TOL {
+                    continue;
+                }
+                let sign = delta[j].signum();
+                run[j] = if sign == -last_sign[j] { run[j] + 1 } else { 0 };
+                last_sign[j] = sign;
+                longest = longest.max(run[j]);
+            }
+        }
+        Chatter {
+            mean_du_outside: if outside > 0 {
+                sum / outside as f64
+            } else {
+                0.0
+            },
+            steps_outside: outside,
+            longest_alternation: longest,
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -73,6 +136,7 @@ pub fn simulate(
         Virtual0::State => sc.x0.clone(),
     };
     let mut rows = Vec::with_capacity(sc.steps + 1);
+    let mut fallback_steps = 0;
     let (mut cost, mut virtual_cost, mut viol, mut err_excess, mut alpha_sum) =
         (0.0, 0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
     let start = Instant::now();
@@ -88,6 +152,7 @@ pub fn simulate(
             .max(state.relative_violation(&x))
             .max(input.relative_violation(&s.u));
         err_excess = err_excess.max(d.outer.gauge((&x - &s.xt).as_slice()) - s.alpha);
+        fallback_steps += usize::from(!s.fallbacks.is_empty());
         alpha_sum += s.alpha;
         rows.push(Row {
             k,
@@ -106,6 +171,7 @@ pub fn simulate(
     }
     let elapsed = start.elapsed();
     viol = viol.max(state.relative_violation(&x));
+    let chatter = Chatter::of(&rows, state, &half_extents(input));
     Ok((
         rows,
         Summary {
@@ -116,8 +182,27 @@ pub fn simulate(
             mean_alpha: alpha_sum / sc.steps as f64,
             steps: sc.steps,
             time_per_step: elapsed / sc.steps as u32,
+            fallback_steps,
+            chatter,
+            terminal_x: x,
+            terminal_xref: sc.reference[sc.steps].clone(),
         },
     ))
+}
+
+/// Half the extent of `U` along each input axis (from its bounding box).
+fn half_extents(input: &Polytope) -> DVector<f64> {
+    let m = input.dim();
+    DVector::from_fn(m, |j, _| {
+        let e = DVector::from_fn(m, |i, _| if i == j { 1.0 } else { 0.0 });
+        // U is validated bounded with the origin inside: both supports are
+        // finite and positive.
+        let side = |d: &DVector<f64>| match input.support(d) {
+            Ok(crate::polytope::Support::Finite(v)) => v,
+            _ => 1.0,
+        };
+        (0.5 * (side(&e) + side(&-e))).max(f64::MIN_POSITIVE)
+    })
 }
 
 /// The CSV header of DESIGN.md §4 for dimensions `n`, `m`.
@@ -133,8 +218,17 @@ pub fn csv_header(n: usize, m: usize) -> String {
     head.join(",")
 }
 
-/// Writes the trajectory as CSV (to a temporary name, then renamed).
-pub fn write_csv(path: &std::path::Path, rows: &[Row], n: usize, m: usize) -> std::io::Result<()> {
+/// Writes the trajectory as CSV (to a temporary name, then renamed): one
+/// row per step and the terminal row `k = steps` with `x` and `xref` only
+/// (the other cells empty), so that every cost in the summary can be
+/// recomputed from the file.
+pub fn write_csv(
+    path: &std::path::Path,
+    rows: &[Row],
+    terminal: (&DVector<f64>, &DVector<f64>),
+    n: usize,
+    m: usize,
+) -> std::io::Result<()> {
     use std::io::Write;
     let tmp = path.with_extension("csv.tmp");
     {
@@ -149,12 +243,20 @@ pub fn write_csv(path: &std::path::Path, rows: &[Row], n: usize, m: usize) -> st
             line.push(format!("{:.12e}", r.c));
             writeln!(f, "{}", line.join(","))?;
         }
+        let (x, xref) = terminal;
+        let mut line = vec![rows.len().to_string()];
+        line.extend(x.iter().map(|v| format!("{v:.12e}")));
+        line.extend(std::iter::repeat_n(String::new(), n));
+        line.extend(xref.iter().map(|v| format!("{v:.12e}")));
+        line.extend(std::iter::repeat_n(String::new(), 2 * m + 2));
+        writeln!(f, "{}", line.join(","))?;
         f.flush()?;
     }
     std::fs::rename(&tmp, path)
 }
 
-/// Reads a trajectory written by [`write_csv`] for a system with `n`, `m`.
+/// Reads a trajectory written by [`write_csv`] for a system with `n`, `m`:
+/// the step rows (the terminal row, with its empty cells, is skipped).
 pub fn read_csv(path: &std::path::Path, n: usize, m: usize) -> Result<Vec<Row>, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
@@ -171,7 +273,7 @@ pub fn read_csv(path: &std::path::Path, n: usize, m: usize) -> Result<Vec<Row>, 
     let width = 1 + 3 * n + 2 * m + 2;
     lines
         .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
+        .filter(|(_, l)| !l.trim().is_empty() && !is_terminal(l, n))
         .map(|(i, l)| {
             let v: Vec<f64> = l
                 .split(',')
@@ -198,4 +300,11 @@ pub fn read_csv(path: &std::path::Path, n: usize, m: usize) -> Result<Vec<Row>, 
             })
         })
         .collect()
+}
+
+/// The terminal row: its virtual-state cells are empty.
+fn is_terminal(line: &str, n: usize) -> bool {
+    line.split(',')
+        .nth(1 + n)
+        .is_some_and(|c| c.trim().is_empty())
 }

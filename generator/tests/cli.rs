@@ -156,7 +156,23 @@ fn simulate_writes_the_documented_csv() {
         lines.next().unwrap(),
         "k,x1,x2,xt1,xt2,xref1,xref2,u1,ut1,alpha,c"
     );
-    assert_eq!(lines.count(), 300);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 301, "300 steps and the terminal row");
+    // The terminal row k = 300 holds x and xref only.
+    let last = &rows[300];
+    assert_eq!(last[0], "300");
+    assert!(last[3].is_empty() && last[4].is_empty() && last[7].is_empty() && last[10].is_empty());
+    // The printed tracking cost, recomputed from the file: Σ_{k=1..300} ‖x_k − xref_k‖².
+    let num = |s: &str| s.parse::<f64>().unwrap();
+    let cost: f64 = rows[1..]
+        .iter()
+        .map(|r| (num(r[1]) - num(r[5])).powi(2) + (num(r[2]) - num(r[6])).powi(2))
+        .sum();
+    let printed = v["tracking_cost"].as_f64().unwrap();
+    assert!(
+        (cost - printed).abs() <= 1e-9 * printed,
+        "cost from the CSV {cost} vs printed {printed}"
+    );
     std::fs::remove_file(&out_csv).ok();
 }
 

@@ -14,9 +14,14 @@ pub struct Args {
     /// System file (TOML).
     #[arg(default_value = "data/systems/double_integrator.toml")]
     system: PathBuf,
-    /// Scenario file (TOML).
-    #[arg(long, default_value = "data/scenarios/paper.toml")]
-    scenario: PathBuf,
+    /// Scenario file (TOML). Default: the paper's scenario for the double
+    /// integrator, `data/scenarios/<system name>.toml` for another system.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// μ of the smoothed extended run (default: the system file's, else
+    /// ibt's default).
+    #[arg(long)]
+    smoothing: Option<f64>,
     /// Which optimal α the governor takes.
     #[arg(long, value_enum, default_value = "nearest-inner")]
     alpha_policy: crate::simulate::PolicyArg,
@@ -28,15 +33,27 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<(), Failure> {
     let sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
-    let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
+    let scenario = match &args.scenario {
+        Some(p) => p.clone(),
+        None if sys.name == "double_integrator" => PathBuf::from("data/scenarios/paper.toml"),
+        None => PathBuf::from(format!("data/scenarios/{}.toml", sys.name)),
+    };
+    if !scenario.exists() {
+        return Err(Failure::Input(format!(
+            "{}: no such scenario; give one with --scenario",
+            scenario.display()
+        )));
+    }
+    let sc = Scenario::from_file(&scenario, &sys.a, &sys.b)
+        .map_err(|e| Failure::Input(format!("{}: {e}", scenario.display())))?;
+    let mu = crate::simulate::smoothing(args.smoothing, &sys)?;
     let d = crate::design(&sys)?;
     println!(
         "system {} (n = {}, m = {}), scenario {}",
         sys.name,
         sys.n(),
         sys.m(),
-        args.scenario.display()
+        scenario.display()
     );
     println!(
         "sets: Ωo {} facets, Ωv {} facets, certificates {}  [{:.1} ms]",
@@ -55,38 +72,60 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("cannot create {}: {e}", args.output.display())))?;
     let mut trajectories = Vec::new();
     println!(
-        "{:<10} {:>14} {:>14} {:>10} {:>14} {:>12}",
-        "mode", "tracking cost", "virtual cost", "mean α", "max violation", "µs / step"
+        "{:<10} {:>14} {:>14} {:>10} {:>14} {:>12} {:>12} {:>12}",
+        "run",
+        "tracking cost",
+        "virtual cost",
+        "mean α",
+        "max violation",
+        "mean |Δu|/du",
+        "alternation",
+        "µs / step"
     );
-    for mode in [Mode::Standard, Mode::Extended] {
+    let runs = [
+        ("standard", Mode::Standard, 0.0),
+        ("extended", Mode::Extended, 0.0),
+        ("smoothed", Mode::Extended, mu),
+    ];
+    for (name, mode, mu) in runs {
         let ctl = OnlineController::new(
             d.controller_data(&sys),
             mode,
             crate::simulate::policy(args.alpha_policy),
-        );
+        )
+        .with_smoothing(mu);
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-            .map_err(|e| crate::simulate::failure(e, &args.scenario))?;
+            .map_err(|e| crate::simulate::failure(e, &scenario))?;
         println!(
-            "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.1}",
-            mode.name(),
+            "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.4} {:>12} {:>12.1}",
+            name,
             s.cost,
             s.virtual_cost,
             s.mean_alpha,
             s.max_violation.max(0.0),
+            s.chatter.mean_du_outside,
+            s.chatter.longest_alternation,
             s.time_per_step.as_secs_f64() * 1e6
         );
-        trajectories.push((mode.name(), rows));
+        trajectories.push((name, rows, s));
     }
+    println!("(smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
     // Files only once both runs have succeeded: a failed demo leaves no
     // CSV behind (each is written to a temporary name and renamed).
-    for (name, rows) in &trajectories {
+    for (name, rows, s) in &trajectories {
         let csv = args.output.join(format!("{name}.csv"));
-        write_csv(&csv, rows, sys.n(), sys.m())
-            .map_err(|e| Failure::Input(format!("cannot write {}: {e}", csv.display())))?;
+        write_csv(
+            &csv,
+            rows,
+            (&s.terminal_x, &s.terminal_xref),
+            sys.n(),
+            sys.m(),
+        )
+        .map_err(|e| Failure::Input(format!("cannot write {}: {e}", csv.display())))?;
     }
     let runs: Vec<Run> = trajectories
         .iter()
-        .map(|(label, rows)| Run { label, rows })
+        .map(|(label, rows, _)| Run { label, rows })
         .collect();
     let paths = plot::all(
         &args.output,
@@ -99,8 +138,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     )
     .map_err(Failure::Internal)?;
     println!(
-        "wrote {}/standard.csv, {}/extended.csv and",
-        args.output.display(),
+        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv and",
         args.output.display()
     );
     for p in paths {

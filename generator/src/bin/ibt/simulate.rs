@@ -51,7 +51,19 @@ pub struct Args {
     /// Which optimal α the governor takes.
     #[arg(long, value_enum, default_value = "nearest-inner")]
     alpha_policy: PolicyArg,
-    /// Write the trajectory as CSV: k,x1..xn,xt1..xtn,xref1..xrefn,u1..um,ut1..utm,alpha,c.
+    /// Smoothed extended IBT: weight μ ≥ 0 of ‖x̃ − x̃_pred‖²_Qg in the
+    /// extended governor's objective (extended mode only; 0 is the paper's
+    /// (11)). Default: `[governor] smoothing` of the system file, else
+    /// ibt's default (see the README's sweep).
+    #[arg(long)]
+    smoothing: Option<f64>,
+    /// Accept a step whose selection could not be made exactly (a
+    /// tie-break or second stage that no solver could finish) instead of
+    /// stopping with exit status 1; such steps are counted in the summary.
+    #[arg(long)]
+    allow_fallback: bool,
+    /// Write the trajectory as CSV: k,x1..xn,xt1..xtn,xref1..xrefn,u1..um,ut1..utm,alpha,c
+    /// (and a last row k = steps holding x and xref only).
     #[arg(short = 'o', long)]
     output: Option<PathBuf>,
     /// Print the summary as one JSON object.
@@ -85,25 +97,44 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ModeArg::Standard => Mode::Standard,
         ModeArg::Extended => Mode::Extended,
     };
+    if args.smoothing.is_some() && mode == Mode::Standard {
+        return Err(Failure::Input(
+            "--smoothing applies to --mode extended only".into(),
+        ));
+    }
+    let mu = smoothing(args.smoothing, &sys)?;
     let ctl = OnlineController::new(
         design.controller_data(&sys),
         mode,
         policy(args.alpha_policy),
-    );
+    )
+    .with_smoothing(if mode == Mode::Extended { mu } else { 0.0 })
+    .with_fallback(args.allow_fallback);
     let (rows, s) =
         simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| failure(e, &args.scenario))?;
     if let Some(out) = &args.output {
-        write_csv(out, &rows, sys.n(), sys.m())
-            .map_err(|e| Failure::Input(format!("cannot write {}: {e}", out.display())))?;
+        write_csv(
+            out,
+            &rows,
+            (&s.terminal_x, &s.terminal_xref),
+            sys.n(),
+            sys.m(),
+        )
+        .map_err(|e| Failure::Input(format!("cannot write {}: {e}", out.display())))?;
     }
     let violation = s.max_violation.max(0.0);
     if args.json {
         let v = json!({
             "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": "online",
+            "smoothing": ctl.smoothing,
             "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
             "max_violation": violation,
             "max_error_excess": s.max_error_excess.max(0.0), "mean_alpha": s.mean_alpha,
             "step_time_us": s.time_per_step.as_secs_f64() * 1e6,
+            "fallback_steps": s.fallback_steps,
+            "chatter_mean_du_outside": s.chatter.mean_du_outside,
+            "chatter_steps_outside": s.chatter.steps_outside,
+            "chatter_longest_alternation": s.chatter.longest_alternation,
         });
         println!(
             "{}",
@@ -111,11 +142,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "system {}, scenario {}, mode {}, α policy {}, solver online",
+            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver online",
             sys.name,
             args.scenario.display(),
             mode.name(),
-            ctl.policy.name()
+            ctl.policy.name(),
+            ctl.smoothing
         );
         println!("steps                      {}", s.steps);
         println!("tracking cost Σ‖x_k−xref_k‖² {:.6}", s.cost);
@@ -127,11 +159,30 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         println!("mean α                     {:.6}", s.mean_alpha);
         println!(
+            "chattering                 mean |Δu|/du {:.4} over {} steps with xref ∉ X, longest sign alternation {}",
+            s.chatter.mean_du_outside, s.chatter.steps_outside, s.chatter.longest_alternation
+        );
+        println!("steps with a fallback      {}", s.fallback_steps);
+        println!(
             "time per step              {:.1} µs",
             s.time_per_step.as_secs_f64() * 1e6
         );
     }
     Ok(())
+}
+
+/// The smoothing `μ`: the flag, else the system file's, else the default;
+/// refused unless finite and ≥ 0.
+pub fn smoothing(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {
+    let mu = flag
+        .or(sys.smoothing)
+        .unwrap_or(ibt::online::DEFAULT_SMOOTHING);
+    if !(mu.is_finite() && mu >= 0.0) {
+        return Err(Failure::Input(format!(
+            "smoothing must be a finite number ≥ 0 (got {mu})"
+        )));
+    }
+    Ok(mu)
 }
 
 /// A bad start is bad input (exit 2), a step that fails after it an
