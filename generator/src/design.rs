@@ -256,6 +256,7 @@ impl Scaling {
             max_facets: sys.max_facets,
             q_gov: &dx * &sys.q_gov * &dx,
             smoothing: sys.smoothing,
+            rate: sys.rate,
         }
     }
 

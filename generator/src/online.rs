@@ -74,6 +74,12 @@ pub const STAGE_RANK_TOL: f64 = 1e-10;
 /// `μ` of smoothed extended IBT when neither the system file nor the
 /// command line gives one: chosen from the sweep in the README.
 pub const DEFAULT_SMOOTHING: f64 = 1.0;
+/// `ν` of the governor's rate term when neither the system file nor the
+/// command line gives one: from the sweep in the README (it removes the
+/// period-2 chattering of `paper.toml` in extended mode, cuts its size
+/// six-fold in standard mode, and lowers the tracking cost on most
+/// shipped scenarios).
+pub const DEFAULT_RATE: f64 = 2.0;
 /// Eigenvalues of `Qg` below this, relative to the largest, are zero: the
 /// weight is then semi-definite and a third stage breaks the tie left.
 pub const QG_RANK_TOL: f64 = 1e-12;
@@ -440,6 +446,10 @@ pub struct OnlineController {
     pub policy: AlphaPolicy,
     /// `μ` of smoothed extended IBT (DESIGN.md §3); 0 is (11).
     pub smoothing: f64,
+    /// `ν` of the governor's rate term `ν‖B(ũ − ũ_prev)‖²_Qg` (both modes;
+    /// 0: none). A change of `ũ` is weighed by the change of the virtual
+    /// state it makes, in the `Qg` norm: no units enter.
+    pub rate: f64,
     /// Accept a selection that could not be made exactly (and say so in
     /// the step) instead of refusing the step.
     pub allow_fallback: bool,
@@ -469,6 +479,7 @@ impl OnlineController {
             mode,
             policy,
             smoothing: 0.0,
+            rate: 0.0,
             allow_fallback: false,
             k,
             qg_root,
@@ -479,6 +490,12 @@ impl OnlineController {
     /// The same controller with smoothing `μ ≥ 0` (extended mode only).
     pub fn with_smoothing(mut self, mu: f64) -> OnlineController {
         self.smoothing = mu;
+        self
+    }
+
+    /// The same controller with the rate term `ν ≥ 0`.
+    pub fn with_rate(mut self, nu: f64) -> OnlineController {
+        self.rate = nu;
         self
     }
 
@@ -517,15 +534,32 @@ impl OnlineController {
         xt: &DVector<f64>,
         r: &DVector<f64>,
     ) -> Result<Step, StepError> {
+        self.step_after(x, xt, r, None)
+    }
+
+    /// [`OnlineController::step`] after a step whose virtual input was
+    /// `prev` (the rate term's `ũ_prev`; `None` at the first step, or
+    /// without a rate term).
+    pub fn step_after(
+        &self,
+        x: &DVector<f64>,
+        xt: &DVector<f64>,
+        r: &DVector<f64>,
+        prev: Option<&DVector<f64>>,
+    ) -> Result<Step, StepError> {
         for (v, what) in [(x, "state"), (xt, "virtual state"), (r, "reference")] {
             if !v.iter().all(|a| a.is_finite()) {
                 return Err(StepError::NonFinite(what));
             }
         }
+        if prev.is_some_and(|p| !p.iter().all(|a| a.is_finite())) {
+            return Err(StepError::NonFinite("previous virtual input"));
+        }
+        let prev = prev.filter(|_| self.rate > 0.0);
         self.log.lock().expect("not poisoned").clear();
         let (xt, ut) = match self.mode {
-            Mode::Standard => (xt.clone(), self.governor_standard(x, xt, r)?),
-            Mode::Extended => self.governor_extended(x, xt, r)?,
+            Mode::Standard => (xt.clone(), self.governor_standard_after(x, xt, r, prev)?),
+            Mode::Extended => self.governor_extended_after(x, xt, r, prev)?,
         };
         let n = self.data.n();
         let mut scratch = vec![0.0; n];
@@ -587,6 +621,17 @@ impl OnlineController {
         xt: &DVector<f64>,
         r: &DVector<f64>,
     ) -> Result<DVector<f64>, StepError> {
+        self.governor_standard_after(x, xt, r, None)
+    }
+
+    /// (7) with the rate term `ν‖B(ũ − prev)‖²_Qg` when `prev` is given.
+    fn governor_standard_after(
+        &self,
+        x: &DVector<f64>,
+        xt: &DVector<f64>,
+        r: &DVector<f64>,
+        prev: Option<&DVector<f64>>,
+    ) -> Result<DVector<f64>, StepError> {
         let d = &self.data;
         let lo = d.outer.gauge((x - xt).as_slice());
         let total = lo + d.outer.gauge(xt.as_slice());
@@ -603,6 +648,19 @@ impl OnlineController {
             &mut a.buffers(),
         );
         a.restore()?;
+        if let Some(prev) = prev {
+            // + ν‖LB(ũ − prev)‖²: Hessian 2ν B'QgB, linear term −2ν B'QgB·prev.
+            let m = d.m();
+            let lb = &self.qg_root * DMatrix::from_row_slice(d.n(), m, d.b.data());
+            let w = lb.transpose() * &lb * (2.0 * self.rate);
+            let g = &w * prev;
+            for i in 0..m {
+                for j in 0..m {
+                    a.hess[i * m + j] += w[(i, j)];
+                }
+                a.lin[i] -= g[i];
+            }
+        }
         Ok(self.exact(a.solve(), "governor QP")?.x)
     }
 
@@ -631,6 +689,18 @@ impl OnlineController {
         xt_pred: &DVector<f64>,
         r: &DVector<f64>,
     ) -> Result<(DVector<f64>, DVector<f64>), StepError> {
+        self.governor_extended_after(x, xt_pred, r, None)
+    }
+
+    /// (11) and its stages, the rate term `ν‖LB(ũ − prev)‖²` joining stage
+    /// 1 when `prev` is given.
+    fn governor_extended_after(
+        &self,
+        x: &DVector<f64>,
+        xt_pred: &DVector<f64>,
+        r: &DVector<f64>,
+        prev: Option<&DVector<f64>>,
+    ) -> Result<(DVector<f64>, DVector<f64>), StepError> {
         let d = &self.data;
         let (n, m) = (d.n(), d.m());
         let v = n + m + 1;
@@ -648,7 +718,16 @@ impl OnlineController {
             }
         });
         let pick = DMatrix::from_fn(n, v, |i, j| if i == j { 1.0 } else { 0.0 });
-        let track = (l * &ab, l * r);
+        let mut track = (l * &ab, l * r);
+        if let Some(prev) = prev {
+            let pick_u = DMatrix::from_fn(m, v, |i, j| if j == n + i { 1.0 } else { 0.0 });
+            let lb = l * DMatrix::from_row_slice(n, m, d.b.data());
+            let s = self.rate.sqrt();
+            track = (
+                stack(&track.0, &(&lb * &pick_u * s)),
+                stack_v(&track.1, &(&lb * prev * s)),
+            );
+        }
         let near = (l * &pick, l * xt_pred);
         let mu = self.smoothing;
         let mut stages: Vec<(DMatrix<f64>, DVector<f64>)> = Vec::new();

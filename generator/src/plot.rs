@@ -1,12 +1,15 @@
 //! SVG pictures of IBT runs, after the paper's figures 5–7:
-//! - `sets.svg`: the outer and inner sets (projected on `x1, x2`) with the
-//!   reference, the virtual reference and the state trajectory (fig. 6);
+//! - `sets.svg`: the state set, the outer and inner sets (projected on
+//!   `x1, x2`) with the reference, the virtual reference and the state
+//!   trajectory (fig. 6);
 //! - `alpha_c.svg`: the scaling factor `α` and the interpolation factor `c`
 //!   over time (fig. 5);
 //! - `states_input.svg`: each state and input over time with its bounds
 //!   (fig. 7).
 //!
-//! Every file is written to a temporary name and renamed.
+//! Every file is written to a temporary name and renamed. Legends sit in
+//! their own column, right of the data; tick labels have no "-0" and the
+//! step axis has integers.
 
 use crate::polytope::Polytope;
 use crate::simulate::Row;
@@ -33,20 +36,84 @@ fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-/// The legend box, the same on every chart.
-fn legend_box<'a, DB: DrawingBackend + 'a>(
-    chart: &mut ChartContext<
-        'a,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+/// How a line looks, in the plot and in its legend entry.
+#[derive(Clone, Copy)]
+enum Stroke {
+    Solid(RGBColor, u32),
+    /// Colour, dash and gap lengths in pixels.
+    Dashed(RGBColor, u32, u32),
+    /// A filled area.
+    Fill(RGBAColor),
+}
+
+/// Width of the legend column, right of the data (never on top of it).
+const LEGEND_WIDTH: u32 = 200;
+
+/// The legend in its own column: each entry drawn with its line's own
+/// stroke (dash pattern, width, fill).
+fn legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, Stroke)],
 ) -> PlotResult {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)
+    for (i, (label, stroke)) in entries.iter().enumerate() {
+        let y = 40 + 24 * i as i32;
+        let (x0, x1) = (8, 44);
+        match *stroke {
+            Stroke::Solid(c, w) => {
+                area.draw(&PathElement::new(vec![(x0, y), (x1, y)], c.stroke_width(w)))
+                    .map_err(err)?;
+            }
+            Stroke::Dashed(c, dash, gap) => {
+                let mut x = x0;
+                while x < x1 {
+                    let end = (x + dash as i32).min(x1);
+                    area.draw(&PathElement::new(vec![(x, y), (end, y)], c.stroke_width(1)))
+                        .map_err(err)?;
+                    x = end + gap as i32;
+                }
+            }
+            Stroke::Fill(c) => {
+                area.draw(&Rectangle::new([(x0, y - 6), (x1, y + 6)], c.filled()))
+                    .map_err(err)?;
+            }
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x1 + 8, y - 7),
+            ("sans-serif", 14),
+        ))
+        .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// A tick label: at most four decimals, no trailing zeros, and never
+/// "-0".
+fn tick(v: &f64) -> String {
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    match s {
+        "-0" | "" => "0".to_string(),
+        s => s.to_string(),
+    }
+}
+
+/// A tick label on the step axis: an integer.
+fn step_tick(v: &f64) -> String {
+    tick(&v.round())
+}
+
+/// The legend entries of the runs' lines.
+fn run_entries(runs: &[Run]) -> Vec<(String, Stroke)> {
+    runs.iter()
+        .enumerate()
+        .map(|(k, r)| {
+            (
+                r.label.to_string(),
+                Stroke::Solid(COLOURS[k % COLOURS.len()], 2),
+            )
+        })
+        .collect()
 }
 
 /// One line per run, `value` of each row against the step `k`, labelled
@@ -67,9 +134,7 @@ fn time_series<'a, DB: DrawingBackend + 'a>(
                 r.rows.iter().map(|w| (w.k as f64, value(w))),
                 c.stroke_width(2),
             ))
-            .map_err(err)?
-            .label(r.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .map_err(err)?;
     }
     Ok(())
 }
@@ -125,10 +190,18 @@ fn write_atomically(path: &Path, draw: impl FnOnce(&Path) -> PlotResult) -> Plot
     std::fs::rename(&tmp, path).map_err(err)
 }
 
-/// Figure 6: sets, reference, virtual reference and state in the plane.
-pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> PlotResult {
-    let (o, i) = (shadow(outer)?, shadow(inner)?);
-    let pts = o.iter().copied().chain(runs.iter().flat_map(|r| {
+/// Figure 6: the state constraint set, the sets, reference, virtual
+/// reference and state in the plane of `x1, x2` (a projection when
+/// `n > 2`, and the axes say so).
+pub fn sets(
+    path: &Path,
+    outer: &Polytope,
+    inner: &Polytope,
+    state: &Polytope,
+    runs: &[Run],
+) -> PlotResult {
+    let (o, i, x) = (shadow(outer)?, shadow(inner)?, shadow(state)?);
+    let pts = x.iter().copied().chain(runs.iter().flat_map(|r| {
         r.rows
             .iter()
             .flat_map(|w| [(w.x[0], w.x[1]), (w.xref[0], w.xref[1]), (w.xt[0], w.xt[1])])
@@ -136,23 +209,37 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
     let pts: Vec<(f64, f64)> = pts.collect();
     let (x0, x1) = range(pts.iter().map(|p| p.0));
     let (y0, y1) = range(pts.iter().map(|p| p.1));
+    let projected = outer.dim() > 2;
+    let axis = |i: usize| {
+        if projected {
+            format!("x{i} (projection onto x1, x2)")
+        } else {
+            format!("x{i}")
+        }
+    };
+    let grey = RGBColor(120, 120, 120);
+    let outer_fill = RGBColor(200, 200, 200).mix(0.35);
+    let inner_fill = RGBColor(120, 170, 220).mix(0.35);
     write_atomically(path, |tmp| {
-        let root = SVGBackend::new(tmp, (900, 700)).into_drawing_area();
+        let root = SVGBackend::new(tmp, (1000, 700)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
+        let (plot, side) = root.split_horizontally(1000 - LEGEND_WIDTH);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(
-                "outer set Ωv, inner set Ωo, reference, virtual reference, state",
-                ("sans-serif", 18),
+                "state set X, outer set Ωv, inner set Ωo, reference, virtual reference, state",
+                ("sans-serif", 16),
             )
             .margin(10)
             .x_label_area_size(35)
-            .y_label_area_size(45)
+            .y_label_area_size(55)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         chart
             .configure_mesh()
-            .x_desc("x1")
-            .y_desc("x2")
+            .x_desc(axis(1))
+            .y_desc(axis(2))
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .draw()
             .map_err(err)?;
         let closed = |p: &[(f64, f64)]| {
@@ -162,21 +249,30 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
                 .collect::<Vec<_>>()
         };
         chart
-            .draw_series(std::iter::once(Polygon::new(
-                o.clone(),
-                RGBColor(200, 200, 200).mix(0.4),
-            )))
+            .draw_series(DashedLineSeries::new(
+                closed(&x),
+                8,
+                4,
+                grey.stroke_width(1),
+            ))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Polygon::new(o.clone(), outer_fill)))
             .map_err(err)?;
         chart
             .draw_series(LineSeries::new(closed(&o), BLACK.stroke_width(2)))
-            .map_err(err)?
-            .label("Ωv")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+            .map_err(err)?;
         chart
-            .draw_series(LineSeries::new(closed(&i), RGBColor(120, 120, 120)))
-            .map_err(err)?
-            .label("Ωo")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120)));
+            .draw_series(std::iter::once(Polygon::new(i.clone(), inner_fill)))
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(closed(&i), grey.stroke_width(1)))
+            .map_err(err)?;
+        let mut entries = vec![
+            ("X".to_string(), Stroke::Dashed(grey, 8, 4)),
+            ("Ωv".to_string(), Stroke::Fill(outer_fill)),
+            ("Ωo".to_string(), Stroke::Fill(inner_fill)),
+        ];
         if let Some(r) = runs.first() {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -185,9 +281,8 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
                     4,
                     BLACK.into(),
                 ))
-                .map_err(err)?
-                .label("xref")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                .map_err(err)?;
+            entries.push(("xref".to_string(), Stroke::Dashed(BLACK, 6, 4)));
         }
         for (k, r) in runs.iter().enumerate() {
             let c = COLOURS[k % COLOURS.len()];
@@ -196,23 +291,19 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
                     r.rows.iter().map(|w| (w.xt[0], w.xt[1])),
                     3,
                     3,
-                    c.mix(0.7).into(),
+                    c.into(),
                 ))
-                .map_err(err)?
-                .label(format!("x̃ ({})", r.label))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.mix(0.7)));
+                .map_err(err)?;
             chart
                 .draw_series(LineSeries::new(
                     r.rows.iter().map(|w| (w.x[0], w.x[1])),
                     c.stroke_width(2),
                 ))
-                .map_err(err)?
-                .label(format!("x ({})", r.label))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
+                .map_err(err)?;
+            entries.push((format!("x̃ ({})", r.label), Stroke::Dashed(c, 3, 3)));
+            entries.push((format!("x ({})", r.label), Stroke::Solid(c, 2)));
         }
-        legend_box(&mut chart)?;
+        legend(&side, &entries)?;
         root.present().map_err(err)
     })
 }
@@ -221,9 +312,10 @@ pub fn sets(path: &Path, outer: &Polytope, inner: &Polytope, runs: &[Run]) -> Pl
 pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
     let kmax = runs.iter().map(|r| r.rows.len()).max().unwrap_or(1) as f64;
     write_atomically(path, |tmp| {
-        let root = SVGBackend::new(tmp, (900, 600)).into_drawing_area();
+        let root = SVGBackend::new(tmp, (1000, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let panels = root.split_evenly((2, 1));
+        let (plots, side) = root.split_horizontally(1000 - LEGEND_WIDTH);
+        let panels = plots.split_evenly((2, 1));
         for (panel, (name, get)) in panels
             .iter()
             .zip([("scaling factor α", 0usize), ("interpolation factor c", 1)])
@@ -232,13 +324,19 @@ pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
                 .caption(name, ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(30)
-                .y_label_area_size(40)
+                .y_label_area_size(45)
                 .build_cartesian_2d(0.0..kmax, -0.02..1.02)
                 .map_err(err)?;
-            chart.configure_mesh().x_desc("k").draw().map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("k")
+                .x_label_formatter(&step_tick)
+                .y_label_formatter(&tick)
+                .draw()
+                .map_err(err)?;
             time_series(&mut chart, runs, |w| if get == 0 { w.alpha } else { w.c })?;
-            legend_box(&mut chart)?;
         }
+        legend(&side, &run_entries(runs))?;
         root.present().map_err(err)
     })
 }
@@ -264,10 +362,12 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
         };
         (lo, hi)
     };
+    let grey = RGBColor(150, 150, 150);
     write_atomically(path, |tmp| {
-        let root = SVGBackend::new(tmp, (900, 250 * (n + m) as u32)).into_drawing_area();
+        let root = SVGBackend::new(tmp, (1000, 250 * (n + m) as u32)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let panels = root.split_evenly((n + m, 1));
+        let (plots, side) = root.split_horizontally(1000 - LEGEND_WIDTH);
+        let panels = plots.split_evenly((n + m, 1));
         for (j, panel) in panels.iter().enumerate() {
             let (is_state, i) = if j < n { (true, j) } else { (false, j - n) };
             let get = |w: &Row| if is_state { w.x[i] } else { w.u[i] };
@@ -293,17 +393,23 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
                 .caption(&name, ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(30)
-                .y_label_area_size(45)
+                .y_label_area_size(55)
                 .build_cartesian_2d(0.0..kmax, y0..y1)
                 .map_err(err)?;
-            chart.configure_mesh().x_desc("k").draw().map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("k")
+                .x_label_formatter(&step_tick)
+                .y_label_formatter(&tick)
+                .draw()
+                .map_err(err)?;
             for b in [lo, hi].into_iter().flatten() {
                 chart
                     .draw_series(DashedLineSeries::new(
                         [(0.0, b), (kmax, b)],
                         5,
                         5,
-                        RGBColor(150, 150, 150).into(),
+                        grey.into(),
                     ))
                     .map_err(err)?;
             }
@@ -315,13 +421,16 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
                         4,
                         BLACK.into(),
                     ))
-                    .map_err(err)?
-                    .label("xref")
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                    .map_err(err)?;
             }
             time_series(&mut chart, runs, get)?;
-            legend_box(&mut chart)?;
         }
+        let mut entries = vec![
+            ("xref".to_string(), Stroke::Dashed(BLACK, 6, 4)),
+            ("bounds of X, U".to_string(), Stroke::Dashed(grey, 5, 5)),
+        ];
+        entries.extend(run_entries(runs));
+        legend(&side, &entries)?;
         root.present().map_err(err)
     })
 }
@@ -346,7 +455,7 @@ pub fn all(
     if outer.dim() >= 2 {
         pictures.push((
             dir.join(format!("{prefix}sets.svg")),
-            Box::new(|p: &Path| sets(p, outer, inner, runs)),
+            Box::new(|p: &Path| sets(p, outer, inner, state, runs)),
         ));
     }
     pictures.push((

@@ -137,17 +137,20 @@ pub fn simulate(
     };
     let mut rows = Vec::with_capacity(sc.steps + 1);
     let mut fallback_steps = 0;
+    let mut prev_ut: Option<DVector<f64>> = None;
     let (mut cost, mut virtual_cost, mut viol, mut err_excess, mut alpha_sum) =
         (0.0, 0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
     let start = Instant::now();
     for k in 0..sc.steps {
-        let s = ctl.step(&x, &xt, &sc.reference[k + 1]).map_err(|e| {
-            if k == 0 {
-                SimError::Start(e)
-            } else {
-                SimError::Step(k, e)
-            }
-        })?;
+        let s = ctl
+            .step_after(&x, &xt, &sc.reference[k + 1], prev_ut.as_ref())
+            .map_err(|e| {
+                if k == 0 {
+                    SimError::Start(e)
+                } else {
+                    SimError::Step(k, e)
+                }
+            })?;
         viol = viol
             .max(state.relative_violation(&x))
             .max(input.relative_violation(&s.u));
@@ -167,6 +170,7 @@ pub fn simulate(
         x = &a * &x + &b * &s.u;
         virtual_cost += (&s.xt_next - &sc.reference[k + 1]).norm_squared();
         xt = s.xt_next;
+        prev_ut = Some(s.ut);
         cost += (&x - &sc.reference[k + 1]).norm_squared();
     }
     let elapsed = start.elapsed();

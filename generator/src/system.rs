@@ -60,6 +60,8 @@ pub struct System {
     pub q_gov: DMatrix<f64>,
     /// `[governor] smoothing`: `μ` of smoothed extended IBT, when given.
     pub smoothing: Option<f64>,
+    /// `[governor] rate`: `ν` of the governor's rate term, when given.
+    pub rate: Option<f64>,
 }
 
 impl System {
@@ -151,27 +153,17 @@ impl System {
             ),
             other => key_err("a, b", other.to_string()),
         })?;
-        let (q_gov, smoothing) = match root.get("governor") {
-            None => (DMatrix::identity(n, n), None),
+        let (q_gov, smoothing, rate) = match root.get("governor") {
+            None => (DMatrix::identity(n, n), None, None),
             Some(Value::Table(g)) => {
-                only_keys(g, "governor.", &["q", "smoothing"])?;
+                only_keys(g, "governor.", &["q", "smoothing", "rate"])?;
                 let q = match g.get("q") {
                     None => DMatrix::identity(n, n),
                     Some(_) => governor_weight(g, &b)?,
                 };
-                let mu = match g.get("smoothing") {
-                    None => None,
-                    Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
-                        Some(mu) if mu.is_finite() && mu >= 0.0 => Some(mu),
-                        _ => {
-                            return Err(key_err(
-                                "governor.smoothing",
-                                "must be a finite number ≥ 0",
-                            ))
-                        }
-                    },
-                };
-                (q, mu)
+                let mu = non_negative(g, "smoothing", "governor.smoothing")?;
+                let nu = non_negative(g, "rate", "governor.rate")?;
+                (q, mu, nu)
             }
             Some(_) => return Err(key_err("governor", "must be a table")),
         };
@@ -187,6 +179,7 @@ impl System {
             max_facets,
             q_gov,
             smoothing,
+            rate,
         })
     }
 }
@@ -277,6 +270,17 @@ fn weight(t: &Table, name: &str, key: &str, dim: usize) -> Result<DMatrix<f64>, 
         return Err(key_err(key, "must be positive definite"));
     }
     Ok(w)
+}
+
+/// An optional finite number ≥ 0.
+fn non_negative(t: &Table, name: &str, key: &str) -> Result<Option<f64>, SystemError> {
+    match t.get(name) {
+        None => Ok(None),
+        Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
+            Some(x) if x.is_finite() && x >= 0.0 => Ok(Some(x)),
+            _ => Err(key_err(key, "must be a finite number ≥ 0")),
+        },
+    }
 }
 
 /// `[governor] q`: symmetric, positive semi-definite, and `B'QgB ≻ 0` (the

@@ -171,7 +171,15 @@ fn closed_loop_run(
     } else {
         0.0
     };
-    let ctl = OnlineController::new(d.controller_data(sys), mode, policy).with_smoothing(mu);
+    // Every other pair of runs has the governor's rate term.
+    let nu = if (run / 4) % 2 == 1 {
+        ibt::online::DEFAULT_RATE
+    } else {
+        0.0
+    };
+    let ctl = OnlineController::new(d.controller_data(sys), mode, policy)
+        .with_smoothing(mu)
+        .with_rate(nu);
     let t = rng.uniform();
     let x0 = point_in_outer(&mut rng, d, t);
     let mut reference = Vec::new();
@@ -194,7 +202,7 @@ fn closed_loop_run(
         reference,
     };
     let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-        .unwrap_or_else(|e| panic!("{name} {mode:?} μ = {mu} run {run}: {e}"));
+        .unwrap_or_else(|e| panic!("{name} {mode:?} μ = {mu} ν = {nu} run {run}: {e}"));
     // Without allow_fallback a fallback is an error above; the counter
     // says the same.
     assert_eq!(s.fallback_steps, 0, "{name} {mode:?} run {run}");

@@ -22,6 +22,10 @@ pub struct Args {
     /// ibt's default).
     #[arg(long)]
     smoothing: Option<f64>,
+    /// ν of the governor's rate term in every run (default: the system
+    /// file's, else ibt's default; 0 is the paper's governor).
+    #[arg(long)]
+    rate: Option<f64>,
     /// Which optimal α the governor takes.
     #[arg(long, value_enum, default_value = "nearest-inner")]
     alpha_policy: crate::simulate::PolicyArg,
@@ -47,6 +51,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let sc = Scenario::from_file(&scenario, &sys.a, &sys.b)
         .map_err(|e| Failure::Input(format!("{}: {e}", scenario.display())))?;
     let mu = crate::simulate::smoothing(args.smoothing, &sys)?;
+    let nu = crate::simulate::rate(args.rate, &sys)?;
     let d = crate::design(&sys)?;
     println!(
         "system {} (n = {}, m = {}), scenario {}",
@@ -93,7 +98,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             mode,
             crate::simulate::policy(args.alpha_policy),
         )
-        .with_smoothing(mu);
+        .with_smoothing(mu)
+        .with_rate(nu);
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
             .map_err(|e| crate::simulate::failure(e, &scenario))?;
         println!(
@@ -109,7 +115,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         trajectories.push((name, rows, s));
     }
-    println!("(smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
+    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
     // Files only once both runs have succeeded: a failed demo leaves no
     // CSV behind (each is written to a temporary name and renamed).
     for (name, rows, s) in &trajectories {

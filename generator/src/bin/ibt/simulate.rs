@@ -57,6 +57,11 @@ pub struct Args {
     /// ibt's default (see the README's sweep).
     #[arg(long)]
     smoothing: Option<f64>,
+    /// Weight ν ≥ 0 of the governor's rate term ν‖B(ũ − ũ_prev)‖²_Qg (both
+    /// modes; damps chattering of the virtual input; 0 is the paper's
+    /// governor). Default: `[governor] rate` of the system file, else 2.
+    #[arg(long)]
+    rate: Option<f64>,
     /// Accept a step whose selection could not be made exactly (a
     /// tie-break or second stage that no solver could finish) instead of
     /// stopping with exit status 1; such steps are counted in the summary.
@@ -103,12 +108,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ));
     }
     let mu = smoothing(args.smoothing, &sys)?;
+    let nu = rate(args.rate, &sys)?;
     let ctl = OnlineController::new(
         design.controller_data(&sys),
         mode,
         policy(args.alpha_policy),
     )
     .with_smoothing(if mode == Mode::Extended { mu } else { 0.0 })
+    .with_rate(nu)
     .with_fallback(args.allow_fallback);
     let (rows, s) =
         simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| failure(e, &args.scenario))?;
@@ -126,7 +133,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if args.json {
         let v = json!({
             "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": "online",
-            "smoothing": ctl.smoothing,
+            "smoothing": ctl.smoothing, "rate": ctl.rate,
             "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
             "max_violation": violation,
             "max_error_excess": s.max_error_excess.max(0.0), "mean_alpha": s.mean_alpha,
@@ -183,6 +190,17 @@ pub fn smoothing(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {
         )));
     }
     Ok(mu)
+}
+
+/// The rate weight `ν`: the flag, else the system file's, else the default.
+pub fn rate(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {
+    let nu = flag.or(sys.rate).unwrap_or(ibt::online::DEFAULT_RATE);
+    if !(nu.is_finite() && nu >= 0.0) {
+        return Err(Failure::Input(format!(
+            "rate must be a finite number ≥ 0 (got {nu})"
+        )));
+    }
+    Ok(nu)
 }
 
 /// A bad start is bad input (exit 2), a step that fails after it an
