@@ -103,6 +103,23 @@ fn step_tick(v: &f64) -> String {
     tick(&v.round())
 }
 
+/// The axes of a chart over the steps `k`: integer ticks on `k`.
+fn step_axes<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> PlotResult {
+    chart
+        .configure_mesh()
+        .x_desc("k")
+        .x_label_formatter(&step_tick)
+        .y_label_formatter(&tick)
+        .draw()
+        .map_err(err)
+}
+
 /// The legend entries of the runs' lines.
 fn run_entries(runs: &[Run]) -> Vec<(String, Stroke)> {
     runs.iter()
@@ -327,13 +344,7 @@ pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
                 .y_label_area_size(45)
                 .build_cartesian_2d(0.0..kmax, -0.02..1.02)
                 .map_err(err)?;
-            chart
-                .configure_mesh()
-                .x_desc("k")
-                .x_label_formatter(&step_tick)
-                .y_label_formatter(&tick)
-                .draw()
-                .map_err(err)?;
+            step_axes(&mut chart)?;
             time_series(&mut chart, runs, |w| if get == 0 { w.alpha } else { w.c })?;
         }
         legend(&side, &run_entries(runs))?;
@@ -396,13 +407,7 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
                 .y_label_area_size(55)
                 .build_cartesian_2d(0.0..kmax, y0..y1)
                 .map_err(err)?;
-            chart
-                .configure_mesh()
-                .x_desc("k")
-                .x_label_formatter(&step_tick)
-                .y_label_formatter(&tick)
-                .draw()
-                .map_err(err)?;
+            step_axes(&mut chart)?;
             for b in [lo, hi].into_iter().flatten() {
                 chart
                     .draw_series(DashedLineSeries::new(

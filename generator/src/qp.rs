@@ -350,10 +350,8 @@ fn flat_descent(
     grad: &DVector<f64>,
     rows: &DMatrix<f64>,
 ) -> Option<DVector<f64>> {
-    let (n, k) = (grad.len(), rows.nrows());
-    let mut padded = DMatrix::zeros(k.max(n), n);
-    padded.rows_mut(0, k).copy_from(rows);
-    let svd = padded.svd(false, true);
+    let n = grad.len();
+    let svd = padded_svd(rows, n);
     let v_t = svd.v_t?;
     let sigma = svd.singular_values;
     let cut = RANK_TOL * sigma.max().max(f64::MIN_POSITIVE);
@@ -374,6 +372,18 @@ fn flat_descent(
     }
     let d = zb * w;
     (d.norm() > KKT_RESIDUAL * (1.0 + grad.amax())).then_some(d)
+}
+
+/// The SVD of `rows` padded with zero rows to at least `n` rows, which
+/// gives the full `V` (a basis of the null space as well as the row space).
+fn padded_svd(
+    rows: &DMatrix<f64>,
+    n: usize,
+) -> nalgebra::linalg::SVD<f64, nalgebra::Dyn, nalgebra::Dyn> {
+    let k = rows.nrows();
+    let mut padded = DMatrix::zeros(k.max(n), n);
+    padded.rows_mut(0, k).copy_from(rows);
+    padded.svd(true, true)
 }
 
 /// A singular value below this, relative to the largest, is zero: the
@@ -398,10 +408,7 @@ pub fn kkt_solve(
     r: &DVector<f64>,
 ) -> Option<DVector<f64>> {
     let (n, k) = (q.len(), rows.nrows());
-    // Padding R with zero rows to at least n rows gives the full V.
-    let mut padded = DMatrix::zeros(k.max(n), n);
-    padded.rows_mut(0, k).copy_from(rows);
-    let svd = padded.svd(true, true);
+    let svd = padded_svd(rows, n);
     let (u, v_t) = (svd.u?, svd.v_t?);
     let sigma = svd.singular_values;
     let cut = RANK_TOL * sigma.max().max(f64::MIN_POSITIVE);
