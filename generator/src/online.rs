@@ -755,19 +755,17 @@ impl OnlineController {
             };
             let hess = mk.transpose() * mk * 2.0;
             let lin = -(mk.transpose() * tk) * 2.0;
-            let s = match a.solve_with(Some(&hess), &lin) {
-                s if s.status == RefStatus::Optimal && (s.polished || k == 0) => s,
-                s if k == 0 => self.exact(s, what)?,
-                _ => {
-                    // The earlier stages' point is feasible and optimal for
-                    // them; it is not the selection.
-                    self.fallback(what)?;
-                    break;
-                }
-            };
-            if k == 0 && !s.polished {
+            let solved = a.solve_with(Some(&hess), &lin);
+            let s = if k == 0 {
+                self.exact(solved, what)?
+            } else if solved.status == RefStatus::Optimal && solved.polished {
+                solved
+            } else {
+                // The earlier stages' point is feasible and optimal for
+                // them; it is not the selection.
                 self.fallback(what)?;
-            }
+                break;
+            };
             if k + 1 < stages.len() {
                 self.fix_image(&mut a, mk, &s.x, &scale, &mut fixed)?;
             }

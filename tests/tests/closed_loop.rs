@@ -67,6 +67,29 @@ fn closed_loop_four_state_extended() {
     closed_loop_properties("four_state", Mode::Extended, RUNS, STEPS, TOL);
 }
 
+/// A positive semi-definite `Qg` (the set-point weight of docs/method.md:
+/// the position only), standard IBT: the closed-loop properties hold and no
+/// step needs a fallback. (Extended IBT with a singular `Qg` still refuses
+/// about 2 steps in 100 runs: its third stage, in the `‖Fv·‖` norm, meets
+/// working sets the exact methods give up on.)
+#[test]
+fn closed_loop_semidefinite_governor_weight() {
+    let (mut sys, _) = shipped("four_state");
+    let mut q = nalgebra::DMatrix::zeros(4, 4);
+    q[(0, 0)] = 1.0;
+    sys.q_gov = q;
+    let d = ibt::design::Design::compute(&sys).unwrap();
+    closed_loop(
+        "four_state, Qg = e1 e1'",
+        &sys,
+        &d,
+        Mode::Standard,
+        RUNS,
+        STEPS,
+        TOL,
+    );
+}
+
 /// The paper's section V-B claim, on every shipped double-integrator
 /// scenario: extended IBT, free to reset x̃, tracks the *virtual* reference
 /// at least as well as standard IBT (the sum of the governors' objectives).
