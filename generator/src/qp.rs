@@ -59,7 +59,43 @@ pub fn solve(
 /// Solves the QP from a feasible `start` (feasible to `QP_FEAS_TOL`). On
 /// failure the point returned is the last iterate (feasible, not optimal):
 /// a guess for [`solve_on_active_set`].
+///
+/// The method runs in variables `z = S ẑ` scaled so that the Hessian has a
+/// unit diagonal (`S = diag(H_jj^(−1/2))`; for a variable without
+/// curvature, such as the governor's `α`, the inverse of its largest
+/// coefficient in `G`), by powers of two. Its decisions — which curvature
+/// is zero, which step is zero — then do not depend on the units of the
+/// variables: with the states in thousandths, the curvature of `x̃` fell
+/// below `CURVATURE_TOL` times that of `ũ` and the method stopped 1e-6
+/// short of the optimum.
 pub fn solve_from(
+    hess: &DMatrix<f64>,
+    q: &DVector<f64>,
+    g: &DMatrix<f64>,
+    h: &DVector<f64>,
+    start: DVector<f64>,
+) -> (QpStatus, DVector<f64>) {
+    let n = q.len();
+    let s = DVector::from_fn(n, |j, _| {
+        let d = hess[(j, j)];
+        if d > 0.0 {
+            crate::lp::pow2(1.0 / d.sqrt())
+        } else {
+            crate::lp::pow2(1.0 / g.column(j).amax())
+        }
+    });
+    let sm = DMatrix::from_diagonal(&s);
+    let (status, zhat) = solve_from_scaled(
+        &(&sm * hess * &sm),
+        &q.component_mul(&s),
+        &(g * &sm),
+        h,
+        start.component_div(&s),
+    );
+    (status, zhat.component_mul(&s))
+}
+
+fn solve_from_scaled(
     hess: &DMatrix<f64>,
     q: &DVector<f64>,
     g: &DMatrix<f64>,

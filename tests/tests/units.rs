@@ -35,13 +35,11 @@ fn scenario_of(sys: &System) -> Scenario {
 
 /// Agreement of one extended step across units, relative: nine steps in
 /// ten to `EXTENDED_TYPICAL`, every step to `EXTENDED_WORST`. Not yet the
-/// design's 1e-9 for every step (standard IBT meets it over whole
-/// trajectories, to 1e-13): where the reference is nearly reached the
-/// extended objective has directions of curvature ~1e-7 of its largest,
-/// and the optimizer is fixed only to the round-off of the gradient over
-/// that curvature. Measured (160 steps of each shipped scenario): medians
-/// 1e-13 … 5e-11, 90th percentiles up to 7.7e-9, worst 1.6e-4
-/// (triple_integrator, μ = 0, in u).
+/// design's 1e-9 at every step (standard IBT meets it over whole
+/// trajectories, to 1e-13). Measured (160 steps of each shipped scenario,
+/// `-- --nocapture` prints them): 90th percentiles ≤ 1.3e-9, worst steps
+/// 2e-12 … 1.1e-8, except the triple integrator without smoothing, 1.2e-4
+/// at one step.
 const EXTENDED_TYPICAL: f64 = 1e-8;
 const EXTENDED_WORST: f64 = 1e-3;
 
@@ -133,6 +131,7 @@ fn trajectories_do_not_depend_on_units() {
             gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
             let typical = gaps[gaps.len() * 9 / 10].0;
             let (worst, at) = *gaps.last().expect("steps");
+            println!("{name} extended μ = {mu}: 90th percentile {typical:.1e}, worst {worst:.1e} at k = {at}");
             assert!(
                 typical <= EXTENDED_TYPICAL && worst <= EXTENDED_WORST,
                 "{name} extended μ = {mu}: 90th percentile {typical:.2e}, worst {worst:.2e} at k = {at} (relative)"
