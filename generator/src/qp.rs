@@ -367,7 +367,15 @@ fn first_block(
         // A row taken as parallel may be crossed by `room`, no more.
         let extra = if parallel.contains(&i) { room } else { 0.0 };
         let gp = g.row(i).dot(&p.transpose());
-        if gp > 1e-14 * (1.0 + g.row(i).amax()) {
+        // Along an unlimited ray (a flat direction) every row that the ray
+        // approaches at all may block: a bar on g_i'p would let a step of
+        // 1e12 cross a row met at a grazing angle.
+        let bar = if limit.is_finite() {
+            1e-14 * (1.0 + g.row(i).amax())
+        } else {
+            0.0
+        };
+        if gp > bar {
             let t = ((h[i] - g.row(i).dot(&z.transpose())).max(0.0) + extra) / gp;
             if t < step - 1e-15 {
                 step = t;

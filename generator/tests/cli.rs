@@ -119,6 +119,30 @@ fn ibt_cases() -> Vec<(&'static str, &'static str, &'static str, &'static str)> 
             "a, b",
         ),
         ("steps 0", "steps = 10 ", "steps = 0 ", "outer.steps"),
+        (
+            "negative smoothing",
+            "[governor]",
+            "[governor]\nsmoothing = -1.0",
+            "governor.smoothing",
+        ),
+        (
+            "negative rate",
+            "[governor]",
+            "[governor]\nrate = -0.5",
+            "governor.rate",
+        ),
+        (
+            "Qg with B'QgB singular",
+            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+            "[governor]\nq = [[0.0, 0.0], [0.0, 0.0]]",
+            "governor.q",
+        ),
+        (
+            "Qg indefinite",
+            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+            "[governor]\nq = [[1.0, 0.0], [0.0, -1.0]]",
+            "governor.q",
+        ),
         ("not toml", "[state]", "[state", "not valid TOML"),
     ]
 }
@@ -206,6 +230,67 @@ fn simulate_bad_input_exits_2() {
         );
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Bad governor flags are bad input (exit 2, the flag named); a
+/// semi-definite Qg with B'QgB ≻ 0 is accepted.
+#[test]
+fn governor_flags_and_semidefinite_weight() {
+    let run = |extra: &[&str]| {
+        ibt()
+            .arg("simulate")
+            .arg(data("systems/double_integrator.toml"))
+            .arg("--scenario")
+            .arg(data("scenarios/steps.toml"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for (flags, needle) in [
+        (
+            &["--mode", "standard", "--smoothing", "1"][..],
+            "--smoothing",
+        ),
+        (&["--mode", "extended", "--smoothing=-1"][..], "smoothing"),
+        (&["--rate=-2"][..], "rate"),
+    ] {
+        let out = run(flags);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(
+            err.contains(needle) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+    }
+    // Position only: B'QgB = 0.0032² > 0.
+    let dir = std::env::temp_dir().join(format!("ibt-qg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sys = dir.join("di.toml");
+    let text = good().replace(
+        "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+        "[governor]\nq = [[1.0, 0.0], [0.0, 0.0]]",
+    );
+    assert!(
+        text.contains("[0.0, 0.0]]"),
+        "the governor weight was replaced"
+    );
+    std::fs::write(&sys, text).unwrap();
+    let out = ibt()
+        .arg("simulate")
+        .arg(&sys)
+        .arg("--scenario")
+        .arg(data("scenarios/steps.toml"))
+        .args(["--mode", "standard", "--json"])
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fallback_steps"].as_u64(), Some(0));
 }
 
 #[test]
