@@ -20,10 +20,9 @@ use nalgebra::{DMatrix, DVector};
 
 /// Feasibility and step tolerance, relative to `1 + ‖h‖∞`.
 pub const QP_FEAS_TOL: f64 = 1e-12;
-/// A step that lowers the objective by less than this, relative to the
-/// size of its terms, is zero: a few hundred times the round-off of
-/// evaluating the objective.
-pub const QP_STEP_TOL: f64 = 1e-13;
+/// A step shorter than this, relative to `1 + ‖z‖∞` in the scaled
+/// variables, is zero: a few thousand times the round-off of the solve.
+pub const QP_STEP_TOL: f64 = 1e-12;
 /// A working-set multiplier above `−QP_DUAL_TOL` times the size of the
 /// objective's terms counts as non-negative: round-off of the
 /// least-squares multipliers, no more.
@@ -145,14 +144,13 @@ fn solve_from_scaled(
         let p = sol.rows(0, n).into_owned();
         // With n independent rows in the working set the step is zero by
         // construction.
-        // The step is zero when it would not lower the objective by more
-        // than the round-off of evaluating it: a test in the objective's
-        // own units (the components of p carry those of their variables,
-        // and a bar on ‖p‖∞ relative to ‖z‖∞ let a 1e-4 step in ũ pass for
-        // zero when the states were written in thousandths).
-        let decrease = -(grad.dot(&p) + 0.5 * p.dot(&(hess * &p)));
+        // The step is zero when it is round-off of the solve, relative to
+        // the point, in the scaled variables (unit Hessian diagonal, see
+        // `solve_from`), so that no variable's units decide. A test on the
+        // objective's decrease instead stopped 1e-6 short of the optimum:
+        // the decrease is quadratic in the distance.
         let size = 1.0 + (0.5 * z.dot(&(hess * &z))).abs() + q.dot(&z).abs();
-        if k == n || decrease <= QP_STEP_TOL * size {
+        if k == n || p.amax() <= QP_STEP_TOL * (1.0 + z.amax()) {
             // Stationary on the working set: drop a negative multiplier —
             // the most negative, or after a zero step the first (Bland's
             // rule: at a degenerate vertex the method could cycle).
