@@ -50,6 +50,13 @@ pub const ALPHA_ZERO: f64 = 1e-12;
 /// 1e-13 proved too little room on the triple integrator, 1e-12 too much
 /// drift on the double integrator.
 pub const EXACT_ROOM: f64 = 3e-13;
+/// Half-width of the slab that fixes a stage's optimal image for the next
+/// stage of the extended governor, relative to `1 + |value|` in the
+/// dimensionless variables: a hundred times the round-off of evaluating
+/// the image. The next stage moves along the optimal face within the slab,
+/// amplified by the face's conditioning (1e4 seen on the triple
+/// integrator), so EXACT_ROOM (3e-13) there cost 5e-9 in `x̃`.
+pub const FIX_ROOM: f64 = 1e-14;
 /// A feasible set narrower than this (relative to `1 + ‖z‖∞`) in every
 /// variable an objective sees is a point: the room added to thin sets
 /// (EXACT_ROOM) leaves widths of ~1e-12 behind, and a second stage on it
@@ -832,7 +839,7 @@ impl OnlineController {
                 .collect()
         };
         // The rows so far are relaxed only by z's own residual (none, for
-        // a verified optimizer); the new slab gets EXACT_ROOM on each side.
+        // a verified optimizer); the new slab gets FIX_ROOM on each side.
         // Relaxing every row again at every stage would widen the earlier
         // slabs stage after stage, and the answer would then depend on
         // which solver's residual happened to widen them.
@@ -848,8 +855,8 @@ impl OnlineController {
             let row: Vec<f64> = e.component_div(scale).iter().copied().collect();
             let neg: Vec<f64> = row.iter().map(|x| -x).collect();
             let value = e.dot(&zhat);
-            a.push_row(&row, value + EXACT_ROOM);
-            a.push_row(&neg, -value + EXACT_ROOM);
+            a.push_row(&row, value + FIX_ROOM * (1.0 + value.abs()));
+            a.push_row(&neg, -value + FIX_ROOM * (1.0 + value.abs()));
         }
         fixed.extend(new);
         a.thin = true;

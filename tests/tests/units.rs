@@ -38,7 +38,7 @@ fn scenario_of(sys: &System) -> Scenario {
 /// design's 1e-9 at every step (standard IBT meets it over whole
 /// trajectories, to 1e-13). Measured (160 steps of each shipped scenario,
 /// `-- --nocapture` prints them): 90th percentiles ≤ 1.3e-9, worst steps
-/// 2e-12 … 1.1e-8, except the triple integrator without smoothing, 4e-7
+/// 2e-13 … 1.0e-8, except the triple integrator without smoothing, 1.3e-7
 /// at one step.
 const EXTENDED_TYPICAL: f64 = 1e-8;
 const EXTENDED_WORST: f64 = 1e-5;
