@@ -12,7 +12,10 @@
 //!   `n` linearly independent ones, every row holds `n` affinely
 //!   independent vertices, and the face lattice the incidence spans is
 //!   thin (the diamond property, [`crate::lattice`]), which a list with a
-//!   vertex missing violates.
+//!   vertex missing violates;
+//! - the volumes computed from the vertex lists agree with an independent
+//!   estimate from the H-representation alone: the fraction of a Halton
+//!   point set in the bounding box (found by LPs) that satisfies every row.
 //!
 //! Each certificate reports its margin: the worst normalized excess, which
 //! must be `≤ CERT_TOL`.
@@ -193,4 +196,77 @@ pub fn vertex_list(name: &'static str, p: &Polytope, vrep: &VRep) -> Certificate
         return fail(why);
     }
     Certificate::new(name, view.worst_violation)
+}
+
+/// Points of the volume check. A quasi-random (Halton) set: its error is
+/// below that of as many random points, whose relative standard deviation
+/// `√((1 − f)/(f·N))` for a set filling a fraction `f` of its box is the
+/// bound used (0.3 % at `f = 0.5`; measured errors are ten times smaller).
+pub const VOLUME_POINTS: usize = 100_000;
+/// The volume check passes within this many standard deviations: a wrong
+/// vertex list shows as a volume off by tens of percent (21.76 against
+/// 75.39 on the triple integrator before the vertex walk), far outside.
+pub const VOLUME_SIGMAS: f64 = 6.0;
+
+/// `vol(p)` as reported (from the vertex list) against the Halton estimate
+/// from the H-representation.
+pub fn volume(
+    name: &'static str,
+    p: &Polytope,
+    reported: f64,
+) -> Result<Certificate, PolytopeError> {
+    let n = p.dim();
+    let mut lo = DVector::zeros(n);
+    let mut hi = DVector::zeros(n);
+    for j in 0..n {
+        let e = DVector::from_fn(n, |i, _| if i == j { 1.0 } else { 0.0 });
+        match (p.support(&e)?, p.support(&-e)?) {
+            (Support::Finite(a), Support::Finite(b)) => {
+                hi[j] = a;
+                lo[j] = -b;
+            }
+            _ => return Err(PolytopeError::Unbounded),
+        }
+    }
+    let width = &hi - &lo;
+    let box_volume: f64 = width.iter().product();
+    // Plain row-major slices: this loop runs 1e5 × rows × n times.
+    let rows: Vec<(Vec<f64>, f64)> = (0..p.rows())
+        .map(|i| (p.f().row(i).iter().copied().collect(), p.g()[i]))
+        .collect();
+    let mut x = vec![0.0; n];
+    let inside = (1..=VOLUME_POINTS)
+        .filter(|&k| {
+            for (j, xj) in x.iter_mut().enumerate() {
+                *xj = lo[j] + width[j] * halton(k, PRIMES[j % PRIMES.len()]);
+            }
+            // Stops at the first row violated: half the points are outside.
+            rows.iter()
+                .all(|(f, g)| f.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() <= *g)
+        })
+        .count();
+    let fraction = (inside as f64 / VOLUME_POINTS as f64).max(1.0 / VOLUME_POINTS as f64);
+    let estimate = box_volume * fraction;
+    let sigma = box_volume * (fraction * (1.0 - fraction) / VOLUME_POINTS as f64).sqrt();
+    let margin = VOLUME_SIGMAS * sigma.max(f64::MIN_POSITIVE);
+    Ok(Certificate {
+        detail: Some(format!(
+            "volume {reported:.6} from the vertex list, {estimate:.6} ± {sigma:.2e} from {VOLUME_POINTS} points of the H-representation"
+        )),
+        ..Certificate::new(name, (reported - estimate).abs() / margin - 1.0)
+    })
+}
+
+/// The first primes: the bases of the Halton sequence, one per dimension.
+const PRIMES: [u64; 12] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37];
+
+/// The `k`-th element of the van der Corput sequence in base `b`.
+fn halton(mut k: usize, b: u64) -> f64 {
+    let (mut f, mut r) = (1.0, 0.0);
+    while k > 0 {
+        f /= b as f64;
+        r += f * (k as u64 % b) as f64;
+        k = (k as u64 / b) as usize;
+    }
+    r
 }

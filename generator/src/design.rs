@@ -148,6 +148,16 @@ impl Design {
             certificate::nested(&inner, &outer, &sys.state)?,
             certificate::vertex_list("inner set vertex list complete", &inner, &inner_vertices),
             certificate::vertex_list("outer set vertex list complete", &outer, &outer_vertices),
+            certificate::volume(
+                "inner set volume (independent estimate)",
+                &inner,
+                inner_volume,
+            )?,
+            certificate::volume(
+                "outer set volume (independent estimate)",
+                &outer,
+                outer_volume,
+            )?,
         ];
         timings.certificates = t.elapsed();
         Ok(Design {

@@ -61,7 +61,7 @@ fn sets_text_reports_ok_certificates() {
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(text.matches("  ok ").count(), 6, "{text}");
+    assert_eq!(text.matches("  ok ").count(), 8, "{text}");
     assert!(!text.contains("FAIL"));
 }
 

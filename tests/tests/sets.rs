@@ -397,6 +397,32 @@ fn vertex_walk_is_right_on_degenerate_polytopes() {
     }
 }
 
+/// The independent volume check holds for the reported volumes and fails
+/// for volumes 5% off on every shipped set, and for the volume the old
+/// vertex enumeration reported on the triple integrator at N = 10 (21.76
+/// for 75.39, with its certificates "ok").
+#[test]
+fn volume_certificate_rejects_wrong_volumes() {
+    use ibt::certificate::volume;
+    for (name, sys) in ibt_tests::shipped_systems() {
+        let d = Design::compute(&sys).unwrap();
+        for (p, v) in [(&d.inner, d.inner_volume), (&d.outer, d.outer_volume)] {
+            assert!(volume("v", p, v).unwrap().ok, "{name}: the right volume");
+            for wrong in [0.95 * v, 1.05 * v] {
+                assert!(
+                    !volume("v", p, wrong).unwrap().ok,
+                    "{name}: volume {wrong} for {v}"
+                );
+            }
+        }
+    }
+    let (mut sys, _) = ibt_tests::shipped("triple_integrator");
+    sys.steps = 10;
+    let d = Design::compute(&sys).unwrap();
+    assert!((d.outer_volume - 75.389).abs() < 1e-3);
+    assert!(!volume("v", &d.outer, 21.76).unwrap().ok);
+}
+
 /// The vertex-list certificate fails on what it exists to catch: a vertex
 /// missing, a point that is not a vertex, a vertex moved off its facets,
 /// and a row moved so that it is no longer a facet of the listed vertices.
