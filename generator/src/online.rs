@@ -464,7 +464,10 @@ pub struct OnlineController {
     /// `L` with `L'L = Qg`, full row rank (the eigenvectors of the non-zero
     /// eigenvalues): the tracking and prediction stages are `‖L·‖²`.
     qg_root: DMatrix<f64>,
-    /// The fallbacks taken during the current step.
+    /// The fallbacks taken during the current step: scratch that
+    /// `step_after` clears at its start and hands to the `Step` at its end
+    /// (one step at a time per controller; the problems themselves hold no
+    /// state between steps).
     log: std::sync::Mutex<Vec<&'static str>>,
 }
 

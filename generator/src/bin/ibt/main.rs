@@ -36,14 +36,16 @@ enum Command {
     /// The summary (text, or one JSON object with --json): the tracking cost
     /// Σ‖x_k − xref_k‖², the virtual cost Σ‖x̃_(k|k−1) − xref_k‖² (what the
     /// governors minimize), the largest constraint violation relative to each
-    /// row's scale, the largest γ_Ωv(x − x̃) − α, the mean α and the time per
-    /// step. Exit status 2 on bad input (a state outside Ωv, a governor
-    /// infeasible at the start, mismatched dimensions, a non-finite
-    /// reference), 1 when a step fails after the start.
+    /// row's scale, the largest γ_Ωv(x − x̃) − α, the mean α, the chattering
+    /// figures, the steps that needed a fallback and the time per step. Exit
+    /// status 2 on bad input (a state outside Ωv, a governor infeasible at
+    /// the start, mismatched dimensions, a non-finite reference, a bad
+    /// flag), 1 when a step fails after the start or could not be solved
+    /// exactly (without --allow-fallback). docs/formats.md has the formats.
     Simulate(simulate::Args),
     /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
     Plot(plot::Args),
-    /// The main job on a shipped example: sets, both modes simulated, summary, CSVs, pictures.
+    /// The main job on a shipped example: sets, standard, extended and smoothed extended IBT simulated, summary, CSVs, pictures.
     Demo(demo::Args),
 }
 

@@ -18,7 +18,8 @@ pub enum ModeArg {
 
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum SolverArg {
-    /// Every problem solved at every step by clarabel.
+    /// Every problem solved at every step (our verified simplex and exact
+    /// QP, clarabel where the feasible set has an interior).
     Online,
     /// The explicit table (not available yet).
     Explicit,
@@ -53,8 +54,8 @@ pub struct Args {
     alpha_policy: PolicyArg,
     /// Smoothed extended IBT: weight μ ≥ 0 of ‖x̃ − x̃_pred‖²_Qg in the
     /// extended governor's objective (extended mode only; 0 is the paper's
-    /// (11)). Default: `[governor] smoothing` of the system file, else
-    /// ibt's default (see the README's sweep).
+    /// (11)). Default: `[governor] smoothing` of the system file, else 1
+    /// (chosen by the README's sweep).
     #[arg(long)]
     smoothing: Option<f64>,
     /// Weight ν ≥ 0 of the governor's rate term ν‖B(ũ − ũ_prev)‖²_Qg (both
