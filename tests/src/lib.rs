@@ -82,6 +82,26 @@ pub fn shipped(name: &str) -> (System, Design) {
     (sys, d)
 }
 
+/// The same system in other units, `x = Dx x'`, `u = Du u'` (`dx`, `du`
+/// the diagonals): `A' = Dx⁻¹ A Dx`, `B' = Dx⁻¹ B Du`, `X' = {Fx Dx x' ≤ gx}`,
+/// `U'` likewise, every weight transformed to match.
+pub fn in_other_units(sys: &System, dx: &DVector<f64>, du: &DVector<f64>) -> System {
+    let (dxm, dum) = (DMatrix::from_diagonal(dx), DMatrix::from_diagonal(du));
+    let dxi = DMatrix::from_diagonal(&dx.map(|v| 1.0 / v));
+    System {
+        a: &dxi * &sys.a * &dxm,
+        b: &dxi * &sys.b * &dum,
+        state: ibt::polytope::Polytope::new(sys.state.f() * &dxm, sys.state.g().clone())
+            .expect("sizes agree"),
+        input: ibt::polytope::Polytope::new(sys.input.f() * &dum, sys.input.g().clone())
+            .expect("sizes agree"),
+        q_lqr: &dxm * &sys.q_lqr * &dxm,
+        r_lqr: &dum * &sys.r_lqr * &dum,
+        q_gov: &dxm * &sys.q_gov * &dxm,
+        ..sys.clone()
+    }
+}
+
 /// Axis-aligned bounding box of a bounded polytope, by 2n support LPs.
 pub fn bounding_box(p: &ibt::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
     use ibt::polytope::Support;

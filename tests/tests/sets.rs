@@ -515,23 +515,11 @@ fn units_do_not_matter() {
             DVector::from_fn(m, |i, _| [0.001, 50.0][i % 2]),
         ));
         for (dx, du) in &changes {
-            let (dxm, dum) = (DMatrix::from_diagonal(dx), DMatrix::from_diagonal(du));
-            let (dxi, dui) = (
-                DMatrix::from_diagonal(&dx.map(|v| 1.0 / v)),
+            let (dxm, dui) = (
+                DMatrix::from_diagonal(dx),
                 DMatrix::from_diagonal(&du.map(|v| 1.0 / v)),
             );
-            // In new coordinates x' = Dx⁻¹... : here x = Dx x', so the new
-            // system is A' = Dx⁻¹ A Dx, B' = Dx⁻¹ B Du, X' = {Fx Dx x' ≤ g}.
-            let other = System {
-                a: &dxi * &sys.a * &dxm,
-                b: &dxi * &sys.b * &dum,
-                state: Polytope::new(sys.state.f() * &dxm, sys.state.g().clone()).unwrap(),
-                input: Polytope::new(sys.input.f() * &dum, sys.input.g().clone()).unwrap(),
-                q_lqr: &dxm * &sys.q_lqr * &dxm,
-                r_lqr: &dum * &sys.r_lqr * &dum,
-                q_gov: &dxm * &sys.q_gov * &dxm,
-                ..sys.clone()
-            };
+            let other = ibt_tests::in_other_units(&sys, dx, du);
             let e = Design::compute(&other).unwrap_or_else(|e| panic!("{name} {dx}: {e}"));
             let what = format!("{name}, x = diag({:?}) x'", dx.as_slice());
             assert!(e.certified(), "{what}");

@@ -7,11 +7,10 @@
 
 use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController, DEFAULT_SMOOTHING};
-use ibt::polytope::Polytope;
 use ibt::scenario::Scenario;
 use ibt::simulate::simulate;
 use ibt::system::System;
-use ibt_tests::{data_dir, shipped_systems};
+use ibt_tests::{data_dir, in_other_units, shipped_systems};
 use nalgebra::{DMatrix, DVector};
 
 /// Steps of each scenario that are compared: enough to reach the
@@ -47,20 +46,14 @@ const EXTENDED_WORST: f64 = 1e-5;
 fn trajectories_do_not_depend_on_units() {
     for (name, sys) in shipped_systems() {
         let (n, m) = (sys.n(), sys.m());
-        // x = Dx x', u = Du u'.
-        let dx = DMatrix::from_diagonal(&DVector::from_element(n, 1e-3));
-        let du = DMatrix::from_diagonal(&DVector::from_element(m, 1e3));
-        let dxi = DMatrix::from_diagonal(&DVector::from_element(n, 1e3));
-        let other = System {
-            a: &dxi * &sys.a * &dx,
-            b: &dxi * &sys.b * &du,
-            state: Polytope::new(sys.state.f() * &dx, sys.state.g().clone()).unwrap(),
-            input: Polytope::new(sys.input.f() * &du, sys.input.g().clone()).unwrap(),
-            q_lqr: &dx * &sys.q_lqr * &dx,
-            r_lqr: &du * &sys.r_lqr * &du,
-            q_gov: &dx * &sys.q_gov * &dx,
-            ..sys.clone()
-        };
+        // x = Dx x', u = Du u': states in thousandths, inputs in thousands.
+        let (sx, su) = (
+            DVector::from_element(n, 1e-3),
+            DVector::from_element(m, 1e3),
+        );
+        let other = in_other_units(&sys, &sx, &su);
+        let (dx, du) = (DMatrix::from_diagonal(&sx), DMatrix::from_diagonal(&su));
+        let dxi = DMatrix::from_diagonal(&sx.map(|v| 1.0 / v));
         let sc = scenario_of(&sys);
         let sc_other = Scenario {
             x0: &dxi * &sc.x0,
