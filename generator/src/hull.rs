@@ -48,6 +48,12 @@ pub const RATE_TOL: f64 = 1e-12;
 /// Singular values below this, relative to the largest, mean "rank
 /// deficient": tight rows that do not determine a point.
 pub const RANK_TOL: f64 = 1e-10;
+/// Two vertices of a polar closer than this (relative to its unit size)
+/// are one facet of the hull: where more than `n` points lie on a facet the
+/// walk can meet its polar vertex twice with tight sets that differ by a
+/// row at the threshold (seen: a quadrilateral facet of a cell listed twice,
+/// which doubled the cell's volume).
+pub const DUPLICATE_TOL: f64 = 1e-9;
 /// Cap on the vertex count, so that a runaway enumeration ends with a clear
 /// error instead of exhausting memory.
 pub const MAX_VERTICES: usize = 2_000_000;
@@ -285,4 +291,104 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
         *v = &local.centre + &*v * local.scale;
     }
     Ok(out)
+}
+
+/// The facets of the convex hull of full-dimensional `points`, as rows of
+/// unit norm `F x ≤ h`, with the points on each row: the vertices of the
+/// polar `{a : a'(p_k − m) ≤ 1}` about the points' mean `m`, by the walk
+/// above (the tight sets are the facets' point sets, degenerate facets
+/// whole). Points that are not full-dimensional make the polar unbounded.
+pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
+    let n = points.first().map_or(0, |p| p.len());
+    let mean = points.iter().fold(DVector::zeros(n), |s, p| s + p) / points.len().max(1) as f64;
+    let polar = Polytope::new(
+        DMatrix::from_fn(points.len(), n, |k, j| points[k][j] - mean[j]),
+        DVector::from_element(points.len(), 1.0),
+    )?;
+    let normals = merge_duplicates(vertices(&polar)?, DUPLICATE_TOL);
+    let rows = normals.vertices.len();
+    let mut f = DMatrix::zeros(rows, n);
+    let mut h = DVector::zeros(rows);
+    for (i, a) in normals.vertices.iter().enumerate() {
+        // a'(x − m) ≤ 1, scaled to a unit normal.
+        let norm = a.norm();
+        f.row_mut(i).copy_from(&(a / norm).transpose());
+        h[i] = (1.0 + a.dot(&mean)) / norm;
+    }
+    Ok(HRep {
+        f,
+        h,
+        on_row: normals.incidence,
+    })
+}
+
+/// Facets `F x ≤ h` of a hull of points, with the points on each row.
+#[derive(Debug, Clone)]
+pub struct HRep {
+    pub f: DMatrix<f64>,
+    pub h: DVector<f64>,
+    pub on_row: Vec<Vec<usize>>,
+}
+
+/// `vrep` with the vertices closer than `tol` (max norm) merged, their
+/// tight sets united.
+pub fn merge_duplicates(vrep: VRep, tol: f64) -> VRep {
+    let count = vrep.vertices.len();
+    let mut order: Vec<usize> = (0..count).collect();
+    let key = |k: usize| vrep.vertices[k].iter().next().copied().unwrap_or(0.0);
+    order.sort_by(|&a, &b| key(a).total_cmp(&key(b)));
+    let mut into: Vec<usize> = (0..count).collect();
+    for (pos, &a) in order.iter().enumerate() {
+        if into[a] != a {
+            continue;
+        }
+        for &b in &order[pos + 1..] {
+            if key(b) - key(a) > tol {
+                break;
+            }
+            if into[b] == b && (&vrep.vertices[a] - &vrep.vertices[b]).amax() <= tol {
+                into[b] = a;
+            }
+        }
+    }
+    let mut out = VRep {
+        vertices: Vec::new(),
+        incidence: Vec::new(),
+    };
+    let mut slot = vec![usize::MAX; count];
+    for k in 0..count {
+        let root = into[k];
+        if slot[root] == usize::MAX {
+            slot[root] = out.vertices.len();
+            out.vertices.push(vrep.vertices[root].clone());
+            out.incidence.push(Vec::new());
+        }
+        out.incidence[slot[root]].extend(&vrep.incidence[k]);
+    }
+    for t in out.incidence.iter_mut() {
+        t.sort_unstable();
+        t.dedup();
+    }
+    out
+}
+
+/// The volume of the convex hull of full-dimensional `points`, from the
+/// incidence that [`facets`] derives from the points themselves. Where the
+/// points are vertices that the walk found on a thin region, the walk's own
+/// tight sets can miss a row at one vertex (round-off of rows meeting at a
+/// sharp apex): the lattice then halved a pyramid's volume. The polar's
+/// incidence comes from the coordinates, which are accurate.
+pub fn volume_of(points: &[DVector<f64>]) -> Result<f64, PolytopeError> {
+    let n = points.first().map_or(0, |p| p.len());
+    let on_row = facets(points)?.on_row;
+    Ok(crate::lattice::Lattice::new(&on_row, n).volume(points))
+}
+
+/// The volume of a minimal polytope `p` with its vertices `vrep`: from the
+/// points' own incidence ([`volume_of`]); where the polar's LPs fail (a
+/// sliver's polar is as ill-posed as the sliver), from the walk's tight sets.
+pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
+    volume_of(&vrep.vertices).unwrap_or_else(|_| {
+        crate::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim()).volume(&vrep.vertices)
+    })
 }

@@ -22,6 +22,7 @@
 
 pub mod certificate;
 pub mod design;
+pub mod explicit;
 pub mod hull;
 pub mod invariant;
 pub mod lattice;

@@ -417,6 +417,10 @@ fn row_value(m: &DMatrix<f64>, i: usize, x: &DVector<f64>) -> (f64, f64) {
     })
 }
 
+/// A right-hand side below this fraction of its row's largest coefficient
+/// takes no part in choosing the row's scale.
+pub const SCALE_RHS_FLOOR: f64 = 1e-12;
+
 /// Powers of two nearest `v`: scaling by them is exact in floating point,
 /// so scaling never adds round-off of its own.
 pub fn pow2(v: f64) -> f64 {
@@ -469,7 +473,17 @@ impl Scaled {
             };
             for (m, r, rhs) in [(&mut a, &mut row_a, &lp.b), (&mut e, &mut row_e, &lp.f)] {
                 for i in 0..m.nrows() {
+                    // A right-hand side that is round-off next to the row's
+                    // coefficients (1e-35, from a coordinate of 1e-35 in
+                    // the data) would set the row's scale by itself — 3e17
+                    // — and wreck the solve: it counts as zero.
                     let b_i = (rhs[i] * r[i]).abs();
+                    let row_size = m.row(i).amax();
+                    let b_i = if b_i > SCALE_RHS_FLOOR * row_size {
+                        b_i
+                    } else {
+                        0.0
+                    };
                     let s = factor(&mut m.row(i).iter().map(|x| x.abs()).chain([b_i]));
                     m.row_mut(i).scale_mut(s);
                     r[i] *= s;

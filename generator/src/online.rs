@@ -464,6 +464,13 @@ pub struct OnlineController {
     /// `L` with `L'L = Qg`, full row rank (the eigenvectors of the non-zero
     /// eigenvalues): the tracking and prediction stages are `‖L·‖²`.
     qg_root: DMatrix<f64>,
+    /// `Fv` and `diag(gu)⁻¹ Fu`: the selections of the IBC and vertex LPs
+    /// are least-norm in `‖Fv ρ‖` and `‖diag(gu)⁻¹ Fu w‖` (full column rank,
+    /// both sets being bounded), norms that no linear change of the state
+    /// or input coordinates alters; `‖ρ‖` and `‖w‖` in the user's units
+    /// would make the selection, hence `κ`, depend on them.
+    outer_f: DMatrix<f64>,
+    input_f: DMatrix<f64>,
     /// The fallbacks taken during the current step: scratch that
     /// `step_after` clears at its start and hands to the `Step` at its end
     /// (one step at a time per controller; the problems themselves hold no
@@ -484,6 +491,9 @@ impl OnlineController {
         let qg_root = DMatrix::from_fn(keep.len(), n, |r, c| {
             eig.eigenvalues[keep[r]].sqrt() * eig.eigenvectors[(c, keep[r])]
         });
+        let outer_f = DMatrix::from_row_slice(data.outer.facets(), n, data.outer.f().data());
+        let m = data.m();
+        let input_f = DMatrix::from_fn(data.gu.len(), m, |i, j| data.fu.get(i, j) / data.gu[i]);
         OnlineController {
             data,
             mode,
@@ -493,6 +503,8 @@ impl OnlineController {
             allow_fallback: false,
             k,
             qg_root,
+            outer_f,
+            input_f,
             log: std::sync::Mutex::new(Vec::new()),
         }
     }
@@ -885,7 +897,8 @@ impl OnlineController {
         if c_star <= C_END_TOL {
             return Ok((0.0, DVector::zeros(n)));
         }
-        let rho = match self.second_stage(a, &first, "IBC second stage") {
+        let weight = self.outer_f.transpose() * &self.outer_f;
+        let rho = match self.second_stage(a, &first, &weight, "IBC second stage") {
             Ok(rho) => rho,
             Err(_) => {
                 self.fallback("IBC second stage (least-norm ρ)")?;
@@ -901,7 +914,8 @@ impl OnlineController {
         let mut a = Assembled::new(problem::vertex_dims(&self.data));
         problem::vertex_lp(&self.data, y.as_slice(), &mut a.buffers());
         let first = a.solve_lp_exact("vertex LP")?;
-        match self.second_stage(a, &first, "vertex second stage") {
+        let weight = self.input_f.transpose() * &self.input_f;
+        match self.second_stage(a, &first, &weight, "vertex second stage") {
             Ok(w) => Ok(w),
             Err(_) => {
                 self.fallback("vertex second stage (least-norm w)")?;
@@ -911,7 +925,7 @@ impl OnlineController {
     }
 
     /// The lexicographic second stage of an LP whose last variable `t` is
-    /// the objective: minimize `½‖z‖²` over the other variables on the
+    /// the objective: minimize `½ z'Wz` (`W = weight`, see `outer_f`) over the other variables on the
     /// optimal face `t ≤ t* + LEX_TOL`, from the LP optimizer `first`. The
     /// face has no interior by construction, so the exact active-set method
     /// goes first, started at `first` (feasible once the rows are relaxed by
@@ -922,6 +936,7 @@ impl OnlineController {
         &self,
         mut a: Assembled,
         first: &DVector<f64>,
+        weight: &DMatrix<f64>,
         what: &'static str,
     ) -> Result<DVector<f64>, StepError> {
         let k = first.len() - 1;
@@ -932,8 +947,8 @@ impl OnlineController {
         a.relax(residual)?;
         a.thin = true;
         a.start = Some(first.clone());
-        let mut hess = DMatrix::identity(k + 1, k + 1);
-        hess[(k, k)] = 0.0;
+        let mut hess = DMatrix::zeros(k + 1, k + 1);
+        hess.view_mut((0, 0), (k, k)).copy_from(weight);
         let s = ok(a.solve_with(Some(&hess), &DVector::zeros(k + 1)), what)?;
         if !s.polished {
             return Err(StepError::Fallback(what));

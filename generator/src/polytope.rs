@@ -332,6 +332,18 @@ impl Polytope {
             .map(|i| scaled.g[i] - scaled.f.row(i).transpose().dot(&centre))
             .collect();
         let p = scaled.rows();
+        // The exact test: row i is implied by all the others.
+        let implied_by_others = |i: usize| -> Result<bool, PolytopeError> {
+            let others: Vec<(DVector<f64>, f64)> = (0..p)
+                .filter(|&j| j != i)
+                .map(|j| (scaled.f.row(j).transpose(), slack[j]))
+                .collect();
+            let fi = scaled.f.row(i).transpose();
+            Ok(matches!(
+                from_rows(n, &others).support(&fi)?,
+                Support::Finite(h) if h <= slack[i] + SET_TOL
+            ))
+        };
         let mut in_k = vec![false; p];
         let mut k_rows: Vec<usize> = Vec::new();
         for i in 0..p {
@@ -346,9 +358,20 @@ impl Polytope {
                     .collect();
                 // Relaxed copy of row i keeps the LP bounded.
                 rows.push((fi.clone(), slack[i] + 1.0));
-                let x = match from_rows(n, &rows).support_point(&fi)? {
-                    Some(x) => x,
-                    None => return scaled.minimal_sequential(),
+                let x = match from_rows(n, &rows).support_point(&fi) {
+                    Ok(Some(x)) => x,
+                    Ok(None) => return scaled.minimal_sequential(),
+                    // The LP over K can be ill-posed where K's rows nearly
+                    // coincide with row i (normals 4e-6 apart meet 2.5e5
+                    // away, and the simplex stalled there): the exact test
+                    // over all rows is well-posed.
+                    Err(_) => {
+                        if !implied_by_others(i)? {
+                            in_k[i] = true;
+                            k_rows.push(i);
+                        }
+                        break;
+                    }
                 };
                 if fi.dot(&x) <= slack[i] + SET_TOL {
                     break; // implied by K: redundant
@@ -364,17 +387,10 @@ impl Polytope {
                     // A tie at a lower-dimensional face, or numerical
                     // trouble: decide this row by the exact test.
                     _ => {
-                        let others: Vec<(DVector<f64>, f64)> = (0..p)
-                            .filter(|&j| j != i)
-                            .map(|j| (scaled.f.row(j).transpose(), slack[j]))
-                            .collect();
-                        if let Support::Finite(h) = from_rows(n, &others).support(&fi)? {
-                            if h <= slack[i] + SET_TOL {
-                                break;
-                            }
+                        if !implied_by_others(i)? {
+                            in_k[i] = true;
+                            k_rows.push(i);
                         }
-                        in_k[i] = true;
-                        k_rows.push(i);
                         break;
                     }
                 }

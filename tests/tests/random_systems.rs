@@ -7,61 +7,7 @@
 use ibt::design::Design;
 use ibt::online::Mode;
 use ibt::system::System;
-use ibt_tests::{closed_loop, Rng};
-
-/// A random system file: `A = I + 0.15·N(0, 1)`, `B = 0.2·N(0, 1)`, state
-/// bounds in [1, 4], input bounds in [0.5, 2], `N = 4`.
-fn random_system_toml(rng: &mut Rng, n: usize, m: usize) -> String {
-    let mat = |rng: &mut Rng, r: usize, c: usize, scale: f64, eye: bool| {
-        let rows: Vec<String> = (0..r)
-            .map(|i| {
-                let row: Vec<String> = (0..c)
-                    .map(|j| {
-                        let v = scale * rng.normal() + if eye && i == j { 1.0 } else { 0.0 };
-                        format!("{v:.6}")
-                    })
-                    .collect();
-                format!("[{}]", row.join(", "))
-            })
-            .collect();
-        format!("[{}]", rows.join(", "))
-    };
-    let bounds = |rng: &mut Rng, k: usize, lo: f64, hi: f64| {
-        let v: Vec<String> = (0..k)
-            .map(|_| format!("{:.3}", rng.range(lo, hi)))
-            .collect();
-        v.join(", ")
-    };
-    let a = mat(rng, n, n, 0.15, true);
-    let b = mat(rng, n, m, 0.2, false);
-    let (xb, ub) = (bounds(rng, n, 1.0, 4.0), bounds(rng, m, 0.5, 2.0));
-    let neg = |s: &str| {
-        s.split(", ")
-            .map(|v| format!("-{v}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let eye = |k: usize, w: f64| {
-        let rows: Vec<String> = (0..k)
-            .map(|i| {
-                let row: Vec<String> = (0..k)
-                    .map(|j| if i == j { format!("{w}") } else { "0.0".into() })
-                    .collect();
-                format!("[{}]", row.join(", "))
-            })
-            .collect();
-        format!("[{}]", rows.join(", "))
-    };
-    let r_weight = rng.range(0.1, 1.0);
-    format!(
-        "a = {a}\nb = {b}\n[state]\nlower = [{}]\nupper = [{xb}]\n[input]\nlower = [{}]\nupper = [{ub}]\n\
-         [lqr]\nq = {}\nr = {}\n[outer]\nsteps = 4\n",
-        neg(&xb),
-        neg(&ub),
-        eye(n, 1.0),
-        eye(m, r_weight)
-    )
-}
+use ibt_tests::{closed_loop, random_system_toml, Rng};
 
 /// Six systems in CI; `IBT_RANDOM_SYSTEMS=N` draws more.
 #[test]

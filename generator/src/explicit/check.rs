@@ -1,0 +1,118 @@
+//! Checks that the explicit law is right, on what the controller uses (the
+//! regions and their affine laws), issue 9 item 6:
+//!
+//! - the regions' volumes add up to `vol(Ωv)`;
+//! - on every region, at its vertices (enough: `κ` is affine there and the
+//!   sets are convex; `c*` is convex): `κ ∈ U`, `Aθ + Bκ ∈ Ωv` and
+//!   `c*(Aθ + Bκ) ≤ c(θ)` — Propositions III.2–III.3: the regulation never
+//!   leaves `Ωv` and the interpolation coefficient never grows.
+//!
+//! `c*` is evaluated as the upper envelope of the IBC pieces' affine laws
+//! (and 0): a convex piecewise-affine function is the maximum of its
+//! pieces, so no point location is involved.
+
+use super::ibc::IbcPartition;
+use super::law::{Region, Sets};
+use super::ExplicitError;
+use crate::certificate::Certificate;
+use crate::hull;
+use nalgebra::{DMatrix, DVector};
+
+/// Volumes add up to `vol(Ωv)` to this, relative (issue 9).
+pub const PARTITION_VOLUME_TOL: f64 = 1e-9;
+/// Constraint excess allowed at a vertex, relative to the row's scale
+/// (DESIGN.md §4: 1e-9 for closed-loop constraint satisfaction).
+pub const VERTEX_EXCESS_TOL: f64 = 1e-9;
+
+/// The data the closed-loop checks need.
+pub struct CheckData<'a> {
+    pub a: &'a DMatrix<f64>,
+    pub b: &'a DMatrix<f64>,
+    pub fv: &'a DMatrix<f64>,
+    pub fu: &'a DMatrix<f64>,
+    pub gu: &'a DVector<f64>,
+    pub outer_volume: f64,
+    pub sets: Sets<'a>,
+}
+
+/// `c*(θ)` from the IBC pieces' laws.
+pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>) -> f64 {
+    ibc.pieces.iter().map(|p| p.c(theta)).fold(0.0, f64::max)
+}
+
+/// The checks, each a named certificate (a check that cannot be completed
+/// fails).
+pub fn partition_checks(
+    ibc: &IbcPartition,
+    regions: &[Region],
+    data: &CheckData<'_>,
+) -> Vec<Certificate> {
+    let total: f64 = regions.iter().map(|r| r.volume).sum();
+    let relative = (total / data.outer_volume - 1.0).abs();
+    let mut out = vec![Certificate {
+        name: "regions cover Ωv (volumes)",
+        excess: relative,
+        ok: relative <= PARTITION_VOLUME_TOL,
+        detail: Some(format!(
+            "Σ vol = {total:.12e}, vol(Ωv) = {:.12e}",
+            data.outer_volume
+        )),
+    }];
+    match closed_loop_excess(ibc, regions, data) {
+        Ok((u, x, c)) => {
+            out.push(Certificate {
+                name: "κ ∈ U at every region vertex",
+                excess: u,
+                ok: u <= VERTEX_EXCESS_TOL,
+                detail: None,
+            });
+            out.push(Certificate {
+                name: "Aθ + Bκ ∈ Ωv at every region vertex",
+                excess: x,
+                ok: x <= VERTEX_EXCESS_TOL,
+                detail: None,
+            });
+            out.push(Certificate {
+                name: "c does not increase (Prop. III.3)",
+                excess: c,
+                ok: c <= VERTEX_EXCESS_TOL,
+                detail: None,
+            });
+        }
+        Err(e) => out.push(Certificate {
+            name: "closed-loop checks at region vertices",
+            excess: f64::INFINITY,
+            ok: false,
+            detail: Some(format!("could not be completed: {e}")),
+        }),
+    }
+    out
+}
+
+/// The largest excesses over all region vertices: of `Fu κ ≤ gu`
+/// (relative to `gu`), of `Fv(Aθ + Bκ) ≤ 1`, and of `c*(Aθ + Bκ) − c(θ)`.
+fn closed_loop_excess(
+    ibc: &IbcPartition,
+    regions: &[Region],
+    data: &CheckData<'_>,
+) -> Result<(f64, f64, f64), ExplicitError> {
+    let (mut u_excess, mut x_excess, mut c_increase) =
+        (f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for r in regions {
+        for v in hull::vertices(&r.region)?.vertices {
+            let kappa = r.kappa(&v, data.sets);
+            let fu = data.fu * &kappa;
+            for i in 0..fu.len() {
+                u_excess = u_excess.max((fu[i] - data.gu[i]) / data.gu[i]);
+            }
+            let next = data.a * &v + data.b * &kappa;
+            x_excess = x_excess.max((data.fv * &next).max() - 1.0);
+            // c* of the point pulled back onto Ωv: the excess outside is
+            // the check above, and the steep planes of sliver cells (slopes
+            // of 1e5) would turn a 1e-8 excess into a false increase of c.
+            let gauge = (data.fv * &next).max().max(1.0);
+            c_increase = c_increase.max(c_star(ibc, &(next / gauge)) - r.c(&v));
+        }
+    }
+    Ok((u_excess, x_excess, c_increase))
+}

@@ -1,0 +1,206 @@
+//! `c*(θ)` and the selected `ρ(θ)` of the IBC LP (10), affine on each
+//! piece of a partition of `Ωv` (DESIGN.md §2–§3).
+//!
+//! On a simplex cell the optimal `ρ` is unique: `θ = Σ λ_k p_k` in the
+//! barycentric coordinates of the cell's vertices, and `ρ = Σ λ_k v_k`
+//! over its outer vertices (every optimal `ρ` is `c·y`, `y ∈ Fv`, and
+//! `θ − ρ ∈ (1 − c)·Fo`). On any other cell the least-`‖Fv ρ‖` optimizer is
+//! taken, as the online controller takes it: a small parametric QP over
+//! the cell ([`super::mpqp`]) with `c` fixed at its affine `c*(θ)`.
+
+use super::cayley::{ibc_cells, IbcCell};
+use super::mpqp::LeastNorm;
+use super::ExplicitError;
+use crate::lattice::Lattice;
+use crate::polytope::Polytope;
+use nalgebra::{DMatrix, DVector};
+
+/// A row of `F θ ≤ 1` is on a face when every vertex of the face is
+/// within this of it (dimensionless: the sets are normalized); vertices
+/// are accurate to ~1e-12.
+pub const FACE_TOL: f64 = 1e-9;
+
+/// A fit of `ρ` to a cell's vertices misfits by at most this, relative to
+/// the cell's size and to the law's slope: the vertices are exact to
+/// ~1e-12.
+pub const FIT_TOL: f64 = 1e-9;
+/// Singular values of a cell's vertex design matrix below this (relative)
+/// carry no direction: only a degenerate cell has them.
+pub const RANK_TOL: f64 = 1e-13;
+
+/// One piece: `c = c_law'θ + c_offset`, `ρ = rho_law θ + rho_offset`.
+#[derive(Debug, Clone)]
+pub struct IbcPiece {
+    /// The cell (lower facet of the Cayley polytope) it belongs to.
+    pub cell: usize,
+    pub region: Polytope,
+    /// The region's vertices.
+    pub vertices: Vec<DVector<f64>>,
+    pub c_law: DVector<f64>,
+    pub c_offset: f64,
+    pub rho_law: DMatrix<f64>,
+    pub rho_offset: DVector<f64>,
+    pub volume: f64,
+}
+
+impl IbcPiece {
+    pub fn c(&self, theta: &DVector<f64>) -> f64 {
+        self.c_law.dot(theta) + self.c_offset
+    }
+    pub fn rho(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.rho_law * theta + &self.rho_offset
+    }
+}
+
+/// The explicit IBC LP over `Ωv`.
+#[derive(Debug, Clone)]
+pub struct IbcPartition {
+    pub cells: Vec<IbcCell>,
+    pub pieces: Vec<IbcPiece>,
+}
+
+/// The partition for `Ωo = {Fo θ ≤ 1}`, `Ωv = {Fv θ ≤ 1}` and their
+/// vertex lists.
+pub fn ibc_partition(
+    fo: &DMatrix<f64>,
+    fv: &DMatrix<f64>,
+    inner: &[DVector<f64>],
+    outer: &[DVector<f64>],
+) -> Result<IbcPartition, ExplicitError> {
+    let cells = ibc_cells(inner, outer)?;
+    let mut pieces = Vec::new();
+    for (k, cell) in cells.iter().enumerate() {
+        let volume = Lattice::new(&cell.on_row, cell.region.dim()).volume(&cell.vertices);
+        let (c_law, c_offset) = (cell.g.clone(), -cell.beta);
+        if cell.outer.is_empty() {
+            // The bottom facet: Ωo itself, c* = 0, ρ = 0.
+            let n = cell.region.dim();
+            pieces.push(IbcPiece {
+                cell: k,
+                region: cell.region.clone(),
+                vertices: cell.vertices.clone(),
+                c_law,
+                c_offset,
+                rho_law: DMatrix::zeros(n, n),
+                rho_offset: DVector::zeros(n),
+                volume,
+            });
+        } else if cell.is_simplex() || selection(fo, fv, cell).is_determined() {
+            let (rho_law, rho_offset) = fitted_rho(cell)
+                .map_err(|e| ExplicitError::Numerical(format!("IBC cell {k}: {e}")))?;
+            pieces.push(IbcPiece {
+                cell: k,
+                region: cell.region.clone(),
+                vertices: cell.vertices.clone(),
+                c_law,
+                c_offset,
+                rho_law,
+                rho_offset,
+                volume,
+            });
+        } else {
+            let problem = selection(fo, fv, cell);
+            let within = problem
+                .partition(&cell.region, &cell.vertices, volume)
+                .map_err(|e| {
+                    ExplicitError::Numerical(format!(
+                        "IBC cell {k} ({} vertices of Ωo, {} of Ωv, volume {volume:.3e}): {e}",
+                        cell.inner.len(),
+                        cell.outer.len()
+                    ))
+                })?;
+            for piece in within {
+                pieces.push(IbcPiece {
+                    cell: k,
+                    region: piece.region,
+                    vertices: piece.vertices,
+                    c_law: c_law.clone(),
+                    c_offset,
+                    rho_law: piece.law,
+                    rho_offset: piece.offset,
+                    volume: piece.volume,
+                });
+            }
+        }
+    }
+    Ok(IbcPartition { cells, pieces })
+}
+
+/// `ρ` on a cell where it is unique, fitted to its exact values at the
+/// cell's vertices: `ρ = 0` at a vertex of `Ωo` (`c = 0`), `ρ = v` at a
+/// vertex `v` of `Ωv` (`c = 1`). On a simplex this is the barycentric
+/// interpolation. Solving the face equalities instead goes through `c`'s
+/// plane, whose slope reaches 1e5 on a sliver cell: `ρ` came out 2e-6 from
+/// `θ` where `c = 1`. Exact data misfit by an affine map is an error (the
+/// optimizer was not unique after all).
+fn fitted_rho(cell: &IbcCell) -> Result<(DMatrix<f64>, DVector<f64>), String> {
+    let n = cell.region.dim();
+    let k = cell.vertices.len();
+    let design = DMatrix::from_fn(
+        k,
+        n + 1,
+        |i, j| if j < n { cell.vertices[i][j] } else { 1.0 },
+    );
+    let values = DMatrix::from_fn(k, n, |i, j| {
+        if i < cell.inner.len() {
+            0.0
+        } else {
+            cell.vertices[i][j]
+        }
+    });
+    let svd = design.clone().svd(true, true);
+    let coef = svd
+        .solve(&values, RANK_TOL * svd.singular_values.amax())
+        .map_err(|e| format!("fitting ρ: {e}"))?;
+    let size = cell.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
+    let residual = (&design * &coef - &values).amax();
+    // The vertices' own round-off, multiplied by the law's slope: steep on
+    // a cell 3e-6 thin where Ωo touches ∂Ωv (c goes from 0 to 1 across it).
+    let slope = coef.rows(0, n).amax();
+    if residual > FIT_TOL * size * (1.0 + slope * size) {
+        return Err(format!(
+            "ρ is not affine over the cell's vertices (residual {residual:.1e})"
+        ));
+    }
+    Ok((coef.rows(0, n).transpose(), coef.row(n).transpose()))
+}
+
+/// The least-`‖Fv ρ‖` selection on a cell, as the parametric QP
+/// `min ½ ρ'Fv'Fv ρ` s.t. `Fv ρ ≤ c(θ)·1`, `Fo(θ − ρ) ≤ (1 − c(θ))·1`,
+/// `c(θ) = g'θ − β`.
+fn selection(fo: &DMatrix<f64>, fv: &DMatrix<f64>, cell: &IbcCell) -> LeastNorm {
+    let n = fv.ncols();
+    let (pv, po) = (fv.nrows(), fo.nrows());
+    let mut g = DMatrix::zeros(pv + po, n);
+    let mut h = DVector::zeros(pv + po);
+    let mut s = DMatrix::zeros(pv + po, n);
+    for i in 0..pv {
+        g.row_mut(i).copy_from(&fv.row(i));
+        h[i] = -cell.beta;
+        s.row_mut(i).copy_from(&cell.g.transpose());
+    }
+    for i in 0..po {
+        // −Fo ρ ≤ 1 − c(θ) − Fo θ = 1 + β − (g + Fo_i)'θ.
+        g.row_mut(pv + i).copy_from(&(-fo.row(i)));
+        h[pv + i] = 1.0 + cell.beta;
+        s.row_mut(pv + i)
+            .copy_from(&(-(cell.g.transpose() + fo.row(i))));
+    }
+    // The faces the cell joins: Fv_i ρ = c on Fv, Fo_i(θ − ρ) = 1 − c on Fo.
+    let on_all = |f: &DMatrix<f64>, i: usize, points: &[DVector<f64>]| {
+        points
+            .iter()
+            .all(|p| (f.row(i).dot(&p.transpose()) - 1.0).abs() <= FACE_TOL)
+    };
+    let outer: Vec<DVector<f64>> = cell.vertices[cell.inner.len()..].to_vec();
+    let inner: Vec<DVector<f64>> = cell.vertices[..cell.inner.len()].to_vec();
+    let mut equalities: Vec<usize> = (0..pv).filter(|&i| on_all(fv, i, &outer)).collect();
+    equalities.extend((0..po).filter(|&i| on_all(fo, i, &inner)).map(|i| pv + i));
+    LeastNorm {
+        weight: fv.transpose() * fv,
+        equalities,
+        g,
+        h,
+        s,
+    }
+}

@@ -1,0 +1,622 @@
+//! A small multi-parametric QP: the least-norm selection on a cell where
+//! an LP's optimal face is more than a point (DESIGN.md §3),
+//!
+//! ```text
+//!     z*(θ) = argmin ½ z'Wz   subject to   G z ≤ h + S θ,     θ ∈ K,
+//! ```
+//!
+//! `W ≻ 0`. `z*` is unique, continuous and piecewise affine in `θ`. The
+//! pieces are found by exploration: at a point `θ₀` the exact QP gives
+//! `z₀`; a basic solution of the KKT conditions `W z₀ + G_T' μ = 0, μ ≥ 0`
+//! over the tight rows `T` gives a support `B` with independent rows and
+//! positive multipliers; the law of `B`,
+//! `z(θ) = W⁻¹G_B'(G_B W⁻¹ G_B')⁻¹ (h_B + S_B θ)`, is optimal exactly where
+//! it is feasible and its multipliers are non-negative — a polytope in `θ`,
+//! the critical region. The neighbours are explored from points just
+//! beyond each of its facets that lie inside `K`. The union is checked by
+//! volume, so a piece missed between two steps is an error, not a hole.
+
+use super::ExplicitError;
+use crate::hull;
+use crate::lp::{Lp, LpStatus};
+use crate::polytope::Polytope;
+use crate::qp::{self, QpStatus};
+use nalgebra::{DMatrix, DVector};
+
+/// A row is tight at `z₀` when its slack is below this, relative to
+/// `1 + |rhs|`: the exact QP's answers are feasible to 1e-12.
+pub const TIGHT_TOL: f64 = 1e-9;
+/// A KKT multiplier below this (relative to the largest) is zero: the row
+/// is weakly active and leaves the support.
+pub const MULTIPLIER_TOL: f64 = 1e-10;
+/// `z₀` is the least-norm point of the cell's face (no inequality in its
+/// support) when the reduced gradient `N'W z₀` is below this, relative to
+/// `‖W z₀‖∞`: round-off of the exact QP.
+pub const STATIONARY_TOL: f64 = 1e-12;
+/// A region row whose coefficients are below this, relative to the sizes
+/// of the data that made it, is constant on the cell (module docs).
+pub const ROW_ZERO_TOL: f64 = 1e-10;
+/// A region row with slack above `−REDUNDANT_TOL` (relative) at every
+/// vertex of the cell is redundant on it: vertices are accurate to 1e-12.
+pub const REDUNDANT_TOL: f64 = 1e-11;
+/// The KKT residual accepted, for a unit right-hand side.
+pub const KKT_TOL: f64 = 1e-9;
+/// A row adds to a support when its distance from the span of the rows
+/// already in it exceeds this, relative to its norm.
+pub const INDEPENDENT_TOL: f64 = 1e-9;
+/// The step beyond a region's facet to the next seed, relative to the
+/// cell's diameter: far above round-off, below any piece worth having (a
+/// thinner one would be missed, and the volume check below says so).
+pub const STEP: f64 = 1e-7;
+/// The pieces' volumes must add up to the cell's to this, relative.
+pub const VOLUME_TOL: f64 = 1e-9;
+/// A piece with a Chebyshev radius below this (relative to the cell's) is
+/// not full-dimensional: the seed sat on a boundary between pieces.
+pub const THIN_TOL: f64 = 1e-9;
+/// The largest step across a facet, relative to the domain's diameter,
+/// when the nearer seeds returned the old law.
+pub const MAX_STEP: f64 = 1e-3;
+/// How far toward a vertex of the domain the first seed moves when it sits
+/// on a boundary between pieces (relative to the distance).
+pub const NUDGE: f64 = 0.1;
+/// Times a seed on a boundary is moved before it is given up.
+pub const MAX_NUDGES: usize = 3;
+/// Cap on the pieces of one cell.
+pub const MAX_PIECES: usize = 10_000;
+
+/// The parametric problem.
+#[derive(Debug, Clone)]
+pub struct LeastNorm {
+    pub weight: DMatrix<f64>,
+    /// Rows that hold with equality on the whole cell (the faces that the
+    /// cell joins): always in the law, with free multipliers. Left to the
+    /// sign test, a zero multiplier would drop one and the law would leave
+    /// the face on one side of the seed.
+    pub equalities: Vec<usize>,
+    pub g: DMatrix<f64>,
+    pub h: DVector<f64>,
+    pub s: DMatrix<f64>,
+}
+
+/// A point to explore from; `across`: the facet point and normal it was
+/// stepped from, `step` how far (relative to the domain's diameter).
+struct Seed {
+    point: DVector<f64>,
+    across: Option<(DVector<f64>, DVector<f64>)>,
+    step: f64,
+    nudges: usize,
+}
+
+/// The rows that define a piece's law.
+struct Support {
+    inequalities: Vec<usize>,
+    equalities: Vec<usize>,
+}
+
+/// `z = law θ + offset` on `region`.
+#[derive(Debug, Clone)]
+pub struct Piece {
+    pub region: Polytope,
+    /// The region's vertices.
+    pub vertices: Vec<DVector<f64>>,
+    pub law: DMatrix<f64>,
+    pub offset: DVector<f64>,
+    pub volume: f64,
+}
+
+impl Piece {
+    pub fn eval(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.law * theta + &self.offset
+    }
+}
+
+impl LeastNorm {
+    fn rhs(&self, theta: &DVector<f64>) -> DVector<f64> {
+        &self.h + &self.s * theta
+    }
+
+    /// `z*(θ)` by the exact active-set QP, in the face that the implicit
+    /// equalities leave, `z = z_E(θ) + N ζ`: there the feasible set has an
+    /// interior (on the cell's own interior), which a QP on the thin set in
+    /// `z` would not.
+    pub fn solve(&self, theta: &DVector<f64>) -> Result<DVector<f64>, ExplicitError> {
+        let n = self.g.ncols();
+        let rhs = self.rhs(theta);
+        let equalities = spanning_rows(&self.g, &self.equalities);
+        let ge = DMatrix::from_fn(equalities.len(), n, |r, j| self.g[(equalities[r], j)]);
+        let he = DVector::from_fn(equalities.len(), |r, _| rhs[equalities[r]]);
+        let z_e = if equalities.is_empty() {
+            DVector::zeros(n)
+        } else {
+            let gram = (&ge * ge.transpose()).try_inverse().ok_or_else(|| {
+                ExplicitError::Numerical("the cell's face rows are dependent".into())
+            })?;
+            ge.transpose() * (gram * he)
+        };
+        let null = null_space(&self.g, &equalities, n);
+        if null.ncols() == 0 {
+            return Ok(z_e);
+        }
+        let rest: Vec<usize> = (0..self.g.nrows())
+            .filter(|i| !self.equalities.contains(i))
+            .collect();
+        let g_rest = DMatrix::from_fn(rest.len(), n, |r, j| self.g[(rest[r], j)]);
+        let h_rest = DVector::from_fn(rest.len(), |r, _| rhs[rest[r]]) - &g_rest * &z_e;
+        let hess = null.transpose() * &self.weight * &null;
+        let q = null.transpose() * (&self.weight * &z_e);
+        match qp::solve(&hess, &q, &(&g_rest * &null), &h_rest) {
+            (QpStatus::Optimal, zeta) => Ok(z_e + null * zeta),
+            (status, _) => Err(ExplicitError::Numerical(format!(
+                "least-norm selection at a seed: {status:?}"
+            ))),
+        }
+    }
+
+    /// The support of `z₀`: the rows that define its law — the cell's
+    /// implicit equalities `E` (free multipliers), then the tight
+    /// inequalities with a positive multiplier in the KKT conditions
+    /// `W z₀ + G_E'ν + G_T'μ = 0, μ ≥ 0`. Those are solved in the null
+    /// space `N` of `G_E` (a dimension or two), where they read
+    /// `N'G_T'μ = −N'W z₀`: scaled to a unit right-hand side, so that a
+    /// multiplier of 1e-7 (a seed 1e-7 past a facet) counts as fully as
+    /// one of 1, by a basic solution of
+    /// `min 1'(p + q) s.t. N'G_T'μ + p − q = b, μ, p, q ≥ 0` (its positive
+    /// multipliers are on independent rows).
+    fn support(&self, theta: &DVector<f64>, z0: &DVector<f64>) -> Result<Support, ExplicitError> {
+        let n = z0.len();
+        let equalities = spanning_rows(&self.g, &self.equalities);
+        let null = null_space(&self.g, &equalities, n);
+        let b = -(null.transpose() * (&self.weight * z0));
+        let scale = (&self.weight * z0).amax();
+        if null.ncols() == 0 || b.amax() <= STATIONARY_TOL * scale {
+            return Ok(Support {
+                inequalities: Vec::new(),
+                equalities,
+            });
+        }
+        let b = &b / b.norm();
+        let rhs = self.rhs(theta);
+        let tight: Vec<usize> = (0..self.g.nrows())
+            .filter(|&i| {
+                !self.equalities.contains(&i)
+                    && rhs[i] - self.g.row(i).dot(&z0.transpose())
+                        <= TIGHT_TOL * (1.0 + rhs[i].abs())
+            })
+            .collect();
+        let (k, d) = (tight.len(), null.ncols());
+        let vars = k + 2 * d;
+        let mut e = DMatrix::zeros(d, vars);
+        for (c, &i) in tight.iter().enumerate() {
+            let a = null.transpose() * self.g.row(i).transpose();
+            e.column_mut(c).copy_from(&a);
+        }
+        for j in 0..d {
+            e[(j, k + j)] = 1.0;
+            e[(j, k + d + j)] = -1.0;
+        }
+        let mut cost = DVector::zeros(vars);
+        cost.rows_mut(k, 2 * d).fill(1.0);
+        let lp = Lp {
+            c: cost,
+            a: -DMatrix::identity(vars, vars),
+            b: DVector::zeros(vars),
+            e,
+            f: b,
+        };
+        let s = lp
+            .solve()
+            .map_err(|e| ExplicitError::Numerical(format!("the KKT multipliers' LP: {e}")))?;
+        if s.status != LpStatus::Optimal || s.objective > KKT_TOL {
+            return Err(ExplicitError::Numerical(
+                "the least-norm selection's KKT conditions have no solution".into(),
+            ));
+        }
+        let largest = s.x.rows(0, k).amax().max(f64::MIN_POSITIVE);
+        let mut order: Vec<usize> = (0..k)
+            .filter(|&c| s.x[c] > MULTIPLIER_TOL * largest)
+            .collect();
+        order.sort_by(|&a, &b| s.x[b].total_cmp(&s.x[a]));
+        let inequalities = independent_rows(&self.g, order.iter().map(|&c| tight[c]), &equalities);
+        Ok(Support {
+            inequalities,
+            equalities,
+        })
+    }
+
+    /// The critical region and law of a support.
+    fn piece(
+        &self,
+        support: &Support,
+        cell: &Polytope,
+        cell_vertices: &[DVector<f64>],
+    ) -> Result<(Polytope, DMatrix<f64>, DVector<f64>), ExplicitError> {
+        let (n, p) = (self.g.ncols(), self.s.ncols());
+        let winv =
+            self.weight.clone().try_inverse().ok_or_else(|| {
+                ExplicitError::Numerical("the selection's weight is singular".into())
+            })?;
+        let rows: Vec<usize> = support
+            .inequalities
+            .iter()
+            .chain(&support.equalities)
+            .copied()
+            .collect();
+        let gb = DMatrix::from_fn(rows.len(), n, |r, j| self.g[(rows[r], j)]);
+        let hb = DVector::from_fn(rows.len(), |r, _| self.h[rows[r]]);
+        let sb = DMatrix::from_fn(rows.len(), p, |r, j| self.s[(rows[r], j)]);
+        // KKT on the support: W z + G_B'μ = 0, G_B z = h_B + S_B θ, so
+        // μ = −(G_B W⁻¹ G_B')⁻¹ (h_B + S_B θ) and z = −W⁻¹ G_B' μ.
+        let (mu_law, mu_off, law, offset) = if rows.is_empty() {
+            (
+                DMatrix::zeros(0, p),
+                DVector::zeros(0),
+                DMatrix::zeros(n, p),
+                DVector::zeros(n),
+            )
+        } else {
+            let gram = &gb * &winv * gb.transpose();
+            let gram_inv = gram.try_inverse().ok_or_else(|| {
+                ExplicitError::Numerical("the selection's support is dependent".into())
+            })?;
+            let mu_law = -(&gram_inv * &sb);
+            let mu_off = -(&gram_inv * &hb);
+            let back = -(&winv * gb.transpose());
+            let law = &back * &mu_law;
+            let offset = &back * &mu_off;
+            (mu_law, mu_off, law, offset)
+        };
+        // Rows: the cell; μ(θ) ≥ 0 on the inequalities of the support;
+        // G z(θ) ≤ h + S θ on every row not in the support (the rows of
+        // the support hold with equality).
+        let mut out: Vec<(DVector<f64>, f64)> = (0..cell.rows())
+            .map(|i| (cell.f().row(i).transpose(), cell.g()[i]))
+            .collect();
+        for r in 0..support.inequalities.len() {
+            // −μ_r(θ) ≤ 0.
+            out.push((-mu_law.row(r).transpose(), mu_off[r]));
+        }
+        let gl = &self.g * &law - &self.s;
+        let go = &self.h - &self.g * &offset;
+        // The sizes a row's terms are judged by: of `z` (the largest
+        // distance of a constraint from the origin) and of `θ` (the
+        // cell's).
+        let z_scale = (0..self.g.nrows())
+            .map(|i| self.h[i].abs() / self.g.row(i).amax().max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max);
+        let theta_scale = cell.g().amax();
+        for i in (0..self.g.nrows()).filter(|i| !rows.contains(i)) {
+            // A row whose θ-coefficients vanish to round-off (a face row
+            // that the support implies) holds on the whole cell; scaled to
+            // unit norm it would be a random cut.
+            let size = self.g.row(i).amax() * z_scale
+                + self.s.row(i).amax() * theta_scale
+                + self.h[i].abs();
+            if gl.row(i).amax() * theta_scale <= ROW_ZERO_TOL * size {
+                continue;
+            }
+            out.push((gl.row(i).transpose(), go[i]));
+        }
+        // A row that holds at every vertex of the cell is redundant there:
+        // left in, the hundreds of such rows (every constraint of the
+        // problem gives one) make the region's LPs large and fragile.
+        let cell_rows = cell.rows();
+        let out: Vec<(DVector<f64>, f64)> = out
+            .into_iter()
+            .enumerate()
+            .filter(|(k, (f, g))| {
+                f.amax() > 0.0
+                    && (*k < cell_rows
+                        || cell_vertices
+                            .iter()
+                            .any(|v| f.dot(v) - g > -REDUNDANT_TOL * f.norm() * (1.0 + v.amax())))
+            })
+            .map(|(_, (f, g))| {
+                let norm = f.norm();
+                (f / norm, g / norm)
+            })
+            .collect();
+        let f = DMatrix::from_fn(out.len(), p, |i, j| out[i].0[j]);
+        let g = DVector::from_fn(out.len(), |i, _| out[i].1);
+        Ok((Polytope::new(f, g)?, law, offset))
+    }
+
+    /// Whether the cell's implicit equalities fix `z` (a unique optimizer,
+    /// affine on the whole cell).
+    pub fn is_determined(&self) -> bool {
+        spanning_rows(&self.g, &self.equalities).len() == self.g.ncols()
+    }
+
+    /// The pieces of `z*` over `cell` (module documentation).
+    pub fn partition(
+        &self,
+        cell: &Polytope,
+        cell_vertices: &[DVector<f64>],
+        cell_volume: f64,
+    ) -> Result<Vec<Piece>, ExplicitError> {
+        // Face rows that fix `z` completely (a unique optimizer, as on a
+        // pyramid cell): one law on the whole cell, no exploration — and no
+        // LP on a sliver cell, whose round-off can outgrow it.
+        let equalities = spanning_rows(&self.g, &self.equalities);
+        if equalities.len() == self.g.ncols() {
+            let support = Support {
+                inequalities: Vec::new(),
+                equalities,
+            };
+            let (_, law, offset) = self.piece(&support, cell, cell_vertices)?;
+            return Ok(vec![Piece {
+                region: cell.clone(),
+                vertices: cell_vertices.to_vec(),
+                law,
+                offset,
+                volume: cell_volume,
+            }]);
+        }
+        explore(cell, cell_vertices, cell_volume, |seed| {
+            self.piece_at(seed, cell, cell_vertices).map(Some)
+        })
+    }
+
+    /// The critical region and law at `seed` (a region, not yet checked
+    /// for thinness).
+    pub fn piece_at(
+        &self,
+        seed: &DVector<f64>,
+        cell: &Polytope,
+        cell_vertices: &[DVector<f64>],
+    ) -> Result<(Polytope, DMatrix<f64>, DVector<f64>), ExplicitError> {
+        let z0 = self.solve(seed)?;
+        let support = self.support(seed, &z0)?;
+        self.piece(&support, cell, cell_vertices)
+    }
+}
+
+/// The pieces of a piecewise-affine map over `domain`, explored from its
+/// Chebyshev centre: `piece_at(seed)` gives the critical region and law at
+/// a seed (`None`: the seed belongs to no piece of this map, as where an
+/// LP's dual is not optimal); the neighbours are explored from points just
+/// beyond each facet of each region, inside `domain`. The volumes must add
+/// up to `domain_volume`: a piece missed between two seeds is an error.
+pub fn explore(
+    domain: &Polytope,
+    domain_vertices: &[DVector<f64>],
+    domain_volume: f64,
+    mut piece_at: impl FnMut(
+        &DVector<f64>,
+    )
+        -> Result<Option<(Polytope, DMatrix<f64>, DVector<f64>)>, ExplicitError>,
+) -> Result<Vec<Piece>, ExplicitError> {
+    let (centre, radius) = domain.chebyshev_ball()?;
+    let diameter = cell_diameter(domain)?;
+    let mut pieces: Vec<Piece> = Vec::new();
+    let mut given_up = 0;
+    let mut seeds = vec![Seed {
+        point: centre.clone(),
+        across: None,
+        step: STEP,
+        nudges: 0,
+    }];
+    while let Some(current) = seeds.pop() {
+        let seed = current.point.clone();
+        if pieces
+            .iter()
+            .any(|p| p.region.violation(&seed) < -STEP * diameter * 1e-3)
+        {
+            continue;
+        }
+        if pieces.len() >= MAX_PIECES {
+            return Err(ExplicitError::Numerical(format!(
+                "more than {MAX_PIECES} pieces of a parametric solution"
+            )));
+        }
+        let Some((region, law, offset)) = piece_at(&seed)? else {
+            continue;
+        };
+        // A region thinner than THIN_TOL (or one whose LPs fail for being
+        // nearly empty) belongs to a seed on a boundary between pieces:
+        // nudge the seed toward the domain's centre, a few times. A piece
+        // missed that way fails the volume check below.
+        let r = region.chebyshev_ball().map(|(_, r)| r).unwrap_or(0.0);
+        let minimal = region
+            .minimal()
+            .and_then(|m| hull::vertices(&m).map(|v| (m, v)));
+        let found = match minimal {
+            Ok(found) if r >= THIN_TOL * radius => Some(found),
+            _ => None,
+        };
+        let contains = |region: &Polytope| region.violation(&seed) <= STEP * diameter * 1e-3;
+        let (region, vrep) = match found {
+            Some((region, vrep)) if contains(&region) => (region, vrep),
+            found => {
+                // A thin region (the seed on a boundary between pieces), or
+                // the old law found at a seed just past a facet (its solver
+                // could not tell the two laws apart so close to their
+                // boundary): step further across the facet, up to MAX_STEP;
+                // the first seed is nudged toward the centre instead.
+                match current.across {
+                    Some((mid, normal)) if current.step * 10.0 <= MAX_STEP => {
+                        let step = current.step * 10.0;
+                        seeds.push(Seed {
+                            point: &mid + &normal * (step * diameter),
+                            across: Some((mid, normal)),
+                            step,
+                            nudges: current.nudges,
+                        });
+                    }
+                    None if current.nudges < MAX_NUDGES => {
+                        // Toward a vertex of the domain, a different one
+                        // each time: off whatever boundary the centre is on.
+                        let v = &domain_vertices[current.nudges % domain_vertices.len()];
+                        seeds.push(Seed {
+                            point: &centre + (v - &centre) * NUDGE,
+                            nudges: current.nudges + 1,
+                            ..current
+                        })
+                    }
+                    _ => match found {
+                        // A piece that does not hold its own seed is wrong.
+                        Some((region, _)) => {
+                            return Err(ExplicitError::Numerical(format!(
+                                "a piece does not contain the seed it was computed at \
+                                 (violation {:.2e}, domain diameter {diameter:.2e})",
+                                region.violation(&seed)
+                            )))
+                        }
+                        // A missed piece fails the volume check below.
+                        None => given_up += 1,
+                    },
+                }
+                continue;
+            }
+        };
+        let on_row = vrep.on_rows(region.rows());
+        let volume = hull::polytope_volume(&region, &vrep);
+        for (i, on) in on_row.iter().enumerate().filter(|(_, on)| !on.is_empty()) {
+            // The mean of a facet's vertices is in its relative interior.
+            let mid = on
+                .iter()
+                .fold(DVector::zeros(domain.dim()), |s, &v| s + &vrep.vertices[v])
+                / on.len() as f64;
+            let normal = region.f().row(i).transpose();
+            let next = &mid + &normal * (STEP * diameter);
+            if domain.violation(&next) < 0.0 {
+                seeds.push(Seed {
+                    point: next,
+                    across: Some((mid, normal)),
+                    step: STEP,
+                    nudges: 0,
+                });
+            }
+        }
+        pieces.push(Piece {
+            region,
+            vertices: vrep.vertices,
+            law,
+            offset,
+            volume,
+        });
+    }
+    let total: f64 = pieces.iter().map(|p| p.volume).sum();
+    if (total - domain_volume).abs() > VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE) {
+        return Err(ExplicitError::Numerical(format!(
+            "{} pieces cover {total:.12e} of a domain of volume {domain_volume:.12e} \
+             ({given_up} seeds on boundaries given up)",
+            pieces.len()
+        )));
+    }
+    Ok(pieces)
+}
+
+/// The largest extent of the cell along a coordinate (two LPs each).
+fn cell_diameter(cell: &Polytope) -> Result<f64, ExplicitError> {
+    let mut d: f64 = 0.0;
+    for j in 0..cell.dim() {
+        let e = DVector::from_fn(cell.dim(), |i, _| if i == j { 1.0 } else { 0.0 });
+        let hi = cell.support_point(&e)?.map(|x| x[j]);
+        let lo = cell.support_point(&-e)?.map(|x| x[j]);
+        if let (Some(hi), Some(lo)) = (hi, lo) {
+            d = d.max(hi - lo);
+        }
+    }
+    Ok(d)
+}
+
+/// The rows of `candidates`, in order, that are independent of `base` and
+/// of each other (Gram–Schmidt with reorthogonalization).
+fn independent_rows(
+    g: &DMatrix<f64>,
+    candidates: impl Iterator<Item = usize>,
+    base: &[usize],
+) -> Vec<usize> {
+    let mut basis: Vec<DVector<f64>> = Vec::new();
+    let add = |i: usize, basis: &mut Vec<DVector<f64>>| {
+        let row = g.row(i).transpose();
+        let mut r = row.clone();
+        for _ in 0..2 {
+            for b in basis.iter() {
+                r -= b * b.dot(&r);
+            }
+        }
+        let norm = r.norm();
+        if norm > INDEPENDENT_TOL * row.norm() {
+            basis.push(r / norm);
+            true
+        } else {
+            false
+        }
+    };
+    for &i in base {
+        add(i, &mut basis);
+    }
+    candidates.filter(|&i| add(i, &mut basis)).collect()
+}
+
+/// An orthonormal basis of the directions orthogonal to the (independent)
+/// rows `rows` of `g`.
+fn null_space(g: &DMatrix<f64>, rows: &[usize], n: usize) -> DMatrix<f64> {
+    let mut basis: Vec<DVector<f64>> = rows.iter().map(|&i| g.row(i).transpose()).collect();
+    // Orthonormalize the rows, then complete with the coordinate vectors.
+    let mut ortho: Vec<DVector<f64>> = Vec::new();
+    let mut out: Vec<DVector<f64>> = Vec::new();
+    let candidates = basis.drain(..).map(|v| (v, false)).chain((0..n).map(|j| {
+        (
+            DVector::from_fn(n, |i, _| if i == j { 1.0 } else { 0.0 }),
+            true,
+        )
+    }));
+    for (v, complement) in candidates {
+        let mut r = v.clone();
+        for _ in 0..2 {
+            for b in &ortho {
+                r -= b * b.dot(&r);
+            }
+        }
+        let norm = r.norm();
+        if norm > INDEPENDENT_TOL * v.norm() {
+            let u = r / norm;
+            if complement {
+                out.push(u.clone());
+            }
+            ortho.push(u);
+        }
+    }
+    if out.is_empty() {
+        return DMatrix::zeros(n, 0);
+    }
+    DMatrix::from_columns(&out)
+}
+
+/// A well-conditioned basis of the span of `rows`: pivoted Gram–Schmidt,
+/// at each step the row with the largest component left. Taken in their
+/// given order, nearly dependent rows can be chosen over a clean one (seen:
+/// a facet row of `Ωv` nearly parallel to the line two rows of `Ωo` cut
+/// out, which amplified round-off in `c` by 1e6 in `ρ`).
+fn spanning_rows(g: &DMatrix<f64>, rows: &[usize]) -> Vec<usize> {
+    let mut left: Vec<(usize, DVector<f64>, f64)> = rows
+        .iter()
+        .map(|&i| {
+            let r = g.row(i).transpose();
+            let norm = r.norm();
+            (i, r, norm)
+        })
+        .collect();
+    let mut chosen = Vec::new();
+    loop {
+        let Some(best) = (0..left.len())
+            .filter(|&k| left[k].1.norm() > INDEPENDENT_TOL * left[k].2)
+            .max_by(|&a, &b| {
+                (left[a].1.norm() / left[a].2).total_cmp(&(left[b].1.norm() / left[b].2))
+            })
+        else {
+            return chosen;
+        };
+        let (i, r, _) = left.swap_remove(best);
+        let u = &r / r.norm();
+        for (_, v, _) in left.iter_mut() {
+            for _ in 0..2 {
+                let d = u.dot(v);
+                *v -= &u * d;
+            }
+        }
+        chosen.push(i);
+    }
+}
