@@ -21,6 +21,9 @@ fn help_for_every_command() {
         vec!["--help"],
         vec!["sets", "--help"],
         vec!["simulate", "--help"],
+        vec!["generate", "--help"],
+        vec!["inspect", "--help"],
+        vec!["eval", "--help"],
     ] {
         let out = ibt().args(&args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
@@ -452,4 +455,124 @@ fn one_state_demo_and_a_bad_start() {
     );
     let left = std::fs::read_dir(&bad_dir).map_or(0, |d| d.count());
     assert_eq!(left, 0, "files left behind");
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ibt-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// generate → inspect → eval on the double integrator: the table is
+/// certified, inspect reads back what generate reported, and eval gives,
+/// for points inside Ωv, `c` in [0, 1] and `κ ∈ U` (|κ| ≤ 5), `c = 0` at
+/// the origin (in Ωo) and `c = 1` on ∂Ωv (at a vertex of X that Ωv
+/// reaches), `outside` beyond it.
+#[test]
+fn generate_inspect_eval_round_trip() {
+    let table = scratch("di.ibt");
+    let out = ibt()
+        .arg("generate")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("-o")
+        .arg(&table)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let g: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert!(g["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|c| c["ok"] == true));
+    let out = ibt()
+        .arg("inspect")
+        .arg(&table)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let i: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(i["regions"], g["regions"]);
+    assert_eq!(i["bytes"], g["bytes"]);
+    assert_eq!(i["n"], 2);
+    let points = scratch("points.csv");
+    std::fs::write(&points, "theta1,theta2\n0,0\n1.0,0.5\n-2.0,1.0\n50,0\n").unwrap();
+    let out = ibt()
+        .arg("eval")
+        .arg(&table)
+        .arg("--points")
+        .arg(&points)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows[0], ["status", "region", "c", "kappa1"]);
+    assert_eq!(rows.len(), 5);
+    for r in &rows[1..4] {
+        assert_eq!(r[0], "ok", "{r:?}");
+        let c: f64 = r[2].parse().unwrap();
+        let k: f64 = r[3].parse().unwrap();
+        assert!((0.0..=1.0).contains(&c) && k.abs() <= 5.0 + 1e-9, "{r:?}");
+    }
+    assert_eq!(
+        rows[1][2].parse::<f64>().unwrap(),
+        0.0,
+        "c = 0 at the origin"
+    );
+    assert_eq!(rows[4], ["outside", "", "", ""]);
+}
+
+/// A truncated, corrupted or foreign file is refused with exit status 2
+/// and a message, by inspect and by eval.
+#[test]
+fn damaged_tables_are_refused() {
+    let table = scratch("good.ibt");
+    let out = ibt()
+        .arg("generate")
+        .arg(data("systems/unstable.toml"))
+        .arg("-o")
+        .arg(&table)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let bytes = std::fs::read(&table).unwrap();
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x10;
+    let mut version = bytes.clone();
+    version[8] = 99;
+    let cases: [(&str, Vec<u8>, &str); 5] = [
+        ("truncated", bytes[..bytes.len() - 7].to_vec(), "truncated"),
+        ("header only", bytes[..20].to_vec(), "truncated"),
+        ("flipped", flipped, "corrupted"),
+        ("version", version, "version"),
+        ("foreign", b"a = 1\nb = 2\n".repeat(10), "not an ibt table"),
+    ];
+    let points = scratch("one.csv");
+    std::fs::write(&points, "0,0\n").unwrap();
+    for (name, content, message) in cases {
+        let path = scratch(&format!("{}.ibt", name.replace(' ', "_")));
+        std::fs::write(&path, content).unwrap();
+        for args in [vec!["inspect"], vec!["eval"]] {
+            let mut cmd = ibt();
+            cmd.args(&args).arg(&path);
+            if args[0] == "eval" {
+                cmd.arg("--points").arg(&points);
+            }
+            let out = cmd.output().unwrap();
+            assert_eq!(out.status.code(), Some(2), "{name} {args:?}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains(message), "{name} {args:?}: {err}");
+        }
+    }
 }

@@ -14,7 +14,9 @@ pub mod controller;
 pub mod matrix;
 pub mod polytope;
 pub mod problem;
+pub mod table;
 
 pub use controller::{ControllerData, DataError};
 pub use matrix::Matrix;
 pub use polytope::NormalizedPolytope;
+pub use table::{Table, TableError};

@@ -14,6 +14,7 @@ use super::ExplicitError;
 use crate::lattice::Lattice;
 use crate::polytope::Polytope;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// A row of `F θ ≤ 1` is on a face when every vertex of the face is
 /// within this of it (dimensionless: the sets are normalized); vertices
@@ -68,62 +69,73 @@ pub fn ibc_partition(
     outer: &[DVector<f64>],
 ) -> Result<IbcPartition, ExplicitError> {
     let cells = ibc_cells(inner, outer)?;
+    // The cells are independent: in parallel, collected in cell order (the
+    // same pieces, in the same order, on any number of threads).
+    let per_cell: Vec<Result<Vec<IbcPiece>, ExplicitError>> = cells
+        .par_iter()
+        .enumerate()
+        .map(|(k, cell)| cell_pieces(fo, fv, k, cell))
+        .collect();
     let mut pieces = Vec::new();
-    for (k, cell) in cells.iter().enumerate() {
-        let volume = Lattice::new(&cell.on_row, cell.region.dim()).volume(&cell.vertices);
-        let (c_law, c_offset) = (cell.g.clone(), -cell.beta);
-        if cell.outer.is_empty() {
-            // The bottom facet: Ωo itself, c* = 0, ρ = 0.
-            let n = cell.region.dim();
-            pieces.push(IbcPiece {
-                cell: k,
-                region: cell.region.clone(),
-                vertices: cell.vertices.clone(),
-                c_law,
-                c_offset,
-                rho_law: DMatrix::zeros(n, n),
-                rho_offset: DVector::zeros(n),
-                volume,
-            });
-        } else if cell.is_simplex() || selection(fo, fv, cell).is_determined() {
-            let (rho_law, rho_offset) = fitted_rho(cell)
-                .map_err(|e| ExplicitError::Numerical(format!("IBC cell {k}: {e}")))?;
-            pieces.push(IbcPiece {
-                cell: k,
-                region: cell.region.clone(),
-                vertices: cell.vertices.clone(),
-                c_law,
-                c_offset,
-                rho_law,
-                rho_offset,
-                volume,
-            });
-        } else {
-            let problem = selection(fo, fv, cell);
-            let within = problem
-                .partition(&cell.region, &cell.vertices, volume)
-                .map_err(|e| {
-                    ExplicitError::Numerical(format!(
-                        "IBC cell {k} ({} vertices of Ωo, {} of Ωv, volume {volume:.3e}): {e}",
-                        cell.inner.len(),
-                        cell.outer.len()
-                    ))
-                })?;
-            for piece in within {
-                pieces.push(IbcPiece {
-                    cell: k,
-                    region: piece.region,
-                    vertices: piece.vertices,
-                    c_law: c_law.clone(),
-                    c_offset,
-                    rho_law: piece.law,
-                    rho_offset: piece.offset,
-                    volume: piece.volume,
-                });
-            }
-        }
+    for p in per_cell {
+        pieces.extend(p?);
     }
     Ok(IbcPartition { cells, pieces })
+}
+
+/// The pieces of cell `k`: the whole cell where `ρ` is unique, else the
+/// pieces of its least-norm selection.
+fn cell_pieces(
+    fo: &DMatrix<f64>,
+    fv: &DMatrix<f64>,
+    k: usize,
+    cell: &IbcCell,
+) -> Result<Vec<IbcPiece>, ExplicitError> {
+    let volume = Lattice::new(&cell.on_row, cell.region.dim()).volume(&cell.vertices);
+    let (c_law, c_offset) = (cell.g.clone(), -cell.beta);
+    let whole = |rho_law, rho_offset| IbcPiece {
+        cell: k,
+        region: cell.region.clone(),
+        vertices: cell.vertices.clone(),
+        c_law: c_law.clone(),
+        c_offset,
+        rho_law,
+        rho_offset,
+        volume,
+    };
+    if cell.outer.is_empty() {
+        // The bottom facet: Ωo itself, c* = 0, ρ = 0.
+        let n = cell.region.dim();
+        return Ok(vec![whole(DMatrix::zeros(n, n), DVector::zeros(n))]);
+    }
+    let problem = selection(fo, fv, cell);
+    if cell.is_simplex() || problem.is_determined() {
+        let (rho_law, rho_offset) =
+            fitted_rho(cell).map_err(|e| ExplicitError::Numerical(format!("IBC cell {k}: {e}")))?;
+        return Ok(vec![whole(rho_law, rho_offset)]);
+    }
+    let within = problem
+        .partition(&cell.region, &cell.vertices, volume)
+        .map_err(|e| {
+            ExplicitError::Numerical(format!(
+                "IBC cell {k} ({} vertices of Ωo, {} of Ωv, volume {volume:.3e}): {e}",
+                cell.inner.len(),
+                cell.outer.len()
+            ))
+        })?;
+    Ok(within
+        .into_iter()
+        .map(|piece| IbcPiece {
+            cell: k,
+            region: piece.region,
+            vertices: piece.vertices,
+            c_law: c_law.clone(),
+            c_offset,
+            rho_law: piece.law,
+            rho_offset: piece.offset,
+            volume: piece.volume,
+        })
+        .collect())
 }
 
 /// `ρ` on a cell where it is unique, fitted to its exact values at the

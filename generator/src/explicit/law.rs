@@ -8,13 +8,14 @@
 //! `c > 0`, `H S(ρ − y₀c) ≤ h·c` — linear in `θ` — and
 //! `c·w = W S(ρ − y₀c) + w₀c` is affine: so is `κ` on their intersection.
 
-use super::ibc::IbcPartition;
+use super::ibc::{IbcPartition, IbcPiece};
 use super::mpqp::Piece;
 use super::vertex::{FaceLaw, VertexLp};
 use super::ExplicitError;
 use crate::hull;
 use crate::polytope::{from_rows, Polytope};
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// An intersection thinner than this (Chebyshev radius relative to its IBC
@@ -111,132 +112,166 @@ pub fn compose(
     k: &DMatrix<f64>,
     outer: &[DVector<f64>],
 ) -> Result<Vec<Region>, ExplicitError> {
-    let mut faces: HashMap<Vec<usize>, FaceLaw> = HashMap::new();
     let total: f64 = ibc.pieces.iter().map(|p| p.volume).sum();
+    // The faces of Ωv that the cells join, in order of first use; their
+    // laws, then the pieces' regions, in parallel and collected in order
+    // (the same regions on any number of threads).
+    let mut keys: Vec<Vec<usize>> = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for piece in &ibc.pieces {
+        let key = &ibc.cells[piece.cell].outer;
+        if !key.is_empty() && seen.insert(key.clone()) {
+            keys.push(key.clone());
+        }
+    }
+    let laws: Vec<Result<FaceLaw, ExplicitError>> = keys
+        .par_iter()
+        .map(|key| {
+            let vertices: Vec<DVector<f64>> = key.iter().map(|&v| outer[v].clone()).collect();
+            vertex.on_face(&vertices).map_err(|e| {
+                ExplicitError::Numerical(format!(
+                    "the vertex LP on the face of Ωv through vertices {key:?}: {e}"
+                ))
+            })
+        })
+        .collect();
+    let mut faces: HashMap<Vec<usize>, FaceLaw> = HashMap::new();
+    for (key, law) in keys.into_iter().zip(laws) {
+        faces.insert(key, law?);
+    }
+    let per_piece: Vec<Result<Vec<Region>, ExplicitError>> = ibc
+        .pieces
+        .par_iter()
+        .enumerate()
+        .map(|(index, piece)| piece_regions(index, piece, ibc, &faces, k, total))
+        .collect();
     let mut regions = Vec::new();
-    for (index, piece) in ibc.pieces.iter().enumerate() {
-        let cell = &ibc.cells[piece.cell];
-        let (gamma, gamma0) = (&piece.c_law, piece.c_offset);
-        let (r_law, r_off) = (&piece.rho_law, &piece.rho_offset);
-        if cell.outer.is_empty() {
-            // Ωo: c = 0, κ = −Kθ.
-            regions.push(Region {
-                ibc_piece: index,
-                region: piece.region.clone(),
-                c_law: gamma.clone(),
-                c_offset: gamma0,
-                rho_law: r_law.clone(),
-                rho_offset: r_off.clone(),
-                w_law: DMatrix::zeros(k.nrows(), k.ncols()),
-                w_offset: DVector::zeros(k.nrows()),
-                kappa_law: -k,
-                kappa_offset: DVector::zeros(k.nrows()),
-                volume: piece.volume,
-            });
+    for r in per_piece {
+        regions.extend(r?);
+    }
+    Ok(regions)
+}
+
+/// The regions of IBC piece `index`: its intersections with the
+/// vertex-LP pieces of its face, each with its composed law.
+fn piece_regions(
+    index: usize,
+    piece: &IbcPiece,
+    ibc: &IbcPartition,
+    faces: &HashMap<Vec<usize>, FaceLaw>,
+    k: &DMatrix<f64>,
+    total: f64,
+) -> Result<Vec<Region>, ExplicitError> {
+    let cell = &ibc.cells[piece.cell];
+    let (gamma, gamma0) = (&piece.c_law, piece.c_offset);
+    let (r_law, r_off) = (&piece.rho_law, &piece.rho_offset);
+    if cell.outer.is_empty() {
+        // Ωo: c = 0, κ = −Kθ.
+        return Ok(vec![Region {
+            ibc_piece: index,
+            region: piece.region.clone(),
+            c_law: gamma.clone(),
+            c_offset: gamma0,
+            rho_law: r_law.clone(),
+            rho_offset: r_off.clone(),
+            w_law: DMatrix::zeros(k.nrows(), k.ncols()),
+            w_offset: DVector::zeros(k.nrows()),
+            kappa_law: -k,
+            kappa_offset: DVector::zeros(k.nrows()),
+            volume: piece.volume,
+        }]);
+    }
+    let face = &faces[&cell.outer];
+    let (y0, coframe) = (&face.origin, &face.coframe);
+    // s·c = S(ρ − y₀c) = P θ + p (S the face's coframe).
+    let sc_law = coframe * (r_law - y0 * gamma.transpose());
+    let sc_off = coframe * (r_off - y0 * gamma0);
+    let (_, radius) = piece.region.chebyshev_ball()?;
+    let mut regions = Vec::new();
+    // κ = W (sc) + w₀ c − K θ + K ρ on the piece of w.
+    let push = |regions: &mut Vec<Region>, region: Polytope, volume: f64, vp: &Piece| {
+        // w(y) = W S (y − y₀) + w₀.
+        let w_law = &vp.law * coframe;
+        let w_offset = &vp.offset - &w_law * y0;
+        regions.push(Region {
+            ibc_piece: index,
+            region,
+            c_law: gamma.clone(),
+            c_offset: gamma0,
+            rho_law: r_law.clone(),
+            rho_offset: r_off.clone(),
+            w_law,
+            w_offset,
+            kappa_law: &vp.law * &sc_law + &vp.offset * gamma.transpose() - k + k * r_law,
+            kappa_offset: &vp.law * &sc_off + &vp.offset * gamma0 + k * r_off,
+            volume,
+        })
+    };
+    let mut covered = 0.0;
+    let mut skipped = 0;
+    for vp in &face.pieces {
+        // H (sc) ≤ h c.
+        let hs = vp.region.f();
+        let f_extra = hs * &sc_law - vp.region.g() * gamma.transpose();
+        let g_extra = vp.region.g() * gamma0 - hs * &sc_off;
+        let n = piece.region.dim();
+        let mut rows: Vec<(DVector<f64>, f64)> = (0..piece.region.rows())
+            .map(|i| (piece.region.f().row(i).transpose(), piece.region.g()[i]))
+            .collect();
+        let mut empty = false;
+        let mut split = false;
+        for i in 0..f_extra.nrows() {
+            // The row's slack at the piece's vertices decides: held at
+            // all of them, it is redundant (the common case of a face
+            // with one vertex-LP piece — and an LP on a sliver piece
+            // would only add round-off to its volume); violated at all,
+            // the intersection is empty.
+            let slack = |v: &DVector<f64>| g_extra[i] - f_extra.row(i).dot(&v.transpose());
+            let scale = f_extra.row(i).norm();
+            let slacks: Vec<f64> = piece.vertices.iter().map(slack).collect();
+            if slacks.iter().all(|&s| s >= -VERTEX_SLACK_TOL * scale) {
+                continue;
+            }
+            if slacks.iter().all(|&s| s <= VERTEX_SLACK_TOL * scale) {
+                empty = true;
+                break;
+            }
+            split = true;
+            rows.push((f_extra.row(i).transpose() / scale, g_extra[i] / scale));
+        }
+        if empty {
             continue;
         }
-        if !faces.contains_key(&cell.outer) {
-            let vertices: Vec<DVector<f64>> =
-                cell.outer.iter().map(|&v| outer[v].clone()).collect();
-            let law = vertex.on_face(&vertices).map_err(|e| {
-                ExplicitError::Numerical(format!(
-                    "the vertex LP on the face of Ωv through vertices {:?}: {e}",
-                    cell.outer
-                ))
-            })?;
-            faces.insert(cell.outer.clone(), law);
+        if !split {
+            covered += piece.volume;
+            push(&mut regions, piece.region.clone(), piece.volume, vp);
+            continue;
         }
-        let face = &faces[&cell.outer];
-        let (y0, coframe) = (&face.origin, &face.coframe);
-        // s·c = S(ρ − y₀c) = P θ + p (S the face's coframe).
-        let sc_law = coframe * (r_law - y0 * gamma.transpose());
-        let sc_off = coframe * (r_off - y0 * gamma0);
-        let (_, radius) = piece.region.chebyshev_ball()?;
-        // κ = W (sc) + w₀ c − K θ + K ρ on the piece of w.
-        let push = |regions: &mut Vec<Region>, region: Polytope, volume: f64, vp: &Piece| {
-            // w(y) = W S (y − y₀) + w₀.
-            let w_law = &vp.law * coframe;
-            let w_offset = &vp.offset - &w_law * y0;
-            regions.push(Region {
-                ibc_piece: index,
-                region,
-                c_law: gamma.clone(),
-                c_offset: gamma0,
-                rho_law: r_law.clone(),
-                rho_offset: r_off.clone(),
-                w_law,
-                w_offset,
-                kappa_law: &vp.law * &sc_law + &vp.offset * gamma.transpose() - k + k * r_law,
-                kappa_offset: &vp.law * &sc_off + &vp.offset * gamma0 + k * r_off,
-                volume,
-            })
+        let candidate = from_rows(n, &rows);
+        let r = candidate.chebyshev_ball().map(|(_, r)| r).unwrap_or(0.0);
+        if r < REGION_THIN_TOL * radius {
+            continue;
+        }
+        // Where the LPs fail on an intersection (a sliver of a sliver
+        // piece), it is left out: the coverage check below then says
+        // whether what is left out is more than a sliver.
+        let Ok((region, vrep)) = candidate
+            .minimal()
+            .and_then(|r| hull::vertices(&r).map(|v| (r, v)))
+        else {
+            skipped += 1;
+            continue;
         };
-        let mut covered = 0.0;
-        let mut skipped = 0;
-        for vp in &face.pieces {
-            // H (sc) ≤ h c.
-            let hs = vp.region.f();
-            let f_extra = hs * &sc_law - vp.region.g() * gamma.transpose();
-            let g_extra = vp.region.g() * gamma0 - hs * &sc_off;
-            let n = piece.region.dim();
-            let mut rows: Vec<(DVector<f64>, f64)> = (0..piece.region.rows())
-                .map(|i| (piece.region.f().row(i).transpose(), piece.region.g()[i]))
-                .collect();
-            let mut empty = false;
-            let mut split = false;
-            for i in 0..f_extra.nrows() {
-                // The row's slack at the piece's vertices decides: held at
-                // all of them, it is redundant (the common case of a face
-                // with one vertex-LP piece — and an LP on a sliver piece
-                // would only add round-off to its volume); violated at all,
-                // the intersection is empty.
-                let slack = |v: &DVector<f64>| g_extra[i] - f_extra.row(i).dot(&v.transpose());
-                let scale = f_extra.row(i).norm();
-                let slacks: Vec<f64> = piece.vertices.iter().map(slack).collect();
-                if slacks.iter().all(|&s| s >= -VERTEX_SLACK_TOL * scale) {
-                    continue;
-                }
-                if slacks.iter().all(|&s| s <= VERTEX_SLACK_TOL * scale) {
-                    empty = true;
-                    break;
-                }
-                split = true;
-                rows.push((f_extra.row(i).transpose() / scale, g_extra[i] / scale));
-            }
-            if empty {
-                continue;
-            }
-            if !split {
-                covered += piece.volume;
-                push(&mut regions, piece.region.clone(), piece.volume, vp);
-                continue;
-            }
-            let candidate = from_rows(n, &rows);
-            let r = candidate.chebyshev_ball().map(|(_, r)| r).unwrap_or(0.0);
-            if r < REGION_THIN_TOL * radius {
-                continue;
-            }
-            // Where the LPs fail on an intersection (a sliver of a sliver
-            // piece), it is left out: the coverage check below then says
-            // whether what is left out is more than a sliver.
-            let Ok((region, vrep)) = candidate
-                .minimal()
-                .and_then(|r| hull::vertices(&r).map(|v| (r, v)))
-            else {
-                skipped += 1;
-                continue;
-            };
-            let volume = hull::polytope_volume(&region, &vrep);
-            covered += volume;
-            push(&mut regions, region, volume, vp);
-        }
-        if (covered - piece.volume).abs() > REFINE_VOLUME_TOL * total {
-            return Err(ExplicitError::Numerical(format!(
-                "IBC piece {index}: the vertex-LP pieces cover {covered:.12e} of {:.12e} \
-                 ({skipped} intersections whose LPs failed)",
-                piece.volume
-            )));
-        }
+        let volume = hull::polytope_volume(&region, &vrep);
+        covered += volume;
+        push(&mut regions, region, volume, vp);
+    }
+    if (covered - piece.volume).abs() > REFINE_VOLUME_TOL * total {
+        return Err(ExplicitError::Numerical(format!(
+            "IBC piece {index}: the vertex-LP pieces cover {covered:.12e} of {:.12e} \
+             ({skipped} intersections whose LPs failed)",
+            piece.volume
+        )));
     }
     Ok(regions)
 }

@@ -14,6 +14,7 @@ pub mod check;
 pub mod ibc;
 pub mod law;
 pub mod mpqp;
+pub mod table;
 pub mod vertex;
 
 use crate::lp::LpError;

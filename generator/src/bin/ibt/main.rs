@@ -3,6 +3,9 @@
 //! certificate that failed).
 
 mod demo;
+mod eval;
+mod generate;
+mod inspect;
 mod plot;
 mod sets;
 mod simulate;
@@ -43,6 +46,21 @@ enum Command {
     /// flag), 1 when a step fails after the start or could not be solved
     /// exactly (without --allow-fallback). docs/formats.md has the formats.
     Simulate(simulate::Args),
+    /// Generate the explicit table: the regions of Ωv with their affine laws, checked.
+    ///
+    /// Builds the sets, the critical regions of the IBC LP (the lower facets of
+    /// the Cayley polytope), the vertex LP on the faces of Ωv and the composed
+    /// law κ, runs the checks (coverage of Ωv, κ ∈ U, Aθ + Bκ ∈ Ωv, c not
+    /// increasing, at every region vertex) and writes the table. Exit status
+    /// 1 when a check fails (the table is still written, for inspection).
+    Generate(generate::Args),
+    /// Describe a table file: system, regions, facets, bytes, the generator's checks.
+    Inspect(inspect::Args),
+    /// Evaluate a table at points θ: status,region,c,kappa1..kappam per line.
+    ///
+    /// `outside` for a point outside Ωv (the numbers left empty); exit
+    /// status 1 if a point inside Ωv is in no region (`unlocated`).
+    Eval(eval::Args),
     /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
     Plot(plot::Args),
     /// The main job on a shipped example: sets, standard, extended and smoothed extended IBT simulated, summary, CSVs, pictures.
@@ -93,11 +111,25 @@ pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure>
     })
 }
 
+/// `f` on a pool of `threads` workers (the default pool when `None`).
+pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> R {
+    match threads {
+        None => f(),
+        Some(n) => match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
+            Ok(pool) => pool.install(f),
+            Err(_) => f(),
+        },
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sets(args) => sets::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Generate(args) => generate::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Demo(args) => demo::run(&args),
     };

@@ -116,21 +116,26 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         println!("vertices and volumes  [{:.2} ms]", ms(d.timings.vertices));
         println!("certificates  [{:.2} ms]:", ms(d.timings.certificates));
-        for c in &d.certificates {
-            println!(
-                "  {:4} {}  (worst excess {:.2e}){}",
-                if c.ok { "ok" } else { "FAIL" },
-                c.name,
-                c.excess,
-                c.detail
-                    .as_ref()
-                    .map(|d| format!(": {d}"))
-                    .unwrap_or_default()
-            );
-        }
+        print_checks(&d.certificates);
     }
     if let Some(c) = d.certificates.iter().find(|c| !c.ok) {
         return Err(Failure::Internal(format!("certificate failed: {}", c.name)));
     }
     Ok(())
+}
+
+/// One line per certificate or check.
+pub fn print_checks(checks: &[ibt::certificate::Certificate]) {
+    for c in checks {
+        println!(
+            "  {:4} {}  (worst excess {:.2e}){}",
+            if c.ok { "ok" } else { "FAIL" },
+            c.name,
+            c.excess,
+            c.detail
+                .as_ref()
+                .map(|d| format!(": {d}"))
+                .unwrap_or_default()
+        );
+    }
 }

@@ -1,0 +1,81 @@
+//! `ibt generate SYSTEM -o TABLE [--threads N] [--json]`.
+
+use crate::Failure;
+use ibt::explicit::{table, Explicit};
+use ibt::system::System;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// System file (TOML), e.g. data/systems/double_integrator.toml
+    system: PathBuf,
+    /// The table file to write (DESIGN.md §4; written to a temporary name,
+    /// then renamed).
+    #[arg(short, long, value_name = "TABLE")]
+    output: PathBuf,
+    /// Worker threads (default: one per core). The table's bytes do not
+    /// depend on it.
+    #[arg(long, value_name = "N")]
+    threads: Option<usize>,
+    /// Print one JSON object: system, cells, ibc_pieces, regions,
+    /// facets_per_region {min, mean, max}, bytes, generation_ms, checks.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: &Args) -> Result<(), Failure> {
+    let sys = System::from_file(&args.system)
+        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    if args.threads == Some(0) {
+        return Err(Failure::Input("--threads must be at least 1".into()));
+    }
+    let d = crate::design(&sys)?;
+    if let Some(c) = d.certificates.iter().find(|c| !c.ok) {
+        return Err(Failure::Internal(format!("certificate failed: {}", c.name)));
+    }
+    let e = crate::with_threads(args.threads, || Explicit::build(&sys, &d))
+        .map_err(|e| Failure::Internal(format!("{}: explicit law: {e}", sys.name)))?;
+    let facets: Vec<usize> = e.regions.iter().map(|r| r.region.rows()).collect();
+    let body = table::body(&sys, &d, &e);
+    // The table is written even when a check fails, so that it can be
+    // inspected; the exit status says it is not certified.
+    let bytes = table::write(&args.output, &body).map_err(Failure::Internal)?;
+    let (min, max) = (
+        facets.iter().copied().min().unwrap_or(0),
+        facets.iter().copied().max().unwrap_or(0),
+    );
+    let mean = facets.iter().sum::<usize>() as f64 / facets.len().max(1) as f64;
+    if args.json {
+        let out = json!({
+            "system": sys.name,
+            "table": args.output.display().to_string(),
+            "cells": e.ibc.cells.len(),
+            "ibc_pieces": e.ibc.pieces.len(),
+            "regions": e.regions.len(),
+            "facets_per_region": {"min": min, "mean": mean, "max": max},
+            "bytes": bytes,
+            "generation_ms": e.elapsed.as_secs_f64() * 1e3,
+            "checks": e.checks.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess, "detail": c.detail})).collect::<Vec<_>>(),
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("serializable")
+        );
+    } else {
+        println!(
+            "{}: {} IBC cells, {} pieces, {} regions (facets per region {min}–{max}, mean {mean:.1}), {bytes} bytes in {} [{:.1} ms]",
+            sys.name,
+            e.ibc.cells.len(),
+            e.ibc.pieces.len(),
+            e.regions.len(),
+            args.output.display(),
+            e.elapsed.as_secs_f64() * 1e3
+        );
+        crate::sets::print_checks(&e.checks);
+    }
+    if let Some(c) = e.checks.iter().find(|c| !c.ok) {
+        return Err(Failure::Internal(format!("check failed: {}", c.name)));
+    }
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! `ibt inspect TABLE [--json]`.
+
+use crate::Failure;
+use ibt_runtime::Table;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A table file written by `ibt generate`.
+    table: PathBuf,
+    /// Print one JSON object: system, n, m, regions, facets_per_region
+    /// {min, mean, max}, outer_facets, inner_facets, bytes, point_location,
+    /// checks. (The generation time is not in the table, whose bytes depend
+    /// on the system alone; `ibt generate` prints it.)
+    #[arg(long)]
+    json: bool,
+}
+
+/// Reads and validates a table; a missing, truncated, corrupted or foreign
+/// file is bad input (exit 2).
+pub fn load(path: &Path) -> Result<(Table, usize), Failure> {
+    let bytes =
+        std::fs::read(path).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    let table = Table::from_bytes(&bytes)
+        .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    Ok((table, bytes.len()))
+}
+
+pub fn run(args: &Args) -> Result<(), Failure> {
+    let (t, bytes) = load(&args.table)?;
+    let facets: Vec<usize> = t.regions.iter().map(|r| r.h.rows()).collect();
+    let (min, max) = (
+        facets.iter().copied().min().unwrap_or(0),
+        facets.iter().copied().max().unwrap_or(0),
+    );
+    let mean = facets.iter().sum::<usize>() as f64 / facets.len().max(1) as f64;
+    if args.json {
+        let out = json!({
+            "system": t.system,
+            "n": t.n(),
+            "m": t.m(),
+            "regions": t.regions.len(),
+            "facets_per_region": {"min": min, "mean": mean, "max": max},
+            "outer_facets": t.data.outer.facets(),
+            "inner_facets": t.data.inner.facets(),
+            "bytes": bytes,
+            "point_location": "sequential",
+            "checks": t.checks.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess})).collect::<Vec<_>>(),
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("serializable")
+        );
+    } else {
+        println!(
+            "table {} for system {}: n = {}, m = {}",
+            args.table.display(),
+            t.system,
+            t.n(),
+            t.m()
+        );
+        println!(
+            "{} regions, facets per region {min}–{max} (mean {mean:.1}); Ωv {} facets, Ωo {} facets",
+            t.regions.len(),
+            t.data.outer.facets(),
+            t.data.inner.facets()
+        );
+        println!("{bytes} bytes; point location: sequential search");
+        println!("checks at generation:");
+        for c in &t.checks {
+            println!(
+                "  {:4} {}  (worst excess {:.2e})",
+                if c.ok { "ok" } else { "FAIL" },
+                c.name,
+                c.excess
+            );
+        }
+    }
+    Ok(())
+}

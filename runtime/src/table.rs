@@ -1,0 +1,384 @@
+//! The table file (DESIGN.md §4): what the generator writes and the runtime
+//! loads.
+//!
+//! ```text
+//! offset  size  field (little endian)
+//!      0     8  magic "IBTTABLE"
+//!      8     4  format version (u32), FORMAT_VERSION
+//!     12     4  n, state dimension (u32)
+//!     16     4  m, input dimension (u32)
+//!     20     4  number of regions (u32)
+//!     24     8  body length in bytes (u64)
+//!     32     8  FNV-1a 64 checksum of the body (u64)
+//!     40     …  body: postcard encoding of `Body`
+//! ```
+//!
+//! The body holds the controller data (A, B, K, Fv, Fo, Fu, gu, Qg), the
+//! regions `{θ : H θ ≤ h}` with their affine laws (`c`, `ρ`, `w` on the
+//! face of `Ωv`, and `κ`), and what the generator measured. Loading checks
+//! the header, the checksum, then every dimension, index and number: a
+//! truncated, corrupted, foreign or wrong-version file is an error, never a
+//! panic.
+
+use crate::controller::ControllerData;
+use crate::matrix::{dot, Matrix};
+use crate::polytope::NormalizedPolytope;
+use alloc::string::String;
+use alloc::vec::Vec;
+use serde::{Deserialize, Serialize};
+
+pub const MAGIC: [u8; 8] = *b"IBTTABLE";
+pub const FORMAT_VERSION: u32 = 1;
+pub const HEADER_LEN: usize = 40;
+/// Loading refuses tables beyond these (a corrupted count must not make
+/// the decoder reserve gigabytes).
+pub const MAX_DIM: u32 = 64;
+pub const MAX_REGIONS: u32 = 10_000_000;
+
+/// Why a table is refused.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TableError {
+    /// Shorter than its header or than the body length it states.
+    Truncated { needed: usize, found: usize },
+    /// Not a table file.
+    BadMagic,
+    /// A table of another format version.
+    Version(u32),
+    /// The body does not match its checksum.
+    Checksum { stored: u64, computed: u64 },
+    /// The body does not decode.
+    Decode,
+    /// Dimensions out of range or inconsistent; names the field.
+    Inconsistent(&'static str),
+    /// A NaN or an infinity; names the field.
+    NonFinite(&'static str),
+}
+
+impl core::fmt::Display for TableError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            TableError::Truncated { needed, found } => {
+                write!(f, "table truncated: {needed} bytes needed, {found} found")
+            }
+            TableError::BadMagic => write!(f, "not an ibt table (bad magic number)"),
+            TableError::Version(v) => write!(
+                f,
+                "table format version {v}, this build reads version {FORMAT_VERSION}"
+            ),
+            TableError::Checksum { stored, computed } => write!(
+                f,
+                "table body corrupted (checksum {computed:016x}, header says {stored:016x})"
+            ),
+            TableError::Decode => write!(f, "table body does not decode"),
+            TableError::Inconsistent(what) => write!(f, "table inconsistent: `{what}`"),
+            TableError::NonFinite(what) => write!(f, "table holds a non-finite number in `{what}`"),
+        }
+    }
+}
+
+/// FNV-1a, 64 bits: detects corruption (not tampering); no dependency.
+pub fn checksum(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// A matrix on the wire: shape and row-major data, checked on loading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WireMatrix {
+    pub rows: u32,
+    pub cols: u32,
+    pub data: Vec<f64>,
+}
+
+impl WireMatrix {
+    pub fn from_matrix(m: &Matrix) -> WireMatrix {
+        WireMatrix {
+            rows: m.rows() as u32,
+            cols: m.cols() as u32,
+            data: m.data().to_vec(),
+        }
+    }
+    fn into_matrix(
+        self,
+        what: &'static str,
+        rows: Option<usize>,
+        cols: usize,
+    ) -> Result<Matrix, TableError> {
+        let r = self.rows as usize;
+        if rows.is_some_and(|want| want != r) || self.cols as usize != cols {
+            return Err(TableError::Inconsistent(what));
+        }
+        if !self.data.iter().all(|v| v.is_finite()) {
+            return Err(TableError::NonFinite(what));
+        }
+        Matrix::from_row_major(r, cols, self.data).ok_or(TableError::Inconsistent(what))
+    }
+}
+
+/// One region on the wire (see [`Region`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WireRegion {
+    pub h: WireMatrix,
+    pub g: Vec<f64>,
+    pub c_law: Vec<f64>,
+    pub c_offset: f64,
+    pub rho_law: WireMatrix,
+    pub rho_offset: Vec<f64>,
+    pub w_law: WireMatrix,
+    pub w_offset: Vec<f64>,
+    pub kappa_law: WireMatrix,
+    pub kappa_offset: Vec<f64>,
+}
+
+/// A check the generator ran, as it reported it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WireCheck {
+    pub name: String,
+    pub ok: bool,
+    pub excess: f64,
+}
+
+/// The body of a table file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Body {
+    pub system: String,
+    pub a: WireMatrix,
+    pub b: WireMatrix,
+    pub k: WireMatrix,
+    pub fv: WireMatrix,
+    pub fo: WireMatrix,
+    pub fu: WireMatrix,
+    pub gu: Vec<f64>,
+    pub qg: WireMatrix,
+    pub regions: Vec<WireRegion>,
+    /// The generator's checks. (No generation time: a table's bytes are a
+    /// function of its system alone, whatever the machine or the number of
+    /// threads, so that tables can be compared byte for byte.)
+    pub checks: Vec<WireCheck>,
+}
+
+/// One region `{θ : H θ ≤ h}` (rows of unit norm) with its laws:
+/// `c = c_law'θ + c_offset`, `ρ = rho_law θ + rho_offset`,
+/// `w(y) = w_law y + w_offset` at `y = ρ/c` on the face of `Ωv`, and the
+/// affine `κ = kappa_law θ + kappa_offset`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    pub h: Matrix,
+    pub g: Vec<f64>,
+    pub c_law: Vec<f64>,
+    pub c_offset: f64,
+    pub rho_law: Matrix,
+    pub rho_offset: Vec<f64>,
+    pub w_law: Matrix,
+    pub w_offset: Vec<f64>,
+    pub kappa_law: Matrix,
+    pub kappa_offset: Vec<f64>,
+}
+
+impl Region {
+    /// The largest violation of the region's rows at `θ`.
+    pub fn violation(&self, theta: &[f64]) -> f64 {
+        (0..self.h.rows())
+            .map(|i| dot(self.h.row(i), theta) - self.g[i])
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+    pub fn c(&self, theta: &[f64]) -> f64 {
+        dot(&self.c_law, theta) + self.c_offset
+    }
+}
+
+/// A loaded table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub system: String,
+    pub data: ControllerData,
+    pub regions: Vec<Region>,
+    pub checks: Vec<WireCheck>,
+}
+
+/// `c` at or below this is 0 and at or above `1 − C_END` is 1 (the parts of
+/// the convex combination that vanish there are left out, as online).
+pub const C_END: f64 = 1e-12;
+
+impl Table {
+    /// The file's bytes for `body`.
+    pub fn encode(body: &Body) -> Result<Vec<u8>, TableError> {
+        let payload = postcard::to_allocvec(body).map_err(|_| TableError::Decode)?;
+        let n = body.a.rows;
+        let m = body.b.cols;
+        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&n.to_le_bytes());
+        out.extend_from_slice(&m.to_le_bytes());
+        out.extend_from_slice(&(body.regions.len() as u32).to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&checksum(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        Ok(out)
+    }
+
+    /// Loads and validates a table (module documentation).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Table, TableError> {
+        if bytes.len() < HEADER_LEN {
+            if bytes.len() >= 8 && bytes[..8] != MAGIC {
+                return Err(TableError::BadMagic);
+            }
+            return Err(TableError::Truncated {
+                needed: HEADER_LEN,
+                found: bytes.len(),
+            });
+        }
+        if bytes[..8] != MAGIC {
+            return Err(TableError::BadMagic);
+        }
+        let u32_at =
+            |o: usize| u32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+        let u64_at = |o: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&bytes[o..o + 8]);
+            u64::from_le_bytes(b)
+        };
+        let version = u32_at(8);
+        if version != FORMAT_VERSION {
+            return Err(TableError::Version(version));
+        }
+        let (n, m, count) = (u32_at(12), u32_at(16), u32_at(20));
+        if n == 0 || n > MAX_DIM || m == 0 || m > MAX_DIM || count > MAX_REGIONS {
+            return Err(TableError::Inconsistent("header dimensions"));
+        }
+        let len = u64_at(24);
+        let available = (bytes.len() - HEADER_LEN) as u64;
+        if len > available {
+            return Err(TableError::Truncated {
+                needed: HEADER_LEN.saturating_add(len.min(usize::MAX as u64) as usize),
+                found: bytes.len(),
+            });
+        }
+        if len < available {
+            return Err(TableError::Inconsistent("body length"));
+        }
+        let payload = &bytes[HEADER_LEN..];
+        let computed = checksum(payload);
+        let stored = u64_at(32);
+        if computed != stored {
+            return Err(TableError::Checksum { stored, computed });
+        }
+        let body: Body = postcard::from_bytes(payload).map_err(|_| TableError::Decode)?;
+        Table::from_body(body, n as usize, m as usize, count as usize)
+    }
+
+    fn from_body(body: Body, n: usize, m: usize, count: usize) -> Result<Table, TableError> {
+        let finite = |v: &[f64], what| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(TableError::NonFinite(what))
+            }
+        };
+        let sized = |v: &[f64], len: usize, what| {
+            if v.len() != len {
+                return Err(TableError::Inconsistent(what));
+            }
+            finite(v, what)
+        };
+        if body.regions.len() != count {
+            return Err(TableError::Inconsistent("region count"));
+        }
+        let data = ControllerData {
+            a: body.a.into_matrix("a", Some(n), n)?,
+            b: body.b.into_matrix("b", Some(n), m)?,
+            k: body.k.into_matrix("k", Some(m), n)?,
+            outer: NormalizedPolytope::new(body.fv.into_matrix("fv", None, n)?),
+            inner: NormalizedPolytope::new(body.fo.into_matrix("fo", None, n)?),
+            fu: body.fu.into_matrix("fu", Some(body.gu.len()), m)?,
+            gu: body.gu,
+            qg: body.qg.into_matrix("qg", Some(n), n)?,
+        };
+        data.validate()
+            .map_err(|_| TableError::Inconsistent("controller data"))?;
+        let mut regions = Vec::with_capacity(body.regions.len());
+        for r in body.regions {
+            let rows = r.g.len();
+            sized(&r.g, rows, "region h")?;
+            sized(&r.c_law, n, "region c law")?;
+            finite(&[r.c_offset], "region c offset")?;
+            sized(&r.rho_offset, n, "region ρ offset")?;
+            sized(&r.w_offset, m, "region w offset")?;
+            sized(&r.kappa_offset, m, "region κ offset")?;
+            if rows == 0 {
+                return Err(TableError::Inconsistent("region without rows"));
+            }
+            regions.push(Region {
+                h: r.h.into_matrix("region H", Some(rows), n)?,
+                g: r.g,
+                c_law: r.c_law,
+                c_offset: r.c_offset,
+                rho_law: r.rho_law.into_matrix("region ρ law", Some(n), n)?,
+                rho_offset: r.rho_offset,
+                w_law: r.w_law.into_matrix("region w law", Some(m), n)?,
+                w_offset: r.w_offset,
+                kappa_law: r.kappa_law.into_matrix("region κ law", Some(m), n)?,
+                kappa_offset: r.kappa_offset,
+            });
+        }
+        Ok(Table {
+            system: body.system,
+            data,
+            regions,
+            checks: body.checks,
+        })
+    }
+
+    pub fn n(&self) -> usize {
+        self.data.n()
+    }
+    pub fn m(&self) -> usize {
+        self.data.m()
+    }
+
+    /// The first region holding `θ` to `tol` (rows of unit norm), by
+    /// sequential search: the obviously correct point location.
+    pub fn locate_sequential(&self, theta: &[f64], tol: f64) -> Option<usize> {
+        self.regions.iter().position(|r| r.violation(theta) <= tol)
+    }
+
+    /// `c` and `κ` on region `k` at `θ`, into `kappa` (length m), with
+    /// `scratch` of length 2n: the convex combination
+    /// `c·w(θv) + (1 − c)(−K θo)`, `θv = ρ/c` pulled back onto `Ωv` and
+    /// `θo = (θ − ρ)/(1 − c)` onto `Ωo` — `κ ∈ U` whatever the round-off of
+    /// the stored laws (which are steep on thin cells). No allocation.
+    // Index loops mirror the formulas (rows j of K and W, coordinates i).
+    #[allow(clippy::needless_range_loop)]
+    pub fn eval(&self, k: usize, theta: &[f64], kappa: &mut [f64], scratch: &mut [f64]) -> f64 {
+        let (n, m) = (self.n(), self.m());
+        let r = &self.regions[k];
+        let c = r.c(theta).clamp(0.0, 1.0);
+        let (rho, part) = scratch.split_at_mut(n);
+        r.rho_law.mul_vec(theta, rho);
+        for i in 0..n {
+            rho[i] += r.rho_offset[i];
+        }
+        kappa[..m].fill(0.0);
+        if c < 1.0 - C_END {
+            for i in 0..n {
+                part[i] = (theta[i] - rho[i]) / (1.0 - c);
+            }
+            let g = self.data.inner.gauge(&part[..n]).max(1.0);
+            for j in 0..m {
+                kappa[j] -= dot(self.data.k.row(j), &part[..n]) / g * (1.0 - c);
+            }
+        }
+        if c > C_END {
+            for i in 0..n {
+                part[i] = rho[i] / c;
+            }
+            let g = self.data.outer.gauge(&part[..n]).max(1.0);
+            for j in 0..m {
+                kappa[j] += (dot(r.w_law.row(j), &part[..n]) / g + r.w_offset[j]) * c;
+            }
+        }
+        c
+    }
+}

@@ -1,0 +1,92 @@
+//! The table file: what the generator writes loads back unchanged and
+//! evaluates as the generator's law; damaged bytes are always an error,
+//! never a panic.
+
+use ibt::design::Design;
+use ibt::explicit::{table, Explicit};
+use ibt_runtime::table::{Table, TableError};
+use ibt_tests::{point_in_outer, shipped, Rng};
+
+fn table_bytes(name: &str) -> (Vec<u8>, Explicit, Design) {
+    let (sys, d) = shipped(name);
+    let e = Explicit::build(&sys, &d).expect("explicit law");
+    let body = table::body(&sys, &d, &e);
+    (Table::encode(&body).expect("encodes"), e, d)
+}
+
+/// The loaded table locates and evaluates points as the generator's own
+/// regions do (sequential search in both; the same region, `c` and `κ` to
+/// round-off).
+#[test]
+fn loaded_table_is_the_generated_law() {
+    let (bytes, e, d) = table_bytes("two_input");
+    let t = Table::from_bytes(&bytes).expect("loads");
+    assert_eq!(t.regions.len(), e.regions.len());
+    let mut rng = Rng::new(5);
+    let (mut kappa, mut scratch) = (vec![0.0; t.m()], vec![0.0; 2 * t.n()]);
+    for _ in 0..2000 {
+        let t_gauge = rng.uniform();
+        let theta = point_in_outer(&mut rng, &d, t_gauge);
+        let k = t
+            .locate_sequential(theta.as_slice(), 1e-9)
+            .expect("located");
+        assert!(e.regions[k].region.violation(&theta) <= 1e-9);
+        let c = t.eval(k, theta.as_slice(), &mut kappa, &mut scratch);
+        assert!((c - e.regions[k].c(&theta).clamp(0.0, 1.0)).abs() <= 1e-12);
+        let want = e.kappa(k, &theta, &d);
+        for j in 0..t.m() {
+            assert!((kappa[j] - want[j]).abs() <= 1e-12, "κ at {theta}");
+        }
+    }
+}
+
+/// Every truncation, every single-bit flip of the header and of a sample
+/// of the body, and random byte strings: an error, never a panic or a
+/// table. `IBT_DECODER_INPUTS` sets how many random inputs (10⁴ by
+/// default; the 10⁶ in a release run).
+#[test]
+fn damaged_tables_are_always_refused() {
+    let (bytes, _, _) = table_bytes("unstable");
+    assert!(Table::from_bytes(&bytes).is_ok());
+    for len in 0..bytes.len() {
+        assert!(
+            Table::from_bytes(&bytes[..len]).is_err(),
+            "truncated to {len}"
+        );
+    }
+    let mut rng = Rng::new(11);
+    let flips: Vec<usize> = (0..40 * 8)
+        .chain((0..2000).map(|_| rng.below(bytes.len() * 8)))
+        .collect();
+    for bit in flips {
+        let mut b = bytes.clone();
+        b[bit / 8] ^= 1 << (bit % 8);
+        match Table::from_bytes(&b) {
+            Err(_) => {}
+            Ok(_) => panic!("a flip of bit {bit} went unnoticed"),
+        }
+    }
+    let inputs: usize = std::env::var("IBT_DECODER_INPUTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10_000);
+    for k in 0..inputs {
+        let len = rng.below(200);
+        let mut b: Vec<u8> = (0..len).map(|_| rng.below(256) as u8).collect();
+        // Half with a valid header prefix, so that the checks behind the
+        // magic number are exercised too.
+        if k % 2 == 0 && b.len() >= 12 {
+            b[..8].copy_from_slice(b"IBTTABLE");
+            b[8..12].copy_from_slice(&1u32.to_le_bytes());
+        }
+        assert!(Table::from_bytes(&b).is_err());
+    }
+    // A body that is not a table but carries a valid checksum: the decoder,
+    // not the checksum, refuses it.
+    let mut forged = bytes[..40].to_vec();
+    let junk = vec![0xffu8; 64];
+    forged[24..32].copy_from_slice(&(junk.len() as u64).to_le_bytes());
+    forged[32..40].copy_from_slice(&ibt_runtime::table::checksum(&junk).to_le_bytes());
+    forged.extend_from_slice(&junk);
+    assert_eq!(Table::from_bytes(&forged), Err(TableError::Decode));
+}
