@@ -1,40 +1,28 @@
 //! `ibt`: the offline side of Interpolation-Based Tracking (Soyer, Olaru,
 //! Fang, ECC 2020). From a system file it computes the LQR gain, the inner
-//! set `Ωo = O∞` and the outer set `Ωv = C_N(Ωo)` with certificates.
+//! set `Ωo = O∞` and the outer set `Ωv = C_N(Ωo)` with certificates, runs
+//! the fully online controller, and builds the explicit law and its table.
 //!
-//! Modules, bottom up:
-//! - [`simplex`], [`lp`]: our own dense simplex (exact bases) for every LP,
-//!   scaled and verified;
-//! - [`polytope`]: H-polytopes and their operations;
-//! - [`hull`]: vertices (a walk on tight sets); [`lattice`]: the face
-//!   lattice, volume and the completeness check; [`projection`]:
-//!   projections and the zonotope sums behind `Pre`;
-//! - [`lqr`]: the DARE and the gain `K`;
-//! - [`invariant`]: `O∞` (Gilbert–Tan) and `C_N` (`Pre(·) ∩ X`);
-//! - [`certificate`]: the LP checks of invariance and inclusion, and of
-//!   the reported vertex lists;
-//! - [`system`]: system files; [`design`]: the whole offline design, in
-//!   coordinates where `X` and `U` have unit size;
-//! - [`reference`]: clarabel, the independent solver used for cross-checks.
+//! Folders, bottom up (each uses only those before it; DESIGN.md §5):
+//! - [`lp`]: our own dense simplex (exact bases) for every LP, scaled and
+//!   verified, and the exact active-set QP;
+//! - [`geometry`]: polytopes, vertices and hulls, the face lattice and
+//!   volume, projections;
+//! - [`system`]: system files, parsed and validated;
+//! - [`sets`]: the LQR gain, `O∞`, `C_N`, their certificates, the design;
+//! - [`online`]: the fully online controller and clarabel, the independent
+//!   solver;
+//! - [`explicit`]: the critical regions of the IBC and vertex LPs, the
+//!   composed law, its checks, the table file;
+//! - [`sim`]: scenarios, the closed-loop simulator, pictures.
 
 // Index loops mirror the equations (rows i, columns j) in numerical code.
 #![allow(clippy::needless_range_loop)]
 
-pub mod certificate;
-pub mod design;
 pub mod explicit;
-pub mod hull;
-pub mod invariant;
-pub mod lattice;
+pub mod geometry;
 pub mod lp;
-pub mod lqr;
 pub mod online;
-pub mod plot;
-pub mod polytope;
-pub mod projection;
-pub mod qp;
-pub mod reference;
-pub mod scenario;
-pub mod simplex;
-pub mod simulate;
+pub mod sets;
+pub mod sim;
 pub mod system;

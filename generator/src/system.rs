@@ -3,9 +3,8 @@
 //! Every refusal names the key at fault, e.g. ``state.lower: the set does not
 //! contain the origin in its interior``.
 
-use crate::lqr::{check_stabilizable, LqrError};
-use crate::polytope::{Polytope, PolytopeError};
-use nalgebra::DMatrix;
+use crate::geometry::polytope::{Polytope, PolytopeError};
+use nalgebra::{Complex, DMatrix};
 use std::path::Path;
 use thiserror::Error;
 use toml::{Table, Value};
@@ -146,13 +145,12 @@ impl System {
             }
             Some(_) => return Err(key_err("outer.steps", "must be an integer ≥ 1")),
         };
-        check_stabilizable(&a, &b).map_err(|e| match e {
-            LqrError::NotStabilizable(l) => key_err(
+        if let Some(l) = unstabilizable_mode(&a, &b) {
+            return Err(key_err(
                 "a, b",
                 format!("(A, B) is not stabilizable: the mode with eigenvalue {l} is uncontrollable and not stable"),
-            ),
-            other => key_err("a, b", other.to_string()),
-        })?;
+            ));
+        }
         let (q_gov, smoothing, rate) = match root.get("governor") {
             None => (DMatrix::identity(n, n), None, None),
             Some(Value::Table(g)) => {
@@ -423,4 +421,35 @@ fn set(root: &Table, name: &str, dim: usize) -> Result<Polytope, SystemError> {
         ));
     }
     Ok(p)
+}
+
+/// An eigenvalue with modulus above `1 − STABILITY_MARGIN` counts as
+/// not strictly stable (for the PBH test and the closed-loop check).
+pub const STABILITY_MARGIN: f64 = 1e-9;
+
+/// The PBH test: every eigenvalue `λ` of `A` with `|λ| ≥ 1` must have
+/// `rank [A − λI, B] = n`; the first that has not, if any.
+pub fn unstabilizable_mode(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Option<String> {
+    let n = a.nrows();
+    for lam in a.complex_eigenvalues().iter() {
+        if lam.norm() < 1.0 - STABILITY_MARGIN {
+            continue;
+        }
+        let mut m = DMatrix::<Complex<f64>>::zeros(n, n + b.ncols());
+        for i in 0..n {
+            for j in 0..n {
+                m[(i, j)] = Complex::new(a[(i, j)], 0.0)
+                    - if i == j { *lam } else { Complex::new(0.0, 0.0) };
+            }
+            for j in 0..b.ncols() {
+                m[(i, n + j)] = Complex::new(b[(i, j)], 0.0);
+            }
+        }
+        let sv = m.singular_values();
+        let scale = sv.max().max(1.0);
+        if sv.min() <= 1e-9 * scale {
+            return Some(format!("{:.6}{:+.6}i", lam.re, lam.im));
+        }
+    }
+    None
 }

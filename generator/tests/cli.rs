@@ -457,12 +457,6 @@ fn one_state_demo_and_a_bad_start() {
     assert_eq!(left, 0, "files left behind");
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ibt-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
 /// generate → inspect → eval on the double integrator: the table is
 /// certified, inspect reads back what generate reported, and eval gives,
 /// for points inside Ωv, `c` in [0, 1] and `κ ∈ U` (|κ| ≤ 5), `c = 0` at
@@ -470,7 +464,8 @@ fn scratch(name: &str) -> PathBuf {
 /// reaches), `outside` beyond it.
 #[test]
 fn generate_inspect_eval_round_trip() {
-    let table = scratch("di.ibt");
+    let dir = temp_dir("round-trip");
+    let table = dir.join("di.ibt");
     let out = ibt()
         .arg("generate")
         .arg(data("systems/double_integrator.toml"))
@@ -501,7 +496,7 @@ fn generate_inspect_eval_round_trip() {
     assert_eq!(i["regions"], g["regions"]);
     assert_eq!(i["bytes"], g["bytes"]);
     assert_eq!(i["n"], 2);
-    let points = scratch("points.csv");
+    let points = dir.join("points.csv");
     std::fs::write(&points, "theta1,theta2\n0,0\n1.0,0.5\n-2.0,1.0\n50,0\n").unwrap();
     let out = ibt()
         .arg("eval")
@@ -537,7 +532,8 @@ fn generate_inspect_eval_round_trip() {
 /// and a message, by inspect and by eval.
 #[test]
 fn damaged_tables_are_refused() {
-    let table = scratch("good.ibt");
+    let dir = temp_dir("damaged");
+    let table = dir.join("good.ibt");
     let out = ibt()
         .arg("generate")
         .arg(data("systems/unstable.toml"))
@@ -545,7 +541,11 @@ fn damaged_tables_are_refused() {
         .arg(&table)
         .output()
         .unwrap();
-    assert!(out.status.success());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let bytes = std::fs::read(&table).unwrap();
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 2] ^= 0x10;
@@ -558,10 +558,10 @@ fn damaged_tables_are_refused() {
         ("version", version, "version"),
         ("foreign", b"a = 1\nb = 2\n".repeat(10), "not an ibt table"),
     ];
-    let points = scratch("one.csv");
+    let points = dir.join("one.csv");
     std::fs::write(&points, "0,0\n").unwrap();
     for (name, content, message) in cases {
-        let path = scratch(&format!("{}.ibt", name.replace(' ', "_")));
+        let path = dir.join(format!("{}.ibt", name.replace(' ', "_")));
         std::fs::write(&path, content).unwrap();
         for args in [vec!["inspect"], vec!["eval"]] {
             let mut cmd = ibt();

@@ -5,10 +5,10 @@
 
 pub mod bad_systems;
 
-use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::scenario::{Scenario, Virtual0};
-use ibt::simulate::simulate;
+use ibt::sets::design::Design;
+use ibt::sim::scenario::{Scenario, Virtual0};
+use ibt::sim::simulate::simulate;
 use ibt::system::System;
 use nalgebra::{DMatrix, DVector};
 use std::path::PathBuf;
@@ -91,9 +91,9 @@ pub fn in_other_units(sys: &System, dx: &DVector<f64>, du: &DVector<f64>) -> Sys
     System {
         a: &dxi * &sys.a * &dxm,
         b: &dxi * &sys.b * &dum,
-        state: ibt::polytope::Polytope::new(sys.state.f() * &dxm, sys.state.g().clone())
+        state: ibt::geometry::polytope::Polytope::new(sys.state.f() * &dxm, sys.state.g().clone())
             .expect("sizes agree"),
-        input: ibt::polytope::Polytope::new(sys.input.f() * &dum, sys.input.g().clone())
+        input: ibt::geometry::polytope::Polytope::new(sys.input.f() * &dum, sys.input.g().clone())
             .expect("sizes agree"),
         q_lqr: &dxm * &sys.q_lqr * &dxm,
         r_lqr: &dum * &sys.r_lqr * &dum,
@@ -103,8 +103,8 @@ pub fn in_other_units(sys: &System, dx: &DVector<f64>, du: &DVector<f64>) -> Sys
 }
 
 /// Axis-aligned bounding box of a bounded polytope, by 2n support LPs.
-pub fn bounding_box(p: &ibt::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
-    use ibt::polytope::Support;
+pub fn bounding_box(p: &ibt::geometry::polytope::Polytope) -> (Vec<f64>, Vec<f64>) {
+    use ibt::geometry::polytope::Support;
     let n = p.dim();
     let (mut lo, mut hi) = (vec![0.0; n], vec![0.0; n]);
     for i in 0..n {

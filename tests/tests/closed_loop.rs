@@ -3,8 +3,8 @@
 //! claim on the shipped scenarios, and the 10,000-scenario soak.
 
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::scenario::Scenario;
-use ibt::simulate::simulate;
+use ibt::sim::scenario::Scenario;
+use ibt::sim::simulate::simulate;
 use ibt_tests::{closed_loop, shipped};
 
 /// The closed-loop check on a shipped system (`ibt_tests::closed_loop`).
@@ -78,7 +78,7 @@ fn closed_loop_semidefinite_governor_weight() {
     let mut q = nalgebra::DMatrix::zeros(4, 4);
     q[(0, 0)] = 1.0;
     sys.q_gov = q;
-    let d = ibt::design::Design::compute(&sys).unwrap();
+    let d = ibt::sets::design::Design::compute(&sys).unwrap();
     closed_loop(
         "four_state, Qg = e1 e1'",
         &sys,

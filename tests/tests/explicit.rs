@@ -2,12 +2,12 @@
 //! controller's own LP and least-norm second stage at sample points, the
 //! volume of `Ωv` from its vertex list, and a case solved by hand.
 
-use ibt::design::Design;
 use ibt::explicit::check::{partition_checks, CheckData};
 use ibt::explicit::ibc::{ibc_partition, IbcPartition, IbcPiece};
 use ibt::explicit::law::Sets;
 use ibt::explicit::Explicit;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::sets::design::Design;
 use ibt::system::System;
 use ibt_tests::{
     in_other_units, point_in_outer, random_system_toml, shipped, shipped_systems, Rng,

@@ -3,9 +3,9 @@
 //! in clarabel, and the closed-form α interval against clarabel's "min α"
 //! and "max α".
 
-use ibt::design::Design;
+use ibt::online::reference::{solve_lp, solve_qp, RefStatus};
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::reference::{solve_lp, solve_qp, RefStatus};
+use ibt::sets::design::Design;
 use ibt_runtime::problem::{self, QpBuffers};
 use ibt_tests::{point_in_outer, shipped, Rng};
 use nalgebra::{DMatrix, DVector};

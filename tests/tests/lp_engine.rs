@@ -4,7 +4,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use ibt::lp::{Lp, LpStatus};
-use ibt::reference::{solve_lp, RefStatus};
+use ibt::online::reference::{solve_lp, RefStatus};
 use ibt_tests::Rng;
 use nalgebra::{DMatrix, DVector};
 
@@ -244,7 +244,7 @@ fn scaled_lps_give_the_same_answers() {
 #[test]
 fn design_lps_agree_with_clarabel() {
     for (name, sys) in ibt_tests::shipped_systems() {
-        let (design, lps) = ibt::lp::record(|| ibt::design::Design::compute(&sys));
+        let (design, lps) = ibt::lp::record(|| ibt::sets::design::Design::compute(&sys));
         design.unwrap();
         assert!(!lps.is_empty(), "{name}: no LP recorded");
         println!("{name}: {} LPs recorded", lps.len());

@@ -4,8 +4,8 @@
 //! parser, the set computation with its certificates, and the closed-loop
 //! check of Propositions III.1–III.4 in both modes.
 
-use ibt::design::Design;
 use ibt::online::Mode;
+use ibt::sets::design::Design;
 use ibt::system::System;
 use ibt_tests::{closed_loop, random_system_toml, Rng};
 

@@ -3,16 +3,17 @@
 //! least-norm second stages in closed form where the optimal face is a
 //! segment.
 
-use ibt::design::Design;
+use ibt::online::reference::{solve_lp, solve_qp, RefStatus};
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::reference::{solve_lp, solve_qp, RefStatus};
+use ibt::sets::design::Design;
 use ibt::system::System;
 use ibt_tests::{point_in_outer, shipped, Rng};
 use nalgebra::{DMatrix, DVector};
 
 /// The LP selections (DESIGN.md §3) against clarabel on problems built here
-/// from §2: (10) for `c*`, then `min ½‖ρ‖²` over the optimal face; (17) for
-/// `λ*`, then `min ½‖w‖²`. The face gets the smallest relaxation in
+/// from §2: (10) for `c*`, then `min ½‖Fv ρ‖²` over the optimal face; (17)
+/// for `λ*`, then `min ½‖diag(gu)⁻¹Fu w‖²` (norms that no change of
+/// coordinates alters). The face gets the smallest relaxation in
 /// `FACE_ROOMS` on which clarabel succeeds. `c` must agree to 1e-7 and `κ`
 /// to 1e-6·max|gu| (the explicit-vs-online bar of DESIGN.md §4); `c = 0`
 /// exactly inside Ωo.
@@ -32,14 +33,14 @@ fn lp_selections_match_clarabel() {
         let data = d.controller_data(&sys);
         let ctl = OnlineController::new(data.clone(), Mode::Standard, AlphaPolicy::Smallest);
         let (n, m) = (sys.n(), sys.m());
-        let normalized = |p: &ibt::polytope::Polytope| {
+        let normalized = |p: &ibt::geometry::polytope::Polytope| {
             DMatrix::from_fn(p.rows(), p.dim(), |i, j| p.f()[(i, j)] / p.g()[i])
         };
         let (fv, fo) = (normalized(&d.outer), normalized(&d.inner));
         let gu_max = sys.input.g().amax();
         let no_rhs = DVector::<f64>::zeros(0);
-        // min t, then min ½‖z‖² at t ≤ t* + 1e-9, for `G (z, t) ≤ h`.
-        let two_stage = |g: &DMatrix<f64>, h: &DVector<f64>| {
+        // min t, then min ½ z'Wz at t ≤ t* + room, for `G (z, t) ≤ h`.
+        let two_stage = |g: &DMatrix<f64>, h: &DVector<f64>, weight: &DMatrix<f64>| {
             let k = g.ncols() - 1;
             let mut lin = DVector::zeros(k + 1);
             lin[k] = 1.0;
@@ -49,8 +50,8 @@ fn lp_selections_match_clarabel() {
             let t_star = first.x[k];
             let mut g2 = g.clone().insert_row(g.nrows(), 0.0);
             g2[(g.nrows(), k)] = 1.0;
-            let mut hess = DMatrix::identity(k + 1, k + 1);
-            hess[(k, k)] = 0.0;
+            let mut hess = DMatrix::zeros(k + 1, k + 1);
+            hess.view_mut((0, 0), (k, k)).copy_from(weight);
             let second = FACE_ROOMS
                 .iter()
                 .map(|room| {
@@ -87,7 +88,7 @@ fn lp_selections_match_clarabel() {
             g[(rv + ro, n)] = -1.0;
             g[(rv + ro + 1, n)] = 1.0;
             h[rv + ro + 1] = 1.0;
-            let (c_ref, rho_ref) = two_stage(&g, &h);
+            let (c_ref, rho_ref) = two_stage(&g, &h, &(fv.transpose() * &fv));
             let (c, rho) = ctl.ibc(&theta).unwrap();
             assert!((c - c_ref).abs() <= 1e-7, "{name}: c {c} vs {c_ref}");
             let inside = (&fo * &theta).max() <= 1.0;
@@ -112,7 +113,8 @@ fn lp_selections_match_clarabel() {
                 g.view_mut((rv, 0), (ru, m)).copy_from(fu);
                 h.rows_mut(rv, ru).copy_from(gu);
                 g[(rv + ru, m)] = -1.0;
-                let (_, w) = two_stage(&g, &h);
+                let fu_n = DMatrix::from_fn(ru, m, |i, j| fu[(i, j)] / gu[i]);
+                let (_, w) = two_stage(&g, &h, &(fu_n.transpose() * &fu_n));
                 w * c_ref - &d.lqr.k * (&theta - &rho_ref)
             } else {
                 -(&d.lqr.k * &theta)

@@ -3,10 +3,10 @@
 
 #![allow(clippy::needless_range_loop)]
 
-use ibt::design::Design;
-use ibt::invariant::pre;
-use ibt::polytope::Polytope;
-use ibt::reference::{solve_lp, RefStatus};
+use ibt::geometry::polytope::Polytope;
+use ibt::online::reference::{solve_lp, RefStatus};
+use ibt::sets::design::Design;
+use ibt::sets::invariant::pre;
 use ibt::system::System;
 use ibt_tests::{bounding_box, shipped_systems, Rng};
 use nalgebra::{DMatrix, DVector};
@@ -45,7 +45,7 @@ fn certificates_hold_on_every_shipped_system() {
     assert!(all.iter().any(|(_, s, _)| s.m() >= 2));
     assert!(all
         .iter()
-        .any(|(_, s, _)| ibt::lqr::spectral_radius(&s.a) > 1.0));
+        .any(|(_, s, _)| ibt::sets::lqr::spectral_radius(&s.a) > 1.0));
 }
 
 /// The paper's example: `C_10` has converged to the maximal controlled
@@ -384,15 +384,15 @@ fn vertex_walk_is_right_on_degenerate_polytopes() {
     .unwrap();
     cases.push(("cross-polytope", cross));
     for (name, p) in &cases {
-        let vrep = ibt::hull::vertices(p).unwrap();
+        let vrep = ibt::geometry::hull::vertices(p).unwrap();
         let brute = brute_force_vertices(p);
         assert_eq!(vrep.vertices.len(), brute.len(), "{name}");
         for v in &vrep.vertices {
             assert!(brute.iter().any(|w| (w - v).amax() < 1e-9), "{name}: {v}");
         }
         let minimal = p.minimal().unwrap();
-        let vrep = ibt::hull::vertices(&minimal).unwrap();
-        let c = ibt::certificate::vertex_list("test", &minimal, &vrep);
+        let vrep = ibt::geometry::hull::vertices(&minimal).unwrap();
+        let c = ibt::sets::certificate::vertex_list("test", &minimal, &vrep);
         assert!(c.ok, "{name}: {:?}", c.detail);
     }
 }
@@ -403,7 +403,7 @@ fn vertex_walk_is_right_on_degenerate_polytopes() {
 /// for 75.39, with its certificates "ok").
 #[test]
 fn volume_certificate_rejects_wrong_volumes() {
-    use ibt::certificate::volume;
+    use ibt::sets::certificate::volume;
     for (name, sys) in ibt_tests::shipped_systems() {
         let d = Design::compute(&sys).unwrap();
         for (p, v) in [(&d.inner, d.inner_volume), (&d.outer, d.outer_volume)] {
@@ -428,7 +428,7 @@ fn volume_certificate_rejects_wrong_volumes() {
 /// and a row moved so that it is no longer a facet of the listed vertices.
 #[test]
 fn vertex_list_certificate_rejects_wrong_lists() {
-    use ibt::certificate::vertex_list;
+    use ibt::sets::certificate::vertex_list;
     for name in ["triple_integrator", "two_input", "four_state"] {
         let (_, d) = ibt_tests::shipped(name);
         let (p, v) = (&d.outer, &d.outer_vertices);
@@ -557,7 +557,7 @@ fn units_do_not_matter() {
 
 fn support(p: &Polytope, c: &DVector<f64>) -> f64 {
     match p.support(c).unwrap() {
-        ibt::polytope::Support::Finite(h) => h,
+        ibt::geometry::polytope::Support::Finite(h) => h,
         other => panic!("support {other:?}"),
     }
 }

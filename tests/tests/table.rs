@@ -2,8 +2,8 @@
 //! evaluates as the generator's law; damaged bytes are always an error,
 //! never a panic.
 
-use ibt::design::Design;
 use ibt::explicit::{table, Explicit};
+use ibt::sets::design::Design;
 use ibt_runtime::table::{Table, TableError};
 use ibt_tests::{point_in_outer, shipped, Rng};
 

@@ -5,10 +5,10 @@
 //! IBT over whole runs to 1e-9 relative; extended and smoothed extended IBT
 //! step by step, on the same data, to `EXTENDED_TYPICAL` / `EXTENDED_WORST`.
 
-use ibt::design::Design;
 use ibt::online::{AlphaPolicy, Mode, OnlineController, DEFAULT_SMOOTHING};
-use ibt::scenario::Scenario;
-use ibt::simulate::simulate;
+use ibt::sets::design::Design;
+use ibt::sim::scenario::Scenario;
+use ibt::sim::simulate::simulate;
 use ibt::system::System;
 use ibt_tests::{data_dir, in_other_units, shipped_systems};
 use nalgebra::{DMatrix, DVector};
@@ -104,8 +104,8 @@ fn trajectories_do_not_depend_on_units() {
             let (rows, _) = simulate(&ca, &sys.state, &sys.input, &sc)
                 .unwrap_or_else(|err| panic!("{name} extended μ = {mu}: {err}"));
             let mut pred = match sc.virtual0 {
-                ibt::scenario::Virtual0::Origin => DVector::zeros(n),
-                ibt::scenario::Virtual0::State => sc.x0.clone(),
+                ibt::sim::scenario::Virtual0::Origin => DVector::zeros(n),
+                ibt::sim::scenario::Virtual0::State => sc.x0.clone(),
             };
             let mut gaps = Vec::with_capacity(rows.len());
             for row in &rows {

@@ -9,7 +9,7 @@
 //!
 //! The facets of `C` are found as the vertices of its polar
 //! `C° = {(a, s) : a'θ_k + s (t_k − ½) ≤ 1}` over the lifted vertices
-//! `(θ_k, t_k)` of both sets, by the tight-set walk of [`crate::hull`]: a
+//! `(θ_k, t_k)` of both sets, by the tight-set walk of [`crate::geometry::hull`]: a
 //! facet is identified by the points on it, never by a pivot, so the
 //! degenerate facets (more than `n + 1` points) come out whole. The point
 //! `(0, ½)` is interior to `C` (the origin is interior to `Ωo ⊂ Ωv`), so
@@ -20,8 +20,8 @@
 //! set and the cells do not depend on the user's units).
 
 use super::ExplicitError;
-use crate::hull;
-use crate::polytope::Polytope;
+use crate::geometry::hull;
+use crate::geometry::polytope::Polytope;
 use nalgebra::{DMatrix, DVector};
 
 /// A facet of `C` with `|s|` below this (relative to the unit-size

@@ -2,6 +2,7 @@
 //! regions and their affine laws), issue 9 item 6:
 //!
 //! - the regions' volumes add up to `vol(Ωv)`;
+//! - `c` and `κ` agree between neighbours at every shared vertex;
 //! - on every region, at its vertices (enough: `κ` is affine there and the
 //!   sets are convex; `c*` is convex): `κ ∈ U`, `Aθ + Bκ ∈ Ωv` and
 //!   `c*(Aθ + Bκ) ≤ c(θ)` — Propositions III.2–III.3: the regulation never
@@ -14,8 +15,8 @@
 use super::ibc::IbcPartition;
 use super::law::{Region, Sets};
 use super::ExplicitError;
-use crate::certificate::Certificate;
-use crate::hull;
+use crate::geometry::hull;
+use crate::sets::certificate::Certificate;
 use nalgebra::{DMatrix, DVector};
 
 /// Volumes add up to `vol(Ωv)` to this, relative (issue 9).
@@ -23,6 +24,13 @@ pub const PARTITION_VOLUME_TOL: f64 = 1e-9;
 /// Constraint excess allowed at a vertex, relative to the row's scale
 /// (DESIGN.md §4: 1e-9 for closed-loop constraint satisfaction).
 pub const VERTEX_EXCESS_TOL: f64 = 1e-9;
+
+/// Two regions' laws may differ by this at a shared vertex (`c`, and `κ`
+/// relative to `max|gu|`): the laws are exact to ~1e-12 on fat regions.
+pub const CONTINUITY_TOL: f64 = 1e-9;
+/// A vertex of one region belongs to another when it violates none of its
+/// rows (unit norm) by more than this.
+pub const SHARED_TOL: f64 = 1e-9;
 
 /// The data the closed-loop checks need.
 pub struct CheckData<'a> {
@@ -58,6 +66,28 @@ pub fn partition_checks(
             data.outer_volume
         )),
     }];
+    match continuity_gap(regions, data) {
+        Ok((c, kappa)) => {
+            out.push(Certificate {
+                name: "c continuous across shared facets",
+                excess: c,
+                ok: c <= CONTINUITY_TOL,
+                detail: None,
+            });
+            out.push(Certificate {
+                name: "κ continuous across shared facets",
+                excess: kappa,
+                ok: kappa <= CONTINUITY_TOL,
+                detail: Some("relative to max|gu|".into()),
+            });
+        }
+        Err(e) => out.push(Certificate {
+            name: "continuity across shared facets",
+            excess: f64::INFINITY,
+            ok: false,
+            detail: Some(format!("could not be completed: {e}")),
+        }),
+    }
     match closed_loop_excess(ibc, regions, data) {
         Ok((u, x, c)) => {
             out.push(Certificate {
@@ -115,4 +145,26 @@ fn closed_loop_excess(
         }
     }
     Ok((u_excess, x_excess, c_increase))
+}
+
+/// The largest differences of `c` and of `κ` (relative to `max|gu|`)
+/// between two regions at a vertex of one that lies in the other: every
+/// vertex of a shared facet is seen from both sides, so a jump across a
+/// facet shows at its vertices (the laws are affine on the facet).
+fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> Result<(f64, f64), ExplicitError> {
+    let gu = data.gu.amax();
+    let (mut c_gap, mut k_gap) = (0.0f64, 0.0f64);
+    for (a, r) in regions.iter().enumerate() {
+        for v in hull::vertices(&r.region)?.vertices {
+            let (c, kappa) = (r.c(&v), r.kappa(&v, data.sets));
+            for (b, q) in regions.iter().enumerate() {
+                if a == b || q.region.violation(&v) > SHARED_TOL {
+                    continue;
+                }
+                c_gap = c_gap.max((q.c(&v) - c).abs());
+                k_gap = k_gap.max((q.kappa(&v, data.sets) - &kappa).amax() / gu);
+            }
+        }
+    }
+    Ok((c_gap, k_gap))
 }

@@ -10,9 +10,9 @@
 
 use super::cayley::{ibc_cells, IbcCell};
 use super::mpqp::LeastNorm;
-use super::ExplicitError;
-use crate::lattice::Lattice;
-use crate::polytope::Polytope;
+use super::{ExplicitError, Progress};
+use crate::geometry::lattice::Lattice;
+use crate::geometry::polytope::Polytope;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -68,13 +68,32 @@ pub fn ibc_partition(
     inner: &[DVector<f64>],
     outer: &[DVector<f64>],
 ) -> Result<IbcPartition, ExplicitError> {
+    ibc_partition_with(fo, fv, inner, outer, &super::quiet)
+}
+
+/// [`ibc_partition`], reporting the cells as they are done.
+pub fn ibc_partition_with(
+    fo: &DMatrix<f64>,
+    fv: &DMatrix<f64>,
+    inner: &[DVector<f64>],
+    outer: &[DVector<f64>],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<IbcPartition, ExplicitError> {
     let cells = ibc_cells(inner, outer)?;
+    progress(Progress::Stage {
+        name: "IBC cells",
+        items: cells.len(),
+    });
     // The cells are independent: in parallel, collected in cell order (the
     // same pieces, in the same order, on any number of threads).
     let per_cell: Vec<Result<Vec<IbcPiece>, ExplicitError>> = cells
         .par_iter()
         .enumerate()
-        .map(|(k, cell)| cell_pieces(fo, fv, k, cell))
+        .map(|(k, cell)| {
+            let pieces = cell_pieces(fo, fv, k, cell);
+            progress(Progress::Done);
+            pieces
+        })
         .collect();
     let mut pieces = Vec::new();
     for p in per_cell {

@@ -11,9 +11,9 @@
 use super::ibc::{IbcPartition, IbcPiece};
 use super::mpqp::Piece;
 use super::vertex::{FaceLaw, VertexLp};
-use super::ExplicitError;
-use crate::hull;
-use crate::polytope::{from_rows, Polytope};
+use super::{ExplicitError, Progress};
+use crate::geometry::hull;
+use crate::geometry::polytope::{from_rows, Polytope};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -112,6 +112,17 @@ pub fn compose(
     k: &DMatrix<f64>,
     outer: &[DVector<f64>],
 ) -> Result<Vec<Region>, ExplicitError> {
+    compose_with(ibc, vertex, k, outer, &super::quiet)
+}
+
+/// [`compose`], reporting the faces and pieces as they are done.
+pub fn compose_with(
+    ibc: &IbcPartition,
+    vertex: &VertexLp,
+    k: &DMatrix<f64>,
+    outer: &[DVector<f64>],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Vec<Region>, ExplicitError> {
     let total: f64 = ibc.pieces.iter().map(|p| p.volume).sum();
     // The faces of Ωv that the cells join, in order of first use; their
     // laws, then the pieces' regions, in parallel and collected in order
@@ -124,9 +135,14 @@ pub fn compose(
             keys.push(key.clone());
         }
     }
+    progress(Progress::Stage {
+        name: "faces of Ωv (vertex LP)",
+        items: keys.len(),
+    });
     let laws: Vec<Result<FaceLaw, ExplicitError>> = keys
         .par_iter()
         .map(|key| {
+            let _done = Done(progress);
             let vertices: Vec<DVector<f64>> = key.iter().map(|&v| outer[v].clone()).collect();
             vertex.on_face(&vertices).map_err(|e| {
                 ExplicitError::Numerical(format!(
@@ -139,17 +155,33 @@ pub fn compose(
     for (key, law) in keys.into_iter().zip(laws) {
         faces.insert(key, law?);
     }
+    progress(Progress::Stage {
+        name: "regions of κ",
+        items: ibc.pieces.len(),
+    });
     let per_piece: Vec<Result<Vec<Region>, ExplicitError>> = ibc
         .pieces
         .par_iter()
         .enumerate()
-        .map(|(index, piece)| piece_regions(index, piece, ibc, &faces, k, total))
+        .map(|(index, piece)| {
+            let _done = Done(progress);
+            piece_regions(index, piece, ibc, &faces, k, total)
+        })
         .collect();
     let mut regions = Vec::new();
     for r in per_piece {
         regions.extend(r?);
     }
     Ok(regions)
+}
+
+/// Reports one item done when dropped (whichever way its work ends).
+struct Done<'a>(&'a (dyn Fn(Progress) + Sync));
+
+impl Drop for Done<'_> {
+    fn drop(&mut self) {
+        (self.0)(Progress::Done);
+    }
 }
 
 /// The regions of IBC piece `index`: its intersections with the
@@ -274,4 +306,58 @@ fn piece_regions(
         )));
     }
     Ok(regions)
+}
+
+/// Two laws are the same when their coefficients agree to this, relative
+/// to the largest coefficient of either.
+pub const SAME_LAW_TOL: f64 = 1e-9;
+/// A union of regions is convex when the volume of its hull exceeds the
+/// sum of their volumes by no more than this, relative.
+pub const CONVEX_UNION_TOL: f64 = 1e-9;
+
+/// How many regions a merge of neighbours with the same affine law (`c`
+/// and `κ`) would leave: greedily, a region joins a group when its law is
+/// the group's and the union stays convex (its hull's volume is the sum of
+/// the volumes). A report: the table keeps the unmerged regions, on which
+/// `ρ` and `w` — which the runtime evaluates — are affine too.
+pub fn merged_count(regions: &[Region]) -> Result<usize, ExplicitError> {
+    let same = |a: &Region, b: &Region| {
+        let scale = a
+            .kappa_law
+            .amax()
+            .max(a.kappa_offset.amax())
+            .max(a.c_law.amax())
+            .max(a.c_offset.abs())
+            .max(f64::MIN_POSITIVE);
+        (&a.kappa_law - &b.kappa_law).amax() <= SAME_LAW_TOL * scale
+            && (&a.kappa_offset - &b.kappa_offset).amax() <= SAME_LAW_TOL * scale
+            && (&a.c_law - &b.c_law).amax() <= SAME_LAW_TOL * scale
+            && (a.c_offset - b.c_offset).abs() <= SAME_LAW_TOL * scale
+    };
+    // Each group: a representative region, its points and volume.
+    let mut groups: Vec<(usize, Vec<DVector<f64>>, f64)> = Vec::new();
+    for (k, r) in regions.iter().enumerate() {
+        let points = hull::vertices(&r.region)?.vertices;
+        let mut joined = false;
+        for (rep, group_points, volume) in groups.iter_mut() {
+            if !same(&regions[*rep], r) {
+                continue;
+            }
+            let mut union = group_points.clone();
+            union.extend(points.iter().cloned());
+            let total = *volume + r.volume;
+            if let Ok(hull_volume) = hull::volume_of(&union) {
+                if hull_volume <= total * (1.0 + CONVEX_UNION_TOL) {
+                    *group_points = union;
+                    *volume = total;
+                    joined = true;
+                    break;
+                }
+            }
+        }
+        if !joined {
+            groups.push((k, points, r.volume));
+        }
+    }
+    Ok(groups.len())
 }

@@ -17,8 +17,8 @@ pub mod mpqp;
 pub mod table;
 pub mod vertex;
 
+use crate::geometry::polytope::PolytopeError;
 use crate::lp::LpError;
-use crate::polytope::PolytopeError;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -33,8 +33,8 @@ pub enum ExplicitError {
     Lp(#[from] LpError),
 }
 
-use crate::certificate::Certificate;
-use crate::design::Design;
+use crate::sets::certificate::Certificate;
+use crate::sets::design::Design;
 use crate::system::System;
 use std::time::{Duration, Instant};
 
@@ -45,24 +45,56 @@ pub struct Explicit {
     pub ibc: ibc::IbcPartition,
     pub regions: Vec<law::Region>,
     pub checks: Vec<Certificate>,
+    /// The regions left if neighbours with the same affine `c` and `κ` were
+    /// merged ([`law::merged_count`]).
+    pub merged: usize,
     /// Generation time (the checks excluded).
     pub elapsed: Duration,
 }
 
+/// What generation reports as it goes (from worker threads).
+#[derive(Debug, Clone, Copy)]
+pub enum Progress {
+    /// A stage starts, with this many items.
+    Stage { name: &'static str, items: usize },
+    /// One item of the current stage is done.
+    Done,
+}
+
+/// A progress callback that ignores everything.
+pub fn quiet(_: Progress) {}
+
 impl Explicit {
     /// The partition of `Ωv` for `sys` with its sets `d`.
     pub fn build(sys: &System, d: &Design) -> Result<Explicit, ExplicitError> {
+        Explicit::build_with(sys, d, &quiet)
+    }
+
+    /// [`Explicit::build`], telling `progress` where it is.
+    pub fn build_with(
+        sys: &System,
+        d: &Design,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<Explicit, ExplicitError> {
         let start = Instant::now();
-        let ibc = ibc::ibc_partition(
+        let ibc = ibc::ibc_partition_with(
             d.inner.f(),
             d.outer.f(),
             &d.inner_vertices.vertices,
             &d.outer_vertices.vertices,
+            progress,
         )?;
         let vertex =
             vertex::VertexLp::new(&sys.a, &sys.b, d.outer.f(), sys.input.f(), sys.input.g());
-        let regions = law::compose(&ibc, &vertex, &d.lqr.k, &d.outer_vertices.vertices)?;
+        let regions = law::compose_with(
+            &ibc,
+            &vertex,
+            &d.lqr.k,
+            &d.outer_vertices.vertices,
+            progress,
+        )?;
         let elapsed = start.elapsed();
+        let merged = law::merged_count(&regions)?;
         let checks = check::partition_checks(
             &ibc,
             &regions,
@@ -84,6 +116,7 @@ impl Explicit {
             ibc,
             regions,
             checks,
+            merged,
             elapsed,
         })
     }
@@ -114,6 +147,56 @@ impl Explicit {
     pub fn locate(&self, theta: &nalgebra::DVector<f64>, tol: f64) -> Vec<usize> {
         (0..self.regions.len())
             .filter(|&k| self.regions[k].region.violation(theta) <= tol)
+            .collect()
+    }
+}
+
+/// A region cut by the plane `θ3 = … = θn = 0` (the region itself when
+/// `n = 2`): its polygon in `(θ1, θ2)` and `c` at the polygon's mean.
+#[derive(Debug, Clone)]
+pub struct SliceCell {
+    pub polygon: Vec<(f64, f64)>,
+    pub c: f64,
+}
+
+/// Polygons thinner than this (Chebyshev radius, relative to the slice's
+/// extent) are where the plane grazes a region: not drawn.
+pub const SLICE_THIN_TOL: f64 = 1e-9;
+
+impl Explicit {
+    /// The regions in the plane `θ3 = … = θn = 0`, for pictures (none
+    /// when `n < 2`).
+    pub fn slice(&self) -> Vec<SliceCell> {
+        if self.regions.first().is_none_or(|r| r.region.dim() < 2) {
+            return Vec::new();
+        }
+        let scale = self
+            .regions
+            .iter()
+            .map(|r| r.region.g().amax())
+            .fold(0.0, f64::max);
+        self.regions
+            .iter()
+            .filter_map(|r| {
+                let f = r.region.f().columns(0, 2).into_owned();
+                let p = crate::geometry::polytope::Polytope::new(f, r.region.g().clone()).ok()?;
+                let (_, radius) = p.chebyshev_ball().ok()?;
+                if radius < SLICE_THIN_TOL * scale {
+                    return None;
+                }
+                let v = crate::geometry::hull::vertices(&p.minimal().ok()?)
+                    .ok()?
+                    .vertices;
+                let mean =
+                    v.iter().fold(nalgebra::DVector::zeros(2), |s, x| s + x) / v.len() as f64;
+                let mut theta = nalgebra::DVector::zeros(r.region.dim());
+                theta[0] = mean[0];
+                theta[1] = mean[1];
+                Some(SliceCell {
+                    polygon: v.iter().map(|x| (x[0], x[1])).collect(),
+                    c: r.c(&theta).clamp(0.0, 1.0),
+                })
+            })
             .collect()
     }
 }

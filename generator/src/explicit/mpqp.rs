@@ -17,10 +17,10 @@
 //! volume, so a piece missed between two steps is an error, not a hole.
 
 use super::ExplicitError;
-use crate::hull;
+use crate::geometry::hull;
+use crate::geometry::polytope::Polytope;
+use crate::lp::qp::{self, QpStatus};
 use crate::lp::{Lp, LpStatus};
-use crate::polytope::Polytope;
-use crate::qp::{self, QpStatus};
 use nalgebra::{DMatrix, DVector};
 
 /// A row is tight at `z₀` when its slack is below this, relative to

@@ -3,7 +3,7 @@
 //! [`Explicit`] law, to a temporary name and then renamed.
 
 use super::Explicit;
-use crate::design::{to_matrix, Design};
+use crate::sets::design::{to_matrix, Design};
 use crate::system::System;
 use ibt_runtime::table::{Body, Table, WireCheck, WireMatrix, WireRegion};
 use nalgebra::{DMatrix, DVector};

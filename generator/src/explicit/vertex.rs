@@ -18,10 +18,10 @@
 
 use super::mpqp::{explore, LeastNorm, Piece};
 use super::ExplicitError;
-use crate::hull;
-use crate::lattice::Lattice;
+use crate::geometry::hull;
+use crate::geometry::lattice::Lattice;
+use crate::geometry::polytope::{affine_basis, Polytope};
 use crate::lp::{Lp, LpStatus};
-use crate::polytope::{affine_basis, Polytope};
 use nalgebra::{DMatrix, DVector};
 
 /// A dual multiplier above this, relative to the largest, makes its row an

@@ -1,11 +1,12 @@
-//! `ibt demo`: the main job on a shipped example — the sets, the closed
-//! loop in both modes, a summary, the CSVs and the pictures.
+//! `ibt demo`: the main job on a shipped example — the sets, the explicit
+//! law and its table, the closed loop in both modes, a summary, the CSVs
+//! and the pictures (the partition among them).
 
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
-use ibt::plot::{self, Run};
-use ibt::scenario::Scenario;
-use ibt::simulate::{simulate, write_csv};
+use ibt::sim::plot::{self, Run};
+use ibt::sim::scenario::Scenario;
+use ibt::sim::simulate::{simulate, write_csv};
 use ibt::system::System;
 use std::path::PathBuf;
 
@@ -75,6 +76,27 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     );
     std::fs::create_dir_all(&args.output)
         .map_err(|e| Failure::Input(format!("cannot create {}: {e}", args.output.display())))?;
+    // The explicit law and its table (the runtime that steps with it is
+    // the next piece of work; the runs below are online).
+    let e = crate::explicit(&sys, &d, None)?;
+    let table_path = args.output.join(format!("{}.ibt", sys.name));
+    let body = ibt::explicit::table::body(&sys, &d, &e);
+    let bytes = ibt_runtime::Table::encode(&body)
+        .map_err(|e| Failure::Internal(e.to_string()))?
+        .len();
+    let failed: Vec<&str> = e.checks.iter().filter(|c| !c.ok).map(|c| c.name).collect();
+    println!(
+        "explicit law: {} IBC cells, {} regions, {bytes} bytes ({}), checks {}  [{:.1} ms]",
+        e.ibc.cells.len(),
+        e.regions.len(),
+        table_path.display(),
+        if failed.is_empty() {
+            "ok".to_string()
+        } else {
+            format!("FAILED: {}", failed.join("; "))
+        },
+        e.elapsed.as_secs_f64() * 1e3
+    );
     let mut trajectories = Vec::new();
     println!(
         "{:<10} {:>14} {:>14} {:>10} {:>14} {:>12} {:>12} {:>12}",
@@ -129,6 +151,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         )
         .map_err(|e| Failure::Input(format!("cannot write {}: {e}", csv.display())))?;
     }
+    ibt::explicit::table::write(&table_path, &body).map_err(Failure::Internal)?;
+    // The partition picture is drawn in the plane of θ1, θ2.
+    let partition = (sys.n() >= 2).then(|| args.output.join("partition.svg"));
+    if let Some(path) = &partition {
+        plot::partition(path, &e.slice(), &d.outer, &d.inner, sys.n())
+            .map_err(Failure::Internal)?;
+    }
     let runs: Vec<Run> = trajectories
         .iter()
         .map(|(label, rows, _)| Run { label, rows })
@@ -144,11 +173,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     )
     .map_err(Failure::Internal)?;
     println!(
-        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv and",
-        args.output.display()
+        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv, {1} and",
+        args.output.display(),
+        table_path.display()
     );
-    for p in paths {
+    for p in paths.iter().chain(partition.as_ref()) {
         println!("  {}", p.display());
+    }
+    if !failed.is_empty() {
+        return Err(Failure::Internal(format!(
+            "explicit law: check failed: {}",
+            failed[0]
+        )));
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `ibt generate SYSTEM -o TABLE [--threads N] [--json]`.
 
 use crate::Failure;
-use ibt::explicit::{table, Explicit};
+use ibt::explicit::table;
 use ibt::system::System;
 use serde_json::json;
 use std::path::PathBuf;
@@ -18,8 +18,9 @@ pub struct Args {
     /// depend on it.
     #[arg(long, value_name = "N")]
     threads: Option<usize>,
-    /// Print one JSON object: system, cells, ibc_pieces, regions,
-    /// facets_per_region {min, mean, max}, bytes, generation_ms, checks.
+    /// Print one JSON object: system, table, cells, ibc_pieces, regions,
+    /// regions_merged, facets_per_region {min, mean, max}, bytes,
+    /// generation_ms, checks.
     #[arg(long)]
     json: bool,
 }
@@ -34,8 +35,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if let Some(c) = d.certificates.iter().find(|c| !c.ok) {
         return Err(Failure::Internal(format!("certificate failed: {}", c.name)));
     }
-    let e = crate::with_threads(args.threads, || Explicit::build(&sys, &d))
-        .map_err(|e| Failure::Internal(format!("{}: explicit law: {e}", sys.name)))?;
+    let e = crate::explicit(&sys, &d, args.threads)?;
     let facets: Vec<usize> = e.regions.iter().map(|r| r.region.rows()).collect();
     let body = table::body(&sys, &d, &e);
     // The table is written even when a check fails, so that it can be
@@ -53,6 +53,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "cells": e.ibc.cells.len(),
             "ibc_pieces": e.ibc.pieces.len(),
             "regions": e.regions.len(),
+            "regions_merged": e.merged,
             "facets_per_region": {"min": min, "mean": mean, "max": max},
             "bytes": bytes,
             "generation_ms": e.elapsed.as_secs_f64() * 1e3,
@@ -64,11 +65,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "{}: {} IBC cells, {} pieces, {} regions (facets per region {min}–{max}, mean {mean:.1}), {bytes} bytes in {} [{:.1} ms]",
+            "{}: {} IBC cells, {} pieces, {} regions ({} after merging neighbours with the same law; facets per region {min}–{max}, mean {mean:.1}), {bytes} bytes in {} [{:.1} ms]",
             sys.name,
             e.ibc.cells.len(),
             e.ibc.pieces.len(),
             e.regions.len(),
+            e.merged,
             args.output.display(),
             e.elapsed.as_secs_f64() * 1e3
         );

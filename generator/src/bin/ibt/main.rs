@@ -79,19 +79,19 @@ pub enum Failure {
 /// terminal and the outer set takes over a second; a facet limit reached
 /// is bad input (exit 2: the system asks for more than the limit allows),
 /// anything else an internal failure.
-pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure> {
+pub fn design(sys: &ibt::system::System) -> Result<ibt::sets::design::Design, Failure> {
     use std::io::{IsTerminal, Write};
     let start = std::time::Instant::now();
     let terminal = std::io::stderr().is_terminal();
     let mut shown = false;
-    let mut progress = |p: ibt::design::Progress| {
+    let mut progress = |p: ibt::sets::design::Progress| {
         if terminal && start.elapsed().as_secs_f64() > 1.0 {
             let what = match p {
-                ibt::design::Progress::OuterStep { step, facets } => {
+                ibt::sets::design::Progress::OuterStep { step, facets } => {
                     format!("outer set: step {step} of {}, {facets} facets", sys.steps)
                 }
-                ibt::design::Progress::Vertices => "vertices and volumes".into(),
-                ibt::design::Progress::Certificates => "certificates".into(),
+                ibt::sets::design::Progress::Vertices => "vertices and volumes".into(),
+                ibt::sets::design::Progress::Certificates => "certificates".into(),
             };
             let line = format!("{what}, {:.1} s", start.elapsed().as_secs_f64());
             eprint!("\r  {line:<64}");
@@ -99,16 +99,53 @@ pub fn design(sys: &ibt::system::System) -> Result<ibt::design::Design, Failure>
             shown = true;
         }
     };
-    let d = ibt::design::Design::compute_with(sys, &mut progress);
+    let d = ibt::sets::design::Design::compute_with(sys, &mut progress);
     if shown {
         eprintln!();
     }
     d.map_err(|e| match e {
-        ibt::design::DesignError::Outer(ibt::invariant::SetError::FacetLimit { .. }) => {
-            Failure::Input(format!("{}: {e}", sys.name))
-        }
+        ibt::sets::design::DesignError::Outer(ibt::sets::invariant::SetError::FacetLimit {
+            ..
+        }) => Failure::Input(format!("{}: {e}", sys.name)),
         e => Failure::Internal(e.to_string()),
     })
+}
+
+/// The explicit law of `sys` on `threads` workers, with a progress bar
+/// (stage, items done, elapsed) on stderr when that is a terminal.
+pub fn explicit(
+    sys: &ibt::system::System,
+    d: &ibt::sets::design::Design,
+    threads: Option<usize>,
+) -> Result<ibt::explicit::Explicit, Failure> {
+    use std::io::IsTerminal;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("  {msg}: {pos}/{len} [{elapsed_precise}]")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let progress = |p: ibt::explicit::Progress| {
+        if let Some(bar) = &bar {
+            match p {
+                ibt::explicit::Progress::Stage { name, items } => {
+                    bar.set_message(name);
+                    bar.set_length(items as u64);
+                    bar.set_position(0);
+                }
+                ibt::explicit::Progress::Done => bar.inc(1),
+            }
+        }
+    };
+    let e = with_threads(threads, || {
+        ibt::explicit::Explicit::build_with(sys, d, &progress)
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    e.map_err(|e| Failure::Internal(format!("{}: explicit law: {e}", sys.name)))
 }
 
 /// `f` on a pool of `threads` workers (the default pool when `None`).

@@ -1,8 +1,8 @@
-//! `ibt plot SYSTEM --csv RUN.csv [--csv RUN2.csv …] -o DIR`.
+//! `ibt plot SYSTEM [--csv RUN.csv …] [--partition] -o DIR`.
 
 use crate::Failure;
-use ibt::plot::{self, Run};
-use ibt::simulate::read_csv;
+use ibt::sim::plot::{self, Run};
+use ibt::sim::simulate::read_csv;
 use ibt::system::System;
 use std::path::PathBuf;
 
@@ -11,8 +11,12 @@ pub struct Args {
     /// System file (TOML) the runs were simulated on.
     system: PathBuf,
     /// Trajectory CSV from `ibt simulate -o`; repeat to overlay runs.
-    #[arg(long = "csv", required = true)]
+    #[arg(long = "csv", required_unless_present = "partition")]
     csvs: Vec<PathBuf>,
+    /// Also draw partition.svg: the regions of the explicit law coloured by
+    /// c, with Ωo and Ωv (for n > 2, the slice θ3 = … = θn = 0).
+    #[arg(long)]
+    partition: bool,
     /// Legend label per CSV (default: the file stem).
     #[arg(long = "label")]
     labels: Vec<String>,
@@ -28,6 +32,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
     let design = crate::design(&sys)?;
+    if args.partition && sys.n() < 2 {
+        return Err(Failure::Input(
+            "--partition draws the plane of θ1, θ2: the system needs n ≥ 2".into(),
+        ));
+    }
+    if args.partition {
+        let path = partition(&sys, &design, &args.output, &args.prefix)?;
+        println!("{}", path.display());
+        if args.csvs.is_empty() {
+            return Ok(());
+        }
+    }
     let trajectories: Vec<_> = args
         .csvs
         .iter()
@@ -65,4 +81,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         println!("{}", p.display());
     }
     Ok(())
+}
+
+/// Builds the explicit law and draws `<prefix>partition.svg` in `dir`.
+pub fn partition(
+    sys: &System,
+    d: &ibt::sets::design::Design,
+    dir: &std::path::Path,
+    prefix: &str,
+) -> Result<PathBuf, Failure> {
+    let e = crate::explicit(sys, d, None)?;
+    std::fs::create_dir_all(dir).map_err(|e| Failure::Input(format!("{}: {e}", dir.display())))?;
+    let path = dir.join(format!("{prefix}partition.svg"));
+    plot::partition(&path, &e.slice(), &d.outer, &d.inner, sys.n()).map_err(Failure::Internal)?;
+    Ok(path)
 }

@@ -1,7 +1,7 @@
 //! `ibt sets SYSTEM [--json]`.
 
 use crate::Failure;
-use ibt::polytope::Polytope;
+use ibt::geometry::polytope::Polytope;
 use ibt::system::System;
 use nalgebra::DMatrix;
 use serde_json::{json, Value};
@@ -125,7 +125,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
 }
 
 /// One line per certificate or check.
-pub fn print_checks(checks: &[ibt::certificate::Certificate]) {
+pub fn print_checks(checks: &[ibt::sets::certificate::Certificate]) {
     for c in checks {
         println!(
             "  {:4} {}  (worst excess {:.2e}){}",

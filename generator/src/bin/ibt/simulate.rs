@@ -2,8 +2,8 @@
 
 use crate::Failure;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::scenario::Scenario;
-use ibt::simulate::{simulate, write_csv, SimError};
+use ibt::sim::scenario::Scenario;
+use ibt::sim::simulate::{simulate, write_csv, SimError};
 use ibt::system::System;
 use serde_json::json;
 use std::path::PathBuf;

@@ -116,7 +116,7 @@ fn polish_with(
     rows.rows_mut(active.len(), e.nrows()).copy_from(e);
     r.rows_mut(active.len(), e.nrows()).copy_from(f);
     let zero = DMatrix::zeros(n, n);
-    let sol = crate::qp::kkt_solve(p.unwrap_or(&zero), q, &rows, &r)?;
+    let sol = crate::lp::qp::kkt_solve(p.unwrap_or(&zero), q, &rows, &r)?;
     let x = sol.rows(0, n).into_owned();
     let tol = POLISH_TOL * (1.0 + b.amax().max(f.amax()));
     let feasible = (b - a * &x).min() >= -tol && (e.nrows() == 0 || (e * &x - f).amax() <= tol);

@@ -2,9 +2,9 @@
 //! checks of Propositions III.1–III.4 at every step: `u ∈ U`, `x ∈ X`,
 //! `x − x̃ ∈ αΩv`, every problem feasible.
 
+use crate::geometry::polytope::Polytope;
 use crate::online::{OnlineController, StepError};
-use crate::polytope::Polytope;
-use crate::scenario::{Scenario, Virtual0};
+use crate::sim::scenario::{Scenario, Virtual0};
 use nalgebra::DVector;
 use std::time::{Duration, Instant};
 
@@ -202,7 +202,7 @@ fn half_extents(input: &Polytope) -> DVector<f64> {
         // U is validated bounded with the origin inside: both supports are
         // finite and positive.
         let side = |d: &DVector<f64>| match input.support(d) {
-            Ok(crate::polytope::Support::Finite(v)) => v,
+            Ok(crate::geometry::polytope::Support::Finite(v)) => v,
             _ => 1.0,
         };
         (0.5 * (side(&e) + side(&-e))).max(f64::MIN_POSITIVE)

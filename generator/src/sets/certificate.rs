@@ -11,7 +11,7 @@
 //!   H-representations: every vertex satisfies every row and is tight on
 //!   `n` linearly independent ones, every row holds `n` affinely
 //!   independent vertices, and the face lattice the incidence spans is
-//!   thin (the diamond property, [`crate::lattice`]), which a list with a
+//!   thin (the diamond property, [`crate::geometry::lattice`]), which a list with a
 //!   vertex missing violates;
 //! - the volumes computed from the vertex lists agree with an independent
 //!   estimate from the H-representation alone: the fraction of a Halton
@@ -20,10 +20,10 @@
 //! Each certificate reports its margin: the worst normalized excess, which
 //! must be `≤ CERT_TOL`.
 
-use crate::hull::{VRep, RANK_TOL};
-use crate::lattice::{Lattice, UnitView};
+use crate::geometry::hull::{VRep, RANK_TOL};
+use crate::geometry::lattice::{Lattice, UnitView};
+use crate::geometry::polytope::{row_scale, Polytope, PolytopeError, Support};
 use crate::lp::{Lp, LpStatus};
-use crate::polytope::{row_scale, Polytope, PolytopeError, Support};
 use nalgebra::{DMatrix, DVector};
 
 /// Accepted excess in a certificate, relative to the row's offset (a

@@ -2,13 +2,13 @@
 //! inner set `Ωo = O∞`, the outer set `Ωv = C_N(Ωo)`, both minimal and
 //! normalized, with their certificates and the time each step took.
 
-use crate::certificate::{self, Certificate};
-use crate::hull::{self, VRep};
-use crate::invariant::{inner_set, outer_set, Horizon, OuterReport, SetError};
-use crate::lattice::Lattice;
+use crate::geometry::hull::{self, VRep};
+use crate::geometry::lattice::Lattice;
+use crate::geometry::polytope::{Polytope, PolytopeError, Support};
 use crate::lp::pow2;
-use crate::lqr::{lqr, Lqr, LqrError};
-use crate::polytope::{Polytope, PolytopeError, Support};
+use crate::sets::certificate::{self, Certificate};
+use crate::sets::invariant::{inner_set, outer_set, Horizon, OuterReport, SetError};
+use crate::sets::lqr::{lqr, Lqr, LqrError};
 use crate::system::System;
 use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
 use nalgebra::{DMatrix, DVector};

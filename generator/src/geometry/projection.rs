@@ -17,10 +17,10 @@
 //! nearly all of them redundant, each an LP in the plain method).
 //!
 //! The vertices of a projection are projections of vertices, so one vertex
-//! enumeration of `P` ([`crate::hull::vertices`]) serves every step.
+//! enumeration of `P` ([`crate::geometry::hull::vertices`]) serves every step.
 
-use crate::hull::{self, TIGHT_TOL};
-use crate::polytope::{affine_basis, from_rows, Polytope, PolytopeError, ZERO_TOL};
+use crate::geometry::hull::{self, TIGHT_TOL};
+use crate::geometry::polytope::{affine_basis, from_rows, Polytope, PolytopeError, ZERO_TOL};
 use nalgebra::DVector;
 
 /// Two candidate rows (unit normals, offsets relative to the set's size)

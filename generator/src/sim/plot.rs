@@ -11,8 +11,8 @@
 //! their own column, right of the data; tick labels have no "-0" and the
 //! step axis has integers.
 
-use crate::polytope::Polytope;
-use crate::simulate::Row;
+use crate::geometry::polytope::Polytope;
+use crate::sim::simulate::Row;
 use nalgebra::DVector;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -325,6 +325,115 @@ pub fn sets(
     })
 }
 
+/// The explicit partition in the plane of `θ1, θ2` (the slice
+/// `θ3 = … = θn = 0` when `n > 2`, and the title says so): every region
+/// filled by its `c` (0 in Ωo, 1 on ∂Ωv), edges drawn, `Ωo` and `Ωv` (the
+/// same slice) outlined.
+pub fn partition(
+    path: &Path,
+    cells: &[crate::explicit::SliceCell],
+    outer: &Polytope,
+    inner: &Polytope,
+    n: usize,
+) -> PlotResult {
+    let cut = |p: &Polytope| -> Result<Vec<(f64, f64)>, String> {
+        let f = p.f().columns(0, 2).into_owned();
+        let v = Polytope::new(f, p.g().clone())
+            .map_err(err)?
+            .vertices()
+            .map_err(err)?;
+        Ok(hull(v.iter().map(|x| (x[0], x[1])).collect()))
+    };
+    let (o, i) = (cut(outer)?, cut(inner)?);
+    let (x0, x1) = range(o.iter().map(|p| p.0));
+    let (y0, y1) = range(o.iter().map(|p| p.1));
+    let plane = match n {
+        2 => String::new(),
+        3 => " in the slice θ3 = 0".to_string(),
+        _ => format!(" in the slice θ3 = … = θ{n} = 0"),
+    };
+    let title = format!(
+        "{} regions of the explicit law{plane}, coloured by c at their centres",
+        cells.len()
+    );
+    write_atomically(path, |tmp| {
+        let root = SVGBackend::new(tmp, (1000, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let (plot, side) = root.split_horizontally(1000 - LEGEND_WIDTH);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("θ1")
+            .y_desc("θ2")
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .draw()
+            .map_err(err)?;
+        let closed = |p: &[(f64, f64)]| {
+            p.iter()
+                .copied()
+                .chain(p.first().copied())
+                .collect::<Vec<_>>()
+        };
+        for cell in cells {
+            let polygon = hull(cell.polygon.clone());
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    polygon.clone(),
+                    shade(cell.c).filled(),
+                )))
+                .map_err(err)?;
+            chart
+                .draw_series(LineSeries::new(closed(&polygon), WHITE.stroke_width(1)))
+                .map_err(err)?;
+        }
+        chart
+            .draw_series(LineSeries::new(closed(&o), BLACK.stroke_width(2)))
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(closed(&i), BLACK.stroke_width(1)))
+            .map_err(err)?;
+        let mut entries: Vec<(String, Stroke)> = (0..=4)
+            .map(|k| {
+                let c = k as f64 / 4.0;
+                (
+                    format!("c = {}", tick(&c)),
+                    Stroke::Fill(shade(c).to_rgba()),
+                )
+            })
+            .collect();
+        entries.push(("∂Ωv".to_string(), Stroke::Solid(BLACK, 2)));
+        entries.push(("∂Ωo".to_string(), Stroke::Solid(BLACK, 1)));
+        legend(&side, &entries)?;
+        root.present().map_err(err)
+    })
+}
+
+/// A colour for `c ∈ [0, 1]`: dark blue (0, inside Ωo) through teal and
+/// green to yellow (1, on ∂Ωv), linear between five anchors (viridis-like,
+/// readable in grey).
+fn shade(c: f64) -> RGBColor {
+    const ANCHORS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = c.clamp(0.0, 1.0) * 4.0;
+    let k = (t.floor() as usize).min(3);
+    let f = t - k as f64;
+    let (a, b) = (ANCHORS[k], ANCHORS[k + 1]);
+    let mix = |x: f64, y: f64| (x + (y - x) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
 /// Figure 5: α and c over time, one panel each.
 pub fn alpha_c(path: &Path, runs: &[Run]) -> PlotResult {
     let kmax = runs.iter().map(|r| r.rows.len()).max().unwrap_or(1) as f64;
@@ -363,12 +472,12 @@ pub fn states_input(path: &Path, state: &Polytope, input: &Polytope, runs: &[Run
         let mut d = DVector::zeros(p.dim());
         d[i] = 1.0;
         let hi = match p.support(&d) {
-            Ok(crate::polytope::Support::Finite(h)) => Some(h),
+            Ok(crate::geometry::polytope::Support::Finite(h)) => Some(h),
             _ => None,
         };
         d[i] = -1.0;
         let lo = match p.support(&d) {
-            Ok(crate::polytope::Support::Finite(h)) => Some(-h),
+            Ok(crate::geometry::polytope::Support::Finite(h)) => Some(-h),
             _ => None,
         };
         (lo, hi)

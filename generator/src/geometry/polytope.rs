@@ -505,24 +505,24 @@ impl Polytope {
     }
 
     /// Eliminates the last `k` coordinates of a bounded polytope,
-    /// `{x : ∃y, (x, y) ∈ P}` ([`crate::projection`]).
+    /// `{x : ∃y, (x, y) ∈ P}` ([`crate::geometry::projection`]).
     pub fn project_out(&self, k: usize) -> Result<Polytope, PolytopeError> {
-        crate::projection::project_out(self, k)
+        crate::geometry::projection::project_out(self, k)
     }
 
     /// The vertices of a bounded, full-dimensional polytope (the walk of
-    /// [`crate::hull::vertices`] on its minimal form).
+    /// [`crate::geometry::hull::vertices`] on its minimal form).
     pub fn vertices(&self) -> Result<Vec<DVector<f64>>, PolytopeError> {
-        Ok(crate::hull::vertices(&self.minimal()?)?.vertices)
+        Ok(crate::geometry::hull::vertices(&self.minimal()?)?.vertices)
     }
 
     /// Volume (Lebesgue measure in Rⁿ), exact up to round-off in any
     /// dimension: the pyramid decomposition over the face lattice
-    /// ([`crate::lattice`]).
+    /// ([`crate::geometry::lattice`]).
     pub fn volume(&self) -> Result<f64, PolytopeError> {
         let p = self.minimal()?;
-        let vrep = crate::hull::vertices(&p)?;
-        let lattice = crate::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim());
+        let vrep = crate::geometry::hull::vertices(&p)?;
+        let lattice = crate::geometry::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim());
         Ok(lattice.volume(&vrep.vertices))
     }
 }

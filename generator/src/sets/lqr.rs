@@ -6,7 +6,8 @@
 //! convergence; Chu, Fan, Lin 2005), then the residual and the closed-loop
 //! spectral radius are checked.
 
-use nalgebra::{Complex, DMatrix};
+use crate::system::{unstabilizable_mode, STABILITY_MARGIN};
+use nalgebra::DMatrix;
 use thiserror::Error;
 
 /// Doubling stops when successive `P` differ by less than this, relative.
@@ -14,9 +15,6 @@ pub const DARE_STEP_TOL: f64 = 1e-13;
 /// The DARE residual, relative to `‖P‖`, that we accept. Doubling reaches
 /// ~1e-14; anything above 1e-9 signals an ill-posed problem.
 pub const DARE_RESIDUAL_TOL: f64 = 1e-9;
-/// An eigenvalue with modulus above `1 − STABILITY_MARGIN` counts as
-/// not strictly stable (for the PBH test and the closed-loop check).
-pub const STABILITY_MARGIN: f64 = 1e-9;
 const MAX_DOUBLING: usize = 200;
 
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -41,36 +39,6 @@ pub struct Lqr {
     pub closed_loop_radius: f64,
 }
 
-/// The PBH test: every eigenvalue `λ` of `A` with `|λ| ≥ 1` must have
-/// `rank [A − λI, B] = n`.
-pub fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), LqrError> {
-    let n = a.nrows();
-    for lam in a.complex_eigenvalues().iter() {
-        if lam.norm() < 1.0 - STABILITY_MARGIN {
-            continue;
-        }
-        let mut m = DMatrix::<Complex<f64>>::zeros(n, n + b.ncols());
-        for i in 0..n {
-            for j in 0..n {
-                m[(i, j)] = Complex::new(a[(i, j)], 0.0)
-                    - if i == j { *lam } else { Complex::new(0.0, 0.0) };
-            }
-            for j in 0..b.ncols() {
-                m[(i, n + j)] = Complex::new(b[(i, j)], 0.0);
-            }
-        }
-        let sv = m.singular_values();
-        let scale = sv.max().max(1.0);
-        if sv.min() <= 1e-9 * scale {
-            return Err(LqrError::NotStabilizable(format!(
-                "{:.6}{:+.6}i",
-                lam.re, lam.im
-            )));
-        }
-    }
-    Ok(())
-}
-
 pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
     m.complex_eigenvalues()
         .iter()
@@ -86,7 +54,9 @@ pub fn lqr(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<Lqr, LqrError> {
-    check_stabilizable(a, b)?;
+    if let Some(mode) = unstabilizable_mode(a, b) {
+        return Err(LqrError::NotStabilizable(mode));
+    }
     let n = a.nrows();
     let r_inv = r.clone().try_inverse().ok_or(LqrError::Singular("R"))?;
     let eye = DMatrix::<f64>::identity(n, n);
@@ -149,9 +119,6 @@ mod tests {
     fn unstabilizable_is_refused() {
         let a = DMatrix::from_row_slice(2, 2, &[1.1, 0.0, 0.0, 0.5]);
         let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
-        assert!(matches!(
-            check_stabilizable(&a, &b),
-            Err(LqrError::NotStabilizable(_))
-        ));
+        assert!(unstabilizable_mode(&a, &b).is_some());
     }
 }

@@ -6,8 +6,9 @@
 //! `Assembled::solve_with` and `Assembled::solve_lp_exact` for why).
 //!
 //! Selections (DESIGN.md §3), the same everywhere:
-//! - IBC LP (10): `c*` first, then `ρ` minimizing `½‖ρ‖²` over the optimal
-//!   face; vertex LP (17): `λ*` first, then `w` minimizing `½‖w‖²`.
+//! - IBC LP (10): `c*` first, then `ρ` minimizing `½‖Fv ρ‖²` over the
+//!   optimal face; vertex LP (17): `λ*` first, then `w` minimizing
+//!   `½‖diag(gu)⁻¹ Fu w‖²` (norms no change of coordinates alters).
 //! - Standard governor (7): the strictly convex QP in `ũ` at
 //!   `α_lo = γ_Ωv(x − x̃)`, then `α` from `[α_lo, α_hi]` by the policy.
 //! - Extended governor (11): `x̃+ = A x̃ + B ũ` is unique, the split is
@@ -22,7 +23,9 @@
 //! is refused ([`StepError::Fallback`]) unless the controller allows
 //! fallbacks, and then the step names them ([`Step::fallbacks`]).
 
-use crate::reference::{solve_qp, RefSolution, RefStatus};
+pub mod reference;
+
+use crate::online::reference::{solve_qp, RefSolution, RefStatus};
 use ibt_runtime::problem::{self, Dims, QpBuffers};
 use ibt_runtime::ControllerData;
 use nalgebra::{DMatrix, DVector};
@@ -258,10 +261,10 @@ impl Assembled {
         // Our active-set method: the optimizer, or its last iterate.
         let exact = || {
             let (status, x) = match &self.start {
-                Some(z) => crate::qp::solve_from(p, lin, &g, &h, z.clone()),
-                None => crate::qp::solve(p, lin, &g, &h),
+                Some(z) => crate::lp::qp::solve_from(p, lin, &g, &h, z.clone()),
+                None => crate::lp::qp::solve(p, lin, &g, &h),
             };
-            if status == crate::qp::QpStatus::Optimal {
+            if status == crate::lp::qp::QpStatus::Optimal {
                 Ok(solution(x))
             } else {
                 Err(x)
@@ -293,7 +296,7 @@ impl Assembled {
             guesses.insert(0, s.x.clone());
         }
         for guess in &guesses {
-            if let Some(x) = crate::qp::solve_on_active_set(p, lin, &g, &h, guess) {
+            if let Some(x) = crate::lp::qp::solve_on_active_set(p, lin, &g, &h, guess) {
                 return solution(x);
             }
         }

@@ -17,7 +17,7 @@
 //! `vol(H) = Σ_G dist(c_H, aff G) · vol(G) / dim H` over the facets `G` of
 //! `H`, `c_H` the mean of its vertices.
 
-use crate::polytope::{affine_basis, affine_frame, Polytope};
+use crate::geometry::polytope::{affine_basis, affine_frame, Polytope};
 use nalgebra::DVector;
 use std::collections::HashMap;
 
@@ -193,7 +193,7 @@ pub fn not_facets(vertices: &[DVector<f64>], on_row: &[Vec<usize>], n: usize) ->
 
 /// A row counts as tight at a vertex within this slack, in the coordinates
 /// of [`UnitView`]: a hundred times the walk's own tolerance
-/// ([`crate::hull::TIGHT_TOL`]), so that a decision does not depend on which
+/// ([`crate::geometry::hull::TIGHT_TOL`]), so that a decision does not depend on which
 /// side of that threshold a round-off fell.
 pub const VERTEX_TIGHT_TOL: f64 = 1e-9;
 

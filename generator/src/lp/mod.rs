@@ -31,7 +31,10 @@
 //!    ([`LpError::Unverified`]) that says by how much: never a silent wrong
 //!    answer.
 
-use crate::simplex::{solve_standard_with, Pricing, StdSolution, StdStatus};
+pub mod qp;
+pub mod simplex;
+
+use crate::lp::simplex::{solve_standard_with, Pricing, StdSolution, StdStatus};
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 

@@ -2,7 +2,7 @@
 //! invariant admissible set of `x+ = (A − BK) x`, Gilbert & Tan 1991) and the
 //! outer set `Ωv = C_N(Ωo)` (`S0 = Ωo`, `S(i+1) = Pre(S(i)) ∩ X`).
 
-use crate::polytope::{Polytope, PolytopeError, Support, SET_TOL};
+use crate::geometry::polytope::{Polytope, PolytopeError, Support, SET_TOL};
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
@@ -81,7 +81,7 @@ pub fn inner_set(
 
 /// `Pre(S) = {x : ∃u ∈ U, A x + B u ∈ S}`. With a box `U` (the common
 /// case) it is the preimage under `A` of the Minkowski sum `S ⊕ (−B U)`, a
-/// zonotope sum ([`crate::projection::plus_zonotope`]); otherwise the
+/// zonotope sum ([`crate::geometry::projection::plus_zonotope`]); otherwise the
 /// projection onto x of the lifted polytope
 /// `{(x, u) : F_S (A x + B u) ≤ g_S, F_u u ≤ g_u}`.
 pub fn pre(
@@ -98,7 +98,7 @@ pub fn pre(
         let generators: Vec<DVector<f64>> = (0..m)
             .map(|j| b.column(j) * (0.5 * (upper[j] - lower[j])))
             .collect();
-        let sum = crate::projection::plus_zonotope(s, &-(b * c), &generators)?;
+        let sum = crate::geometry::projection::plus_zonotope(s, &-(b * c), &generators)?;
         return Ok(sum.preimage(a)?);
     }
     let (n, m) = (a.ncols(), b.ncols());

@@ -19,7 +19,7 @@
 //! All of it runs in coordinates centred at the Chebyshev centre and scaled
 //! so that the set has unit size: the tolerances are relative to the set.
 
-use crate::polytope::{double_description, Polytope, PolytopeError};
+use crate::geometry::polytope::{double_description, Polytope, PolytopeError};
 use nalgebra::{DMatrix, DVector};
 use std::collections::{HashMap, VecDeque};
 
@@ -381,7 +381,7 @@ pub fn merge_duplicates(vrep: VRep, tol: f64) -> VRep {
 pub fn volume_of(points: &[DVector<f64>]) -> Result<f64, PolytopeError> {
     let n = points.first().map_or(0, |p| p.len());
     let on_row = facets(points)?.on_row;
-    Ok(crate::lattice::Lattice::new(&on_row, n).volume(points))
+    Ok(crate::geometry::lattice::Lattice::new(&on_row, n).volume(points))
 }
 
 /// The volume of a minimal polytope `p` with its vertices `vrep`: from the
@@ -389,6 +389,7 @@ pub fn volume_of(points: &[DVector<f64>]) -> Result<f64, PolytopeError> {
 /// sliver's polar is as ill-posed as the sliver), from the walk's tight sets.
 pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
     volume_of(&vrep.vertices).unwrap_or_else(|_| {
-        crate::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim()).volume(&vrep.vertices)
+        crate::geometry::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim())
+            .volume(&vrep.vertices)
     })
 }

@@ -1,0 +1,9 @@
+//! Polytopes and their operations: H-polytopes with redundancy removal
+//! ([`polytope`]), vertices and hulls ([`hull`]), the face lattice with the
+//! completeness check and the volume ([`lattice`]), projections and the
+//! zonotope sums behind `Pre` ([`projection`]). Built on [`crate::lp`].
+
+pub mod hull;
+pub mod lattice;
+pub mod polytope;
+pub mod projection;
