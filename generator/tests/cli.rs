@@ -576,3 +576,75 @@ fn damaged_tables_are_refused() {
         }
     }
 }
+
+/// `simulate --solver explicit --table`: the table's law in closed loop
+/// (the summary says so, and the tracking cost is the online one to the
+/// drift the README explains); a table built for another system, or no
+/// table, is refused with exit 2.
+#[test]
+fn simulate_with_the_table() {
+    let dir = temp_dir("simulate-table");
+    let (di, other) = (dir.join("di.ibt"), dir.join("unstable.ibt"));
+    for (sys, out) in [
+        ("systems/double_integrator.toml", &di),
+        ("systems/unstable.toml", &other),
+    ] {
+        let run = ibt()
+            .arg("generate")
+            .arg(data(sys))
+            .arg("-o")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let simulate = |extra: &[&std::ffi::OsStr]| {
+        ibt()
+            .arg("simulate")
+            .arg(data("systems/double_integrator.toml"))
+            .arg("--scenario")
+            .arg(data("scenarios/paper.toml"))
+            .arg("--json")
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let cost = |out: &std::process::Output| {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        (
+            v["solver"].as_str().unwrap().to_string(),
+            v["tracking_cost"].as_f64().unwrap(),
+        )
+    };
+    let (s_on, c_on) = cost(&simulate(&[]));
+    let (s_ex, c_ex) = cost(&simulate(&[
+        "--solver".as_ref(),
+        "explicit".as_ref(),
+        "--table".as_ref(),
+        di.as_os_str(),
+    ]));
+    assert_eq!((s_on.as_str(), s_ex.as_str()), ("online", "explicit"));
+    assert!((c_on - c_ex).abs() <= 1e-4 * c_on, "{c_on} vs {c_ex}");
+    for extra in [
+        vec![
+            "--solver".as_ref(),
+            "explicit".as_ref(),
+            "--table".as_ref(),
+            other.as_os_str(),
+        ],
+        vec!["--solver".as_ref(), "explicit".as_ref()],
+        vec!["--table".as_ref(), di.as_os_str()],
+    ] {
+        let out = simulate(&extra);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}");
+    }
+}

@@ -471,3 +471,67 @@ fn partition_checks_refuse_a_wrong_law() {
     let dropped = &e.regions[1..];
     assert!(failed(dropped).contains(&"regions cover Ωv (volumes)"));
 }
+
+/// The table's law on the states the closed loop visits: along the online
+/// trajectory of every shipped scenario (standard, extended with the
+/// default smoothing), the controller with `c` and `κ` from the loaded
+/// table gives, from the same state, virtual state and previous `ũ`, the
+/// same `u` to 1e-6·max|gu| at every step. (Run apart, the two
+/// trajectories drift: 1e-10 at a vertex of Ωv, amplified by the governor
+/// where α ≈ 1e-12, reaches 3e-4 on `paper.toml` after 350 steps — the
+/// governor is the same online QP in both, so this is the closed loop's
+/// sensitivity, not the law's.)
+#[test]
+fn table_law_matches_online_step_by_step_in_closed_loop() {
+    use ibt::sim::scenario::Scenario;
+    use std::sync::Arc;
+    for (name, sys) in shipped_systems() {
+        let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let e = Explicit::build(&sys, &d).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let bytes = ibt_runtime::Table::encode(&ibt::explicit::table::body(&sys, &d, &e)).unwrap();
+        let table = Arc::new(ibt_runtime::Table::from_bytes(&bytes).unwrap());
+        let file = if name == "double_integrator" {
+            "paper".to_string()
+        } else {
+            name.clone()
+        };
+        let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
+        let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+        let gu = sys.input.g().amax();
+        for (mode, mu) in [(Mode::Standard, 0.0), (Mode::Extended, 1.0)] {
+            let make = || {
+                OnlineController::new(d.controller_data(&sys), mode, AlphaPolicy::NearestInner)
+                    .with_smoothing(mu)
+                    .with_rate(2.0)
+            };
+            let (online, explicit) = (make(), make().with_law(table.clone()));
+            let mut x = sc.x0.clone();
+            let mut xt = match sc.virtual0 {
+                ibt::sim::scenario::Virtual0::Origin => DVector::zeros(sys.n()),
+                ibt::sim::scenario::Virtual0::State => sc.x0.clone(),
+            };
+            let mut prev: Option<DVector<f64>> = None;
+            let mut worst = 0.0f64;
+            for k in 0..sc.steps {
+                let r = &sc.reference[k + 1];
+                let so = online.step_after(&x, &xt, r, prev.as_ref()).unwrap();
+                let se = explicit.step_after(&x, &xt, r, prev.as_ref()).unwrap();
+                let du = (&so.u - &se.u).amax() / gu;
+                worst = worst.max(du);
+                assert!(
+                    du <= KAPPA_TOL,
+                    "{name} {mode:?} step {k}: u {} (online) vs {} (table)",
+                    so.u,
+                    se.u
+                );
+                x = &sys.a * &x + &sys.b * &so.u;
+                xt = so.xt_next;
+                prev = Some(so.ut);
+            }
+            println!(
+                "{name} {mode:?}: {} steps, worst |Δu|/max|gu| {worst:.1e}",
+                sc.steps
+            );
+        }
+    }
+}

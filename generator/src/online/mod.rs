@@ -152,6 +152,9 @@ pub enum StepError {
     Solver(&'static str, RefStatus),
     /// A selection could not be made exactly and fallbacks are not allowed.
     Fallback(&'static str),
+    /// With an explicit law: `θ` lies in no region of the table (a hole in
+    /// the partition; never a guess).
+    NotInTable,
 }
 
 impl fmt::Display for StepError {
@@ -171,6 +174,9 @@ impl fmt::Display for StepError {
                 "the {what} could not be solved exactly (a fallback would be needed; \
                  allow it with --allow-fallback)"
             ),
+            StepError::NotInTable => {
+                write!(f, "the normalized error lies in no region of the table")
+            }
         }
     }
 }
@@ -474,6 +480,9 @@ pub struct OnlineController {
     /// would make the selection, hence `κ`, depend on them.
     outer_f: DMatrix<f64>,
     input_f: DMatrix<f64>,
+    /// The explicit law to take `c` and `κ` from instead of the LPs (10)
+    /// and (17) (`None`: fully online).
+    law: Option<std::sync::Arc<ibt_runtime::Table>>,
     /// The fallbacks taken during the current step: scratch that
     /// `step_after` clears at its start and hands to the `Step` at its end
     /// (one step at a time per controller; the problems themselves hold no
@@ -508,6 +517,7 @@ impl OnlineController {
             qg_root,
             outer_f,
             input_f,
+            law: None,
             log: std::sync::Mutex::new(Vec::new()),
         }
     }
@@ -521,6 +531,14 @@ impl OnlineController {
     /// The same controller with the rate term `ν ≥ 0`.
     pub fn with_rate(mut self, nu: f64) -> OnlineController {
         self.rate = nu;
+        self
+    }
+
+    /// The same controller with `c` and `κ` from the explicit law `table`
+    /// (sequential point location, the convex-combination form of κ);
+    /// the governor stays this controller's.
+    pub fn with_law(mut self, table: std::sync::Arc<ibt_runtime::Table>) -> OnlineController {
+        self.law = Some(table);
         self
     }
 
@@ -608,9 +626,17 @@ impl OnlineController {
             // α ≥ γ_Ωv(ε) by the interval, so θ ∈ Ωv up to rounding.
             let theta = &eps / alpha;
             let theta = &theta / self.data.outer.gauge(theta.as_slice()).max(1.0);
-            let (c, rho) = self.ibc(&theta)?;
-            let kappa = self.kappa(&theta, c, &rho)?;
-            (theta, c, rho, kappa)
+            match &self.law {
+                None => {
+                    let (c, rho) = self.ibc(&theta)?;
+                    let kappa = self.kappa(&theta, c, &rho)?;
+                    (theta, c, rho, kappa)
+                }
+                Some(table) => {
+                    let (c, rho, kappa) = explicit_law(table, &theta)?;
+                    (theta, c, rho, kappa)
+                }
+            }
         };
         let u = &ut + &kappa * alpha;
         let mut xt_next = vec![0.0; n];
@@ -989,6 +1015,31 @@ impl OnlineController {
         }
         Ok(kappa)
     }
+}
+
+/// A point belongs to a region of the table when it violates none of its
+/// rows (unit norm) by more than this.
+pub const LOCATE_TOL: f64 = 1e-9;
+
+/// `c`, `ρ` and `κ` at `θ` from an explicit law.
+fn explicit_law(
+    table: &ibt_runtime::Table,
+    theta: &DVector<f64>,
+) -> Result<(f64, DVector<f64>, DVector<f64>), StepError> {
+    let (n, m) = (table.n(), table.m());
+    let k = table
+        .locate_sequential(theta.as_slice(), LOCATE_TOL)
+        .ok_or(StepError::NotInTable)?;
+    let mut kappa = DVector::zeros(m);
+    let mut scratch = vec![0.0; 2 * n];
+    let c = table.eval(k, theta.as_slice(), kappa.as_mut_slice(), &mut scratch);
+    let r = &table.regions[k];
+    let mut rho = DVector::zeros(n);
+    r.rho_law.mul_vec(theta.as_slice(), rho.as_mut_slice());
+    for i in 0..n {
+        rho[i] += r.rho_offset[i];
+    }
+    Ok((c, rho, kappa))
 }
 
 fn stack(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {

@@ -21,7 +21,9 @@ pub enum SolverArg {
     /// Every problem solved at every step (our verified simplex and exact
     /// QP, clarabel where the feasible set has an interior).
     Online,
-    /// The explicit table (not available yet).
+    /// c and κ from the explicit table (--table; sequential point
+    /// location), the reference governor still solved online: the runtime's
+    /// own governor QP is the next piece of work.
     Explicit,
 }
 
@@ -88,14 +90,20 @@ pub fn policy(p: PolicyArg) -> AlphaPolicy {
 pub fn run(args: &Args) -> Result<(), Failure> {
     let sys = System::from_file(&args.system)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
-    if let SolverArg::Explicit = args.solver {
-        return Err(Failure::Input("--solver explicit needs the explicit table, which this version cannot generate yet; use --solver online".into()));
-    }
-    if args.table.is_some() {
-        return Err(Failure::Input(
-            "--table is only used with --solver explicit".into(),
-        ));
-    }
+    let table = match (&args.solver, &args.table) {
+        (SolverArg::Explicit, Some(path)) => Some(path),
+        (SolverArg::Explicit, None) => {
+            return Err(Failure::Input(
+                "--solver explicit needs --table TABLE (from ibt generate)".into(),
+            ))
+        }
+        (SolverArg::Online, Some(_)) => {
+            return Err(Failure::Input(
+                "--table is only used with --solver explicit".into(),
+            ))
+        }
+        (SolverArg::Online, None) => None,
+    };
     let sc = Scenario::from_file(&args.scenario, &sys.a, &sys.b)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.scenario.display())))?;
     let design = crate::design(&sys)?;
@@ -110,7 +118,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     }
     let mu = smoothing(args.smoothing, &sys)?;
     let nu = rate(args.rate, &sys)?;
-    let ctl = OnlineController::new(
+    let mut ctl = OnlineController::new(
         design.controller_data(&sys),
         mode,
         policy(args.alpha_policy),
@@ -118,6 +126,15 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     .with_smoothing(if mode == Mode::Extended { mu } else { 0.0 })
     .with_rate(nu)
     .with_fallback(args.allow_fallback);
+    if let Some(path) = table {
+        let law = law_for(path, &ctl.data)?;
+        ctl = ctl.with_law(law);
+    }
+    let solver = if table.is_some() {
+        "explicit"
+    } else {
+        "online"
+    };
     let (rows, s) =
         simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| failure(e, &args.scenario))?;
     if let Some(out) = &args.output {
@@ -133,7 +150,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let violation = s.max_violation.max(0.0);
     if args.json {
         let v = json!({
-            "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": "online",
+            "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": solver,
             "smoothing": ctl.smoothing, "rate": ctl.rate,
             "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
             "max_violation": violation,
@@ -150,7 +167,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver online",
+            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver {solver}",
             sys.name,
             args.scenario.display(),
             mode.name(),
@@ -211,4 +228,29 @@ pub fn failure(e: SimError, scenario: &std::path::Path) -> Failure {
         SimError::Start(_) => Failure::Input(format!("{}: {e}", scenario.display())),
         SimError::Step(..) => Failure::Internal(e.to_string()),
     }
+}
+
+/// The table at `path`, refused unless it was built for this system (the
+/// same A, B, K and sets; the governor weight may differ, the governor
+/// being the controller's own).
+fn law_for(
+    path: &std::path::Path,
+    data: &ibt_runtime::ControllerData,
+) -> Result<std::sync::Arc<ibt_runtime::Table>, Failure> {
+    let (t, _) = crate::inspect::load(path)?;
+    let d = &t.data;
+    let same = d.a == data.a
+        && d.b == data.b
+        && d.k == data.k
+        && d.outer == data.outer
+        && d.inner == data.inner
+        && d.fu == data.fu
+        && d.gu == data.gu;
+    if !same {
+        return Err(Failure::Input(format!(
+            "{}: the table was built for another system (or other sets) than this one",
+            path.display()
+        )));
+    }
+    Ok(std::sync::Arc::new(t))
 }
