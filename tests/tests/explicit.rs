@@ -60,51 +60,57 @@ fn samples(d: &Design, rng: &mut Rng, count: usize) -> Vec<DVector<f64>> {
         .collect()
 }
 
+/// The IBC partition of `d` (system `sys`, named `what` in messages)
+/// against the online LP and second stage at `count` sample points: the
+/// pieces cover Ωv, Ωo is one cell, and every piece holding a point (more
+/// than one on a shared facet: c and ρ are continuous) gives the online
+/// `c` and `ρ`.
+fn assert_partition_is_online(what: &str, sys: &System, d: &Design, rng: &mut Rng, count: usize) {
+    let p = partition(d);
+    let total: f64 = p.pieces.iter().map(|q| q.volume).sum();
+    assert!(
+        (total / d.outer_volume - 1.0).abs() <= VOLUME_TOL,
+        "{what}: the pieces cover {total} of vol(Ωv) = {}",
+        d.outer_volume
+    );
+    assert_eq!(
+        p.cells.iter().filter(|c| c.outer.is_empty()).count(),
+        1,
+        "{what}: one bottom cell"
+    );
+    let online = OnlineController::new(
+        d.controller_data(sys),
+        Mode::Standard,
+        AlphaPolicy::Smallest,
+    );
+    let size = d
+        .outer_vertices
+        .vertices
+        .iter()
+        .map(|v| v.amax())
+        .fold(0.0, f64::max);
+    for theta in samples(d, rng, count) {
+        let here = pieces_at(&p, &theta);
+        assert!(!here.is_empty(), "{what}: θ = {theta} is in no piece");
+        let (c, rho) = online.ibc(&theta).expect("online IBC LP");
+        for q in here {
+            assert!(
+                (q.c(&theta) - c).abs() <= C_TOL,
+                "{what}: c at {theta}: explicit {} online {c}",
+                q.c(&theta)
+            );
+            let e = (q.rho(&theta) - &rho).amax();
+            assert!(e <= RHO_TOL * size, "{what}: ρ at {theta} off by {e:.2e}");
+        }
+    }
+}
+
 #[test]
 fn ibc_partition_is_the_online_lp_on_every_shipped_system() {
+    let mut rng = Rng::new(9);
     for (name, sys) in shipped_systems() {
         let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let p = partition(&d);
-        let total: f64 = p.pieces.iter().map(|q| q.volume).sum();
-        assert!(
-            (total / d.outer_volume - 1.0).abs() <= VOLUME_TOL,
-            "{name}: the pieces cover {total} of vol(Ωv) = {}",
-            d.outer_volume
-        );
-        // Ωo itself is the cell with c* = 0.
-        assert_eq!(
-            p.cells.iter().filter(|c| c.outer.is_empty()).count(),
-            1,
-            "{name}: one bottom cell"
-        );
-        let online = OnlineController::new(
-            d.controller_data(&sys),
-            Mode::Standard,
-            AlphaPolicy::Smallest,
-        );
-        let size = d
-            .outer_vertices
-            .vertices
-            .iter()
-            .map(|v| v.amax())
-            .fold(0.0, f64::max);
-        let mut rng = Rng::new(9);
-        for theta in samples(&d, &mut rng, 2000) {
-            let here = pieces_at(&p, &theta);
-            assert!(!here.is_empty(), "{name}: θ = {theta} is in no piece");
-            let (c, rho) = online.ibc(&theta).expect("online IBC LP");
-            // Every piece that holds θ (more than one on a shared facet)
-            // gives the online value: c and ρ are continuous.
-            for q in here {
-                assert!(
-                    (q.c(&theta) - c).abs() <= C_TOL,
-                    "{name}: c at {theta}: explicit {} online {c}",
-                    q.c(&theta)
-                );
-                let e = (q.rho(&theta) - &rho).amax();
-                assert!(e <= RHO_TOL * size, "{name}: ρ at {theta} off by {e:.2e}");
-            }
-        }
+        assert_partition_is_online(&name, &sys, &d, &mut rng, 2000);
     }
 }
 
@@ -201,12 +207,13 @@ fn least_norm_selection_on_nested_squares_is_the_hand_solution() {
 }
 
 /// Systems nobody shipped (random `(A, B)`, boxes, weights; `n ∈ {2, 3}`,
-/// `m ∈ {1, 2}`): the partition covers `Ωv` and is the online LP.
+/// `m ∈ {1, 2}`): the partition covers `Ωv` and is the online LP, the
+/// composed law passes its checks and is the online controller.
 #[test]
 fn ibc_partition_on_random_systems() {
     let shapes = [(2, 1), (2, 2), (3, 1), (3, 2)];
     let mut rng = Rng::new(77);
-    let mut tested = 0;
+    let (mut tested, mut built) = (0, 0);
     for i in 0..8 {
         let (n, m) = shapes[i % shapes.len()];
         let text = random_system_toml(&mut rng, n, m);
@@ -214,41 +221,27 @@ fn ibc_partition_on_random_systems() {
             continue;
         };
         let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{text}\n{e}"));
-        let p = ibc_partition(
-            d.inner.f(),
-            d.outer.f(),
-            &d.inner_vertices.vertices,
-            &d.outer_vertices.vertices,
-        )
-        .unwrap_or_else(|e| panic!("{text}\n{e}"));
-        let total: f64 = p.pieces.iter().map(|q| q.volume).sum();
-        assert!(
-            (total / d.outer_volume - 1.0).abs() <= VOLUME_TOL,
-            "{text}\ncover {total} of {}",
-            d.outer_volume
-        );
-        let online = OnlineController::new(
-            d.controller_data(&sys),
-            Mode::Standard,
-            AlphaPolicy::Smallest,
-        );
-        let size = d
-            .outer_vertices
-            .vertices
-            .iter()
-            .map(|v| v.amax())
-            .fold(0.0, f64::max);
-        for theta in samples(&d, &mut rng, 400) {
-            let here = pieces_at(&p, &theta);
-            assert!(!here.is_empty(), "{text}\nθ = {theta} in no piece");
-            let (c, rho) = online.ibc(&theta).expect("online IBC LP");
-            for q in here {
-                assert!((q.c(&theta) - c).abs() <= C_TOL, "{text}\nc at {theta}");
-                assert!(
-                    (q.rho(&theta) - &rho).amax() <= RHO_TOL * size,
-                    "{text}\nρ at {theta}"
+        assert_partition_is_online(&text, &sys, &d, &mut rng, 400);
+        // The whole law: its checks, and c, κ against the online controller
+        // — or a failure that says what failed, never a wrong law.
+        match Explicit::build(&sys, &d) {
+            Ok(e) => {
+                for c in &e.checks {
+                    assert!(c.ok, "{text}\ncheck `{}` failed: {:.2e}", c.name, c.excess);
+                }
+                let points = equivalence_samples(&d, &e, 2000);
+                let (worst_c, worst_k, raw_c, raw_k) = law_differences(&sys, &d, &e, &points);
+                println!(
+                    "random n={n} m={m}: {} regions; |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e}",
+                    e.regions.len()
                 );
+                assert!(
+                    worst_c <= C_TOL && worst_k <= KAPPA_TOL,
+                    "{text}\n|Δc| {worst_c:.2e}, |Δκ| {worst_k:.2e}"
+                );
+                built += 1;
             }
+            Err(err) => println!("random n={n} m={m}: the explicit law failed loudly: {err}"),
         }
         tested += 1;
     }
@@ -256,6 +249,82 @@ fn ibc_partition_on_random_systems() {
         tested >= 5,
         "only {tested} of 8 random systems were stabilizable"
     );
+    // Two of these draws (n = 3, m = 1) fail loudly today: one on an LP the
+    // engine cannot finish (`lp_engine::chebyshev_ball_of_a_needle`), one
+    // on a refinement whose volumes over-count by 27% (issue 9 note). The
+    // rest must build; none may be wrong.
+    assert!(
+        built + 2 >= tested,
+        "the explicit law built for only {built} of {tested}"
+    );
+}
+
+/// The worst differences between the explicit law `e` and the online
+/// controller at `points`, from every region holding each point: raw
+/// (`|Δc|`, `‖Δκ‖∞/max|gu|`) and beyond the slope allowance (see
+/// `THETA_ACCURACY`). Spread over the cores, one online controller per
+/// worker.
+fn law_differences(
+    sys: &System,
+    d: &Design,
+    e: &Explicit,
+    points: &[DVector<f64>],
+) -> (f64, f64, f64, f64) {
+    let gu = sys.input.g().amax();
+    let workers = std::thread::available_parallelism().map_or(1, |p| p.get());
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|w| {
+                scope.spawn(move || {
+                    let online = OnlineController::new(
+                        d.controller_data(sys),
+                        Mode::Standard,
+                        AlphaPolicy::Smallest,
+                    );
+                    let (mut worst_c, mut worst_k) = (0.0f64, 0.0f64);
+                    let (mut raw_c, mut raw_k) = (0.0f64, 0.0f64);
+                    for theta in points.iter().skip(w).step_by(workers) {
+                        let here = e.locate(theta, ON_PIECE);
+                        assert!(
+                            !here.is_empty(),
+                            "{}: θ = {theta} is in no region",
+                            sys.name
+                        );
+                        let (c, rho) = online.ibc(theta).expect("online IBC LP");
+                        let kappa = online.kappa(theta, c, &rho).expect("online κ");
+                        for k in here {
+                            // The excess over what the point's own
+                            // uncertainty allows: its distance outside
+                            // the region (up to ON_PIECE) and the
+                            // online LP's accuracy in θ (THETA_ACCURACY),
+                            // times the law's slope — 1e4 on the cells
+                            // where Ωo touches ∂Ωv, 1 to 10 elsewhere.
+                            let r = &e.regions[k];
+                            let outside = r.region.violation(theta).max(0.0);
+                            let size = theta.amax().max(1.0);
+                            let c_slope = r.c_law.amax() * theta.len() as f64;
+                            let k_slope = r.kappa_law.amax() * theta.len() as f64;
+                            let c_room = c_slope * (outside + THETA_ACCURACY * size);
+                            let k_room = k_slope * (outside + RHO_ACCURACY * size);
+                            let dc = (r.c(theta) - c).abs();
+                            let dk = (e.kappa(k, theta, d) - &kappa).amax();
+                            raw_c = raw_c.max(dc);
+                            raw_k = raw_k.max(dk / gu);
+                            worst_c = worst_c.max(dc - c_room);
+                            worst_k = worst_k.max((dk - k_room) / gu);
+                        }
+                    }
+                    (worst_c, worst_k, raw_c, raw_k)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("worker"))
+            .fold((0.0f64, 0.0f64, 0.0f64, 0.0f64), |a, b| {
+                (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3.max(b.3))
+            })
+    })
 }
 
 /// DESIGN.md §4: `‖κ_exp − κ_onl‖∞ ≤ 1e-6·max|gu|`.
@@ -365,63 +434,7 @@ fn explicit_law_is_the_online_controller_on_every_shipped_system() {
             }
         }
         let points = equivalence_samples(&d, &e, equivalence_points());
-        let gu = sys.input.g().amax();
-        // Spread over the cores, one online controller per worker.
-        let workers = std::thread::available_parallelism().map_or(1, |p| p.get());
-        let (worst_c, worst_k, raw_c, raw_k) = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..workers)
-                .map(|w| {
-                    let (sys, d, e, points) = (&sys, &d, &e, &points);
-                    scope.spawn(move || {
-                        let online = OnlineController::new(
-                            d.controller_data(sys),
-                            Mode::Standard,
-                            AlphaPolicy::Smallest,
-                        );
-                        let (mut worst_c, mut worst_k) = (0.0f64, 0.0f64);
-                        let (mut raw_c, mut raw_k) = (0.0f64, 0.0f64);
-                        for theta in points.iter().skip(w).step_by(workers) {
-                            let here = e.locate(theta, ON_PIECE);
-                            assert!(
-                                !here.is_empty(),
-                                "{}: θ = {theta} is in no region",
-                                sys.name
-                            );
-                            let (c, rho) = online.ibc(theta).expect("online IBC LP");
-                            let kappa = online.kappa(theta, c, &rho).expect("online κ");
-                            for k in here {
-                                // The excess over what the point's own
-                                // uncertainty allows: its distance outside
-                                // the region (up to ON_PIECE) and the
-                                // online LP's accuracy in θ (THETA_ACCURACY),
-                                // times the law's slope — 1e4 on the cells
-                                // where Ωo touches ∂Ωv, 1 to 10 elsewhere.
-                                let r = &e.regions[k];
-                                let outside = r.region.violation(theta).max(0.0);
-                                let size = theta.amax().max(1.0);
-                                let c_slope = r.c_law.amax() * theta.len() as f64;
-                                let k_slope = r.kappa_law.amax() * theta.len() as f64;
-                                let c_room = c_slope * (outside + THETA_ACCURACY * size);
-                                let k_room = k_slope * (outside + RHO_ACCURACY * size);
-                                let dc = (r.c(theta) - c).abs();
-                                let dk = (e.kappa(k, theta, d) - &kappa).amax();
-                                raw_c = raw_c.max(dc);
-                                raw_k = raw_k.max(dk / gu);
-                                worst_c = worst_c.max(dc - c_room);
-                                worst_k = worst_k.max((dk - k_room) / gu);
-                            }
-                        }
-                        (worst_c, worst_k, raw_c, raw_k)
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("worker"))
-                .fold((0.0f64, 0.0f64, 0.0f64, 0.0f64), |a, b| {
-                    (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3.max(b.3))
-                })
-        });
+        let (worst_c, worst_k, raw_c, raw_k) = law_differences(&sys, &d, &e, &points);
         println!(
             "{name}: {} regions, {} points; worst |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e} \
              (beyond the slope allowance: {worst_c:.1e}, {worst_k:.1e})",

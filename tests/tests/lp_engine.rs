@@ -267,3 +267,48 @@ fn design_lps_agree_with_clarabel() {
         }
     }
 }
+
+/// A needle-shaped region of a random 3-state system's explicit law (two
+/// pairs of nearly parallel rows): the Chebyshev LP on it fails
+/// verification after the perturbed re-solve. scipy's HiGHS gives radius
+/// 0.0063388. Ignored until the engine handles it (issue 7); the
+/// generator reports the failure ("the vertex-LP pieces cover …").
+#[test]
+#[ignore = "known LP-engine failure on a needle-shaped polytope (issue 7)"]
+fn chebyshev_ball_of_a_needle() {
+    let f = DMatrix::from_row_slice(
+        6,
+        3,
+        &[
+            0.4981345072160889,
+            0.8003292350047211,
+            0.33366918994318656,
+            -0.5595571016154842,
+            -0.7216981056452086,
+            -0.40748950212219665,
+            -5.210253576259743e-16,
+            -3.845797302690406e-16,
+            -1.0,
+            0.5589680831354881,
+            0.7209384092353549,
+            0.40963702484642905,
+            -0.15521098766823513,
+            -0.9873617378462176,
+            0.03203666562468587,
+            0.4967943245557604,
+            0.8018121005080235,
+            0.33210352989406305,
+        ],
+    );
+    let g = DVector::from_vec(vec![
+        -0.10433813277637852,
+        0.14091033875535292,
+        3.0099999999999993,
+        -0.13300684347256322,
+        -0.0015355228418612468,
+        -0.10389608539336308,
+    ]);
+    let p = ibt::geometry::polytope::Polytope::new(f, g).unwrap();
+    let (_, r) = p.chebyshev_ball().expect("the Chebyshev LP");
+    assert!((r - 0.0063388346811023635).abs() <= 1e-9, "radius {r}");
+}

@@ -280,17 +280,20 @@ fn piece_regions(
             continue;
         }
         let candidate = from_rows(n, &rows);
-        let r = candidate.chebyshev_ball().map(|(_, r)| r).unwrap_or(0.0);
-        if r < REGION_THIN_TOL * radius {
-            continue;
+        // Thin: a shared boundary, not a region. A Chebyshev LP that fails
+        // decides nothing; the steps below have their own fallbacks.
+        if let Ok((_, r)) = candidate.chebyshev_ball() {
+            if r < REGION_THIN_TOL * radius {
+                continue;
+            }
         }
         // Where the LPs fail on an intersection (a sliver of a sliver
         // piece), it is left out: the coverage check below then says
         // whether what is left out is more than a sliver.
-        let Ok((region, vrep)) = candidate
+        let found = candidate
             .minimal()
-            .and_then(|r| hull::vertices(&r).map(|v| (r, v)))
-        else {
+            .and_then(|r| hull::vertices(&r).map(|v| (r, v)));
+        let Ok((region, vrep)) = found else {
             skipped += 1;
             continue;
         };

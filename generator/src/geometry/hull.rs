@@ -217,7 +217,24 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
         1.0 + 0.5 * ((i + 1) as f64 * 0.7548776662).fract()
     });
     let lp = Polytope::new(local.f.clone(), local.h.clone())?;
-    let x0 = lp.support_point(&d)?.ok_or(PolytopeError::Unbounded)?;
+    // Any vertex will do to start. Where the simplex cannot finish the LP
+    // in the generic direction (seen: a needle-shaped region, 1e5 times
+    // longer than wide, stalled it), a coordinate direction is tried.
+    let directions = std::iter::once(d.clone()).chain((0..2 * n).map(|k| {
+        DVector::from_fn(n, |i, _| match (i == k / 2, k % 2) {
+            (true, 0) => 1.0,
+            (true, _) => -1.0,
+            _ => 0.0,
+        })
+    }));
+    let mut start = Err(PolytopeError::Numerical("no start vertex".into()));
+    for dir in directions {
+        start = lp.support_point(&dir);
+        if !matches!(start, Err(PolytopeError::Lp(_))) {
+            break;
+        }
+    }
+    let x0 = start?.ok_or(PolytopeError::Unbounded)?;
     let (v0, t0) = local
         .vertex_near(&x0)
         .ok_or_else(|| PolytopeError::Numerical("the LP optimum is not a vertex".into()))?;

@@ -314,6 +314,19 @@ impl Polytope {
     /// row it crosses is irredundant and joins `K`. Every LP has `|K| + 1`
     /// rows instead of all of them, which matters after Fourier–Motzkin.
     pub fn minimal(&self) -> Result<Polytope, PolytopeError> {
+        match self.minimal_clarkson() {
+            // An LP of Clarkson's method that the simplex could not finish
+            // (seen: a pivot limit on five rows in 3-D, two of them a slab
+            // 8e-4 thin): the sequential test, one LP over the other rows
+            // per row, is posed differently and finishes.
+            Err(PolytopeError::Lp(_)) => {
+                self.row_scaled().without_duplicates().minimal_sequential()
+            }
+            other => other,
+        }
+    }
+
+    fn minimal_clarkson(&self) -> Result<Polytope, PolytopeError> {
         let n = self.dim();
         let scaled = self.row_scaled().without_duplicates();
         let (centre, radius) = match scaled.chebyshev_ball() {
