@@ -457,23 +457,27 @@ fn one_state_demo_and_a_bad_start() {
     assert_eq!(left, 0, "files left behind");
 }
 
+/// `ibt generate` on a shipped system into `table`.
+fn generate(system: &str, table: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    ibt()
+        .arg("generate")
+        .arg(data(system))
+        .arg("-o")
+        .arg(table)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 /// generate → inspect → eval on the double integrator: the table is
 /// certified, inspect reads back what generate reported, and eval gives,
 /// for points inside Ωv, `c` in [0, 1] and `κ ∈ U` (|κ| ≤ 5), `c = 0` at
-/// the origin (in Ωo) and `c = 1` on ∂Ωv (at a vertex of X that Ωv
-/// reaches), `outside` beyond it.
+/// the origin (in Ωo) and `c = 1` at a vertex of Ωv, `outside` beyond it.
 #[test]
 fn generate_inspect_eval_round_trip() {
     let dir = temp_dir("round-trip");
     let table = dir.join("di.ibt");
-    let out = ibt()
-        .arg("generate")
-        .arg(data("systems/double_integrator.toml"))
-        .arg("-o")
-        .arg(&table)
-        .arg("--json")
-        .output()
-        .unwrap();
+    let out = generate("systems/double_integrator.toml", &table, &["--json"]);
     assert!(
         out.status.success(),
         "{}",
@@ -497,7 +501,11 @@ fn generate_inspect_eval_round_trip() {
     assert_eq!(i["bytes"], g["bytes"]);
     assert_eq!(i["n"], 2);
     let points = dir.join("points.csv");
-    std::fs::write(&points, "theta1,theta2\n0,0\n1.0,0.5\n-2.0,1.0\n50,0\n").unwrap();
+    std::fs::write(
+        &points,
+        "theta1,theta2\n0,0\n1.0,0.5\n-2.0,1.0\n2.6,0.2\n50,0\n",
+    )
+    .unwrap();
     let out = ibt()
         .arg("eval")
         .arg(&table)
@@ -513,8 +521,8 @@ fn generate_inspect_eval_round_trip() {
     let text = String::from_utf8(out.stdout).unwrap();
     let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
     assert_eq!(rows[0], ["status", "region", "c", "kappa1"]);
-    assert_eq!(rows.len(), 5);
-    for r in &rows[1..4] {
+    assert_eq!(rows.len(), 6);
+    for r in &rows[1..5] {
         assert_eq!(r[0], "ok", "{r:?}");
         let c: f64 = r[2].parse().unwrap();
         let k: f64 = r[3].parse().unwrap();
@@ -525,7 +533,13 @@ fn generate_inspect_eval_round_trip() {
         0.0,
         "c = 0 at the origin"
     );
-    assert_eq!(rows[4], ["outside", "", "", ""]);
+    // (2.6, 0.2), the paper's start, is a vertex of Ωv: c = 1 there.
+    let c_vertex: f64 = rows[4][2].parse().unwrap();
+    assert!(
+        (c_vertex - 1.0).abs() <= 1e-12,
+        "c = {c_vertex} at a vertex of Ωv"
+    );
+    assert_eq!(rows[5], ["outside", "", "", ""]);
 }
 
 /// A truncated, corrupted or foreign file is refused with exit status 2
@@ -534,13 +548,7 @@ fn generate_inspect_eval_round_trip() {
 fn damaged_tables_are_refused() {
     let dir = temp_dir("damaged");
     let table = dir.join("good.ibt");
-    let out = ibt()
-        .arg("generate")
-        .arg(data("systems/unstable.toml"))
-        .arg("-o")
-        .arg(&table)
-        .output()
-        .unwrap();
+    let out = generate("systems/unstable.toml", &table, &[]);
     assert!(
         out.status.success(),
         "{}",

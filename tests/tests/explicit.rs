@@ -4,7 +4,6 @@
 
 use ibt::explicit::check::{partition_checks, CheckData};
 use ibt::explicit::ibc::{ibc_partition, IbcPartition, IbcPiece};
-use ibt::explicit::law::Sets;
 use ibt::explicit::Explicit;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
 use ibt::sets::design::Design;
@@ -453,19 +452,7 @@ fn partition_checks_refuse_a_wrong_law() {
     let (sys, d) = shipped("double_integrator");
     let e = Explicit::build(&sys, &d).expect("explicit law");
     assert!(e.certified());
-    let data = CheckData {
-        a: &sys.a,
-        b: &sys.b,
-        fv: d.outer.f(),
-        fu: sys.input.f(),
-        gu: sys.input.g(),
-        outer_volume: d.outer_volume,
-        sets: Sets {
-            k: &d.lqr.k,
-            fv: d.outer.f(),
-            fo: d.inner.f(),
-        },
-    };
+    let data = CheckData::of(&sys, &d);
     let failed = |regions: &[ibt::explicit::law::Region]| -> Vec<&'static str> {
         partition_checks(&e.ibc, regions, &data)
             .into_iter()

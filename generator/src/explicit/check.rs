@@ -17,6 +17,8 @@ use super::law::{Region, Sets};
 use super::ExplicitError;
 use crate::geometry::hull;
 use crate::sets::certificate::Certificate;
+use crate::sets::design::Design;
+use crate::system::System;
 use nalgebra::{DMatrix, DVector};
 
 /// Volumes add up to `vol(Ωv)` to this, relative (issue 9).
@@ -41,6 +43,21 @@ pub struct CheckData<'a> {
     pub gu: &'a DVector<f64>,
     pub outer_volume: f64,
     pub sets: Sets<'a>,
+}
+
+impl<'a> CheckData<'a> {
+    /// The data of `sys` with its sets `d`.
+    pub fn of(sys: &'a System, d: &'a Design) -> CheckData<'a> {
+        CheckData {
+            a: &sys.a,
+            b: &sys.b,
+            fv: d.outer.f(),
+            fu: sys.input.f(),
+            gu: sys.input.g(),
+            outer_volume: d.outer_volume,
+            sets: Sets::of(d),
+        }
+    }
 }
 
 /// `c*(θ)` from the IBC pieces' laws.

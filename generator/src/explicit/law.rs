@@ -14,6 +14,7 @@ use super::vertex::{FaceLaw, VertexLp};
 use super::{ExplicitError, Progress};
 use crate::geometry::hull;
 use crate::geometry::polytope::{from_rows, Polytope};
+use crate::sets::design::Design;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -64,6 +65,17 @@ pub struct Sets<'a> {
 /// `c` at or below this is 0 and at or above `1 − C_END` is 1: the parts
 /// of the convex combination that vanish there are left out (as online).
 pub const C_END: f64 = 1e-12;
+
+impl<'a> Sets<'a> {
+    /// `K`, `Fv` and `Fo` of a design.
+    pub fn of(d: &'a Design) -> Sets<'a> {
+        Sets {
+            k: &d.lqr.k,
+            fv: d.outer.f(),
+            fo: d.inner.f(),
+        }
+    }
+}
 
 impl Region {
     pub fn c(&self, theta: &DVector<f64>) -> f64 {

@@ -95,23 +95,7 @@ impl Explicit {
         )?;
         let elapsed = start.elapsed();
         let merged = law::merged_count(&regions)?;
-        let checks = check::partition_checks(
-            &ibc,
-            &regions,
-            &check::CheckData {
-                a: &sys.a,
-                b: &sys.b,
-                fv: d.outer.f(),
-                fu: sys.input.f(),
-                gu: sys.input.g(),
-                outer_volume: d.outer_volume,
-                sets: law::Sets {
-                    k: &d.lqr.k,
-                    fv: d.outer.f(),
-                    fo: d.inner.f(),
-                },
-            },
-        );
+        let checks = check::partition_checks(&ibc, &regions, &check::CheckData::of(sys, d));
         Ok(Explicit {
             ibc,
             regions,
@@ -128,14 +112,7 @@ impl Explicit {
         theta: &nalgebra::DVector<f64>,
         d: &Design,
     ) -> nalgebra::DVector<f64> {
-        self.regions[k].kappa(
-            theta,
-            law::Sets {
-                k: &d.lqr.k,
-                fv: d.outer.f(),
-                fo: d.inner.f(),
-            },
-        )
+        self.regions[k].kappa(theta, law::Sets::of(d))
     }
 
     pub fn certified(&self) -> bool {

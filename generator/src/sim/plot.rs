@@ -186,6 +186,31 @@ fn hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     lower
 }
 
+/// A polygon's vertices with the first repeated at the end.
+fn closed(p: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    p.iter().copied().chain(p.first().copied()).collect()
+}
+
+/// The mesh of a chart in a plane, labelled `x` and `y`.
+fn plane_axes<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    x: String,
+    y: String,
+) -> PlotResult {
+    chart
+        .configure_mesh()
+        .x_desc(x)
+        .y_desc(y)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .draw()
+        .map_err(err)
+}
+
 /// The set's shadow on the first two coordinates.
 fn shadow(p: &Polytope) -> Result<Vec<(f64, f64)>, String> {
     let v = p.vertices().map_err(err)?;
@@ -251,20 +276,7 @@ pub fn sets(
             .y_label_area_size(55)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(axis(1))
-            .y_desc(axis(2))
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .draw()
-            .map_err(err)?;
-        let closed = |p: &[(f64, f64)]| {
-            p.iter()
-                .copied()
-                .chain(p.first().copied())
-                .collect::<Vec<_>>()
-        };
+        plane_axes(&mut chart, axis(1), axis(2))?;
         chart
             .draw_series(DashedLineSeries::new(
                 closed(&x),
@@ -367,20 +379,7 @@ pub fn partition(
             .y_label_area_size(55)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("θ1")
-            .y_desc("θ2")
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .draw()
-            .map_err(err)?;
-        let closed = |p: &[(f64, f64)]| {
-            p.iter()
-                .copied()
-                .chain(p.first().copied())
-                .collect::<Vec<_>>()
-        };
+        plane_axes(&mut chart, "θ1".into(), "θ2".into())?;
         for cell in cells {
             let polygon = hull(cell.polygon.clone());
             chart

@@ -41,11 +41,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     // The table is written even when a check fails, so that it can be
     // inspected; the exit status says it is not certified.
     let bytes = table::write(&args.output, &body).map_err(Failure::Internal)?;
-    let (min, max) = (
-        facets.iter().copied().min().unwrap_or(0),
-        facets.iter().copied().max().unwrap_or(0),
-    );
-    let mean = facets.iter().sum::<usize>() as f64 / facets.len().max(1) as f64;
+    let (min, mean, max) = crate::facet_stats(&facets);
     if args.json {
         let out = json!({
             "system": sys.name,

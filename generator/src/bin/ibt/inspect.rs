@@ -30,11 +30,7 @@ pub fn load(path: &Path) -> Result<(Table, usize), Failure> {
 pub fn run(args: &Args) -> Result<(), Failure> {
     let (t, bytes) = load(&args.table)?;
     let facets: Vec<usize> = t.regions.iter().map(|r| r.h.rows()).collect();
-    let (min, max) = (
-        facets.iter().copied().min().unwrap_or(0),
-        facets.iter().copied().max().unwrap_or(0),
-    );
-    let mean = facets.iter().sum::<usize>() as f64 / facets.len().max(1) as f64;
+    let (min, mean, max) = crate::facet_stats(&facets);
     if args.json {
         let out = json!({
             "system": t.system,

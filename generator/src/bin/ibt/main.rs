@@ -148,6 +148,14 @@ pub fn explicit(
     e.map_err(|e| Failure::Internal(format!("{}: explicit law: {e}", sys.name)))
 }
 
+/// `(min, mean, max)` of the facet counts of a table's regions.
+pub fn facet_stats(facets: &[usize]) -> (usize, f64, usize) {
+    let min = facets.iter().copied().min().unwrap_or(0);
+    let max = facets.iter().copied().max().unwrap_or(0);
+    let mean = facets.iter().sum::<usize>() as f64 / facets.len().max(1) as f64;
+    (min, mean, max)
+}
+
 /// `f` on a pool of `threads` workers (the default pool when `None`).
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> R {
     match threads {
