@@ -21,8 +21,9 @@ use std::process::ExitCode;
     long_about = "Explicit Interpolation-Based Tracking (Soyer, Olaru, Fang, ECC 2020).\n\
                   From a system file (TOML) ibt computes the LQR gain K, the inner set \
                   Ωo = O∞ and the outer set Ωv = C_N(Ωo), each checked by LP certificates, \
-                  and runs the fully online IBT controller (standard or extended) in closed \
-                  loop on a scenario file.\n\n\
+                  generates the explicit law (the regions of Ωv with their affine laws, \
+                  checked) into a table file, and runs IBT in closed loop on a scenario \
+                  file, fully online or with the table's law.\n\n\
                   Exit status: 0 success, 2 bad input, 1 internal failure."
 )]
 struct Cli {
