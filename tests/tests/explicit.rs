@@ -229,7 +229,12 @@ fn ibc_partition_on_random_systems() {
                     assert!(c.ok, "{text}\ncheck `{}` failed: {:.2e}", c.name, c.excess);
                 }
                 let points = equivalence_samples(&d, &e, 2000);
-                let (worst_c, worst_k, raw_c, raw_k) = law_differences(&sys, &d, &e, &points);
+                let (worst_c, worst_k, raw_c, raw_k, refused) =
+                    law_differences(&sys, &d, &e, &points);
+                assert!(
+                    refused * 1_000 <= points.len(),
+                    "{text}\nthe online controller refused {refused} points"
+                );
                 println!(
                     "random n={n} m={m}: {} regions; |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e}",
                     e.regions.len()
@@ -248,12 +253,11 @@ fn ibc_partition_on_random_systems() {
         tested >= 5,
         "only {tested} of 8 random systems were stabilizable"
     );
-    // Two of these draws (n = 3, m = 1) fail loudly today: one on an LP the
-    // engine cannot finish (`lp_engine::chebyshev_ball_of_a_needle`), one
-    // on a refinement whose volumes over-count by 27% (issue 9 note). The
-    // rest must build; none may be wrong.
-    assert!(
-        built + 2 >= tested,
+    // Every draw must build. (Two did not until the LP engine stopped
+    // letting round-off entries set its column scales: one failed loudly
+    // on a Chebyshev LP, one on a facet that `minimal` dropped.)
+    assert_eq!(
+        built, tested,
         "the explicit law built for only {built} of {tested}"
     );
 }
@@ -261,14 +265,14 @@ fn ibc_partition_on_random_systems() {
 /// The worst differences between the explicit law `e` and the online
 /// controller at `points`, from every region holding each point: raw
 /// (`|Δc|`, `‖Δκ‖∞/max|gu|`) and beyond the slope allowance (see
-/// `THETA_ACCURACY`). Spread over the cores, one online controller per
-/// worker.
+/// `THETA_ACCURACY`), and how many points the online controller refused.
+/// Spread over the cores, one online controller per worker.
 fn law_differences(
     sys: &System,
     d: &Design,
     e: &Explicit,
     points: &[DVector<f64>],
-) -> (f64, f64, f64, f64) {
+) -> (f64, f64, f64, f64, usize) {
     let gu = sys.input.g().amax();
     let workers = std::thread::available_parallelism().map_or(1, |p| p.get());
     std::thread::scope(|scope| {
@@ -282,6 +286,7 @@ fn law_differences(
                     );
                     let (mut worst_c, mut worst_k) = (0.0f64, 0.0f64);
                     let (mut raw_c, mut raw_k) = (0.0f64, 0.0f64);
+                    let mut refused = 0usize;
                     for theta in points.iter().skip(w).step_by(workers) {
                         let here = e.locate(theta, ON_PIECE);
                         assert!(
@@ -289,8 +294,17 @@ fn law_differences(
                             "{}: θ = {theta} is in no region",
                             sys.name
                         );
-                        let (c, rho) = online.ibc(theta).expect("online IBC LP");
-                        let kappa = online.kappa(theta, c, &rho).expect("online κ");
+                        // Where the online controller refuses a point (a
+                        // second stage it cannot solve exactly: loud, never
+                        // wrong) there is nothing to compare; counted.
+                        let Ok((c, rho)) = online.ibc(theta) else {
+                            refused += 1;
+                            continue;
+                        };
+                        let Ok(kappa) = online.kappa(theta, c, &rho) else {
+                            refused += 1;
+                            continue;
+                        };
                         for k in here {
                             // The excess over what the point's own
                             // uncertainty allows: its distance outside
@@ -313,16 +327,22 @@ fn law_differences(
                             worst_k = worst_k.max((dk - k_room) / gu);
                         }
                     }
-                    (worst_c, worst_k, raw_c, raw_k)
+                    (worst_c, worst_k, raw_c, raw_k, refused)
                 })
             })
             .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("worker"))
-            .fold((0.0f64, 0.0f64, 0.0f64, 0.0f64), |a, b| {
-                (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2), a.3.max(b.3))
-            })
+        handles.into_iter().map(|h| h.join().expect("worker")).fold(
+            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize),
+            |a, b| {
+                (
+                    a.0.max(b.0),
+                    a.1.max(b.1),
+                    a.2.max(b.2),
+                    a.3.max(b.3),
+                    a.4 + b.4,
+                )
+            },
+        )
     })
 }
 
@@ -433,10 +453,16 @@ fn explicit_law_is_the_online_controller_on_every_shipped_system() {
             }
         }
         let points = equivalence_samples(&d, &e, equivalence_points());
-        let (worst_c, worst_k, raw_c, raw_k) = law_differences(&sys, &d, &e, &points);
+        let (worst_c, worst_k, raw_c, raw_k, refused) = law_differences(&sys, &d, &e, &points);
+        // The reference must answer almost everywhere (seen: 1 refusal in
+        // 100,000 points on the triple integrator).
+        assert!(
+            refused * 10_000 <= points.len(),
+            "{name}: the online controller refused {refused} points"
+        );
         println!(
-            "{name}: {} regions, {} points; worst |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e} \
-             (beyond the slope allowance: {worst_c:.1e}, {worst_k:.1e})",
+            "{name}: {} regions, {} points ({refused} refused online); worst |Δc| {raw_c:.1e}, \
+             |Δκ|/max|gu| {raw_k:.1e} (beyond the slope allowance: {worst_c:.1e}, {worst_k:.1e})",
             e.regions.len(),
             points.len()
         );

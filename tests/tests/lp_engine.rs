@@ -269,12 +269,10 @@ fn design_lps_agree_with_clarabel() {
 }
 
 /// A needle-shaped region of a random 3-state system's explicit law (two
-/// pairs of nearly parallel rows): the Chebyshev LP on it fails
-/// verification after the perturbed re-solve. scipy's HiGHS gives radius
-/// 0.0063388. Ignored until the engine handles it (issue 7); the
-/// generator reports the failure ("the vertex-LP pieces cover …").
+/// pairs of nearly parallel rows, entries of 1e-15 beside O(1) ones): its
+/// Chebyshev LP failed verification while the round-off entries set the
+/// column scales. scipy's HiGHS gives radius 0.0063388.
 #[test]
-#[ignore = "known LP-engine failure on a needle-shaped polytope (issue 7)"]
 fn chebyshev_ball_of_a_needle() {
     let f = DMatrix::from_row_slice(
         6,
@@ -311,4 +309,36 @@ fn chebyshev_ball_of_a_needle() {
     let p = ibt::geometry::polytope::Polytope::new(f, g).unwrap();
     let (_, r) = p.chebyshev_ball().expect("the Chebyshev LP");
     assert!((r - 0.0063388346811023635).abs() <= 1e-9, "radius {r}");
+}
+
+/// The LP behind a wrong redundancy decision: `max f0'y` over three rows
+/// and a relaxed copy of row 0. One row carries entries of 1e-14 beside
+/// O(1) ones; while those set the column scales, the engine answered
+/// "optimal" at a vertex whose multiplier for that row is −3.3e-3 (0.011
+/// instead of 1.011, so `minimal` dropped a facet). scipy's HiGHS: 1.011.
+#[test]
+fn round_off_entries_do_not_set_the_scales() {
+    let rows = [
+        [-1.0, 1.1168610875927836e-14, 6.728028409078825e-15],
+        [-0.48254326407600817, 0.7666008307883752, 0.4236450926535617],
+        [0.5002176883021253, -0.7714062870842502, -0.3933377741287624],
+        [-0.43497603099650745, 0.7522498971931569, 0.4948898308021799],
+    ];
+    let a = DMatrix::from_fn(4, 3, |i, j| rows[i][j]);
+    // The rows' slacks at the region's Chebyshev centre; the relaxed copy of
+    // row 0 one unit beyond its own.
+    let b = DVector::from_vec(vec![
+        0.0019068573388105747,
+        0.0019068573388104637,
+        0.0019068573388102972,
+        1.0110538556293494,
+    ]);
+    let c = -DVector::from_vec(rows[3].to_vec());
+    let s = Lp::inequalities(c, a, b).solve().expect("solves");
+    assert_eq!(s.status, LpStatus::Optimal);
+    assert!(
+        (-s.objective - 1.0110538556293).abs() <= 1e-9,
+        "optimum {}",
+        -s.objective
+    );
 }

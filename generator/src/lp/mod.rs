@@ -460,6 +460,18 @@ impl Scaled {
         // with its right-hand side (`|u| ≤ 5e9` becomes `2e-10·u ≤ 1`), so
         // that the columns see each variable's natural size, not only its
         // coefficients.
+        // Entries that are round-off next to their row's largest (1e-14 in a
+        // row of unit norm, from a coordinate transform) take no part in
+        // choosing scales: the geometric mean of a column holding one would
+        // scale the column by 1e7, and on the scaled data the verification
+        // then let a multiplier of −3e-3 pass (a wrong optimum, seen in
+        // `minimal` on a thin region).
+        let significant = |m: &DMatrix<f64>| {
+            DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| {
+                m[(i, j)].abs() > SCALE_RHS_FLOOR * m.row(i).amax()
+            })
+        };
+        let (sig_a, sig_e) = (significant(&lp.a), significant(&lp.e));
         for round in 0..4 {
             let geometric = round < 3;
             let factor = |v: &mut dyn Iterator<Item = f64>| {
@@ -474,7 +486,10 @@ impl Scaled {
                     pow2(1.0 / hi)
                 }
             };
-            for (m, r, rhs) in [(&mut a, &mut row_a, &lp.b), (&mut e, &mut row_e, &lp.f)] {
+            for (m, r, rhs, sig) in [
+                (&mut a, &mut row_a, &lp.b, &sig_a),
+                (&mut e, &mut row_e, &lp.f, &sig_e),
+            ] {
                 for i in 0..m.nrows() {
                     // A right-hand side that is round-off next to the row's
                     // coefficients (1e-35, from a coordinate of 1e-35 in
@@ -487,18 +502,22 @@ impl Scaled {
                     } else {
                         0.0
                     };
-                    let s = factor(&mut m.row(i).iter().map(|x| x.abs()).chain([b_i]));
+                    let s = factor(
+                        &mut (0..m.ncols())
+                            .filter(|&j| sig[(i, j)])
+                            .map(|j| m[(i, j)].abs())
+                            .chain([b_i]),
+                    );
                     m.row_mut(i).scale_mut(s);
                     r[i] *= s;
                 }
             }
             for j in 0..n {
                 let s = factor(
-                    &mut a
-                        .column(j)
-                        .iter()
-                        .chain(e.column(j).iter())
-                        .map(|x| x.abs()),
+                    &mut (0..p)
+                        .filter(|&i| sig_a[(i, j)])
+                        .map(|i| a[(i, j)].abs())
+                        .chain((0..q).filter(|&i| sig_e[(i, j)]).map(|i| e[(i, j)].abs())),
                 );
                 a.column_mut(j).scale_mut(s);
                 e.column_mut(j).scale_mut(s);
