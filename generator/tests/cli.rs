@@ -656,3 +656,40 @@ fn simulate_with_the_table() {
         assert_eq!(out.status.code(), Some(2), "{extra:?}");
     }
 }
+
+/// Bad points for `eval` and an unwritable output for `generate` are bad
+/// input (exit 2), each with its reason.
+#[test]
+fn eval_and_generate_refuse_bad_input() {
+    let dir = temp_dir("eval-bad");
+    let table = dir.join("di.ibt");
+    assert!(generate("systems/double_integrator.toml", &table, &[])
+        .status
+        .success());
+    for (content, message) in [
+        ("1,2,3\n", "expected 2 numbers, found 3"),
+        ("0,0\nfoo,1\n", "not a list of numbers"),
+        ("nan,0\n", "not finite"),
+    ] {
+        let points = dir.join("points.csv");
+        std::fs::write(&points, content).unwrap();
+        let out = ibt()
+            .arg("eval")
+            .arg(&table)
+            .arg("--points")
+            .arg(&points)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{content:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(message),
+            "{content:?}"
+        );
+    }
+    let out = generate(
+        "systems/double_integrator.toml",
+        &dir.join("no-such-folder").join("t.ibt"),
+        &[],
+    );
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -150,6 +150,37 @@ fn ibc_cells_do_not_depend_on_units() {
     }
 }
 
+/// The whole explicit law in other units (states ×1000 and ×0.01, inputs
+/// ×0.001, the weights transformed to match): the same regions, and at the
+/// same points `c` equal and `κ = Du κ'`, to 1e-9 relative.
+#[test]
+fn explicit_law_does_not_depend_on_units() {
+    for name in ["double_integrator", "two_input"] {
+        let (sys, d) = shipped(name);
+        let dx = DVector::from_fn(sys.n(), |i, _| if i == 0 { 1e-3 } else { 1e2 });
+        let du = DVector::from_element(sys.m(), 1e3);
+        let other = in_other_units(&sys, &dx, &du);
+        let d2 = Design::compute(&other).expect("design in other units");
+        let (e, e2) = (
+            Explicit::build(&sys, &d).expect("law"),
+            Explicit::build(&other, &d2).expect("law in other units"),
+        );
+        assert_eq!(e.regions.len(), e2.regions.len(), "{name}");
+        let gu = sys.input.g().amax();
+        let mut rng = Rng::new(8);
+        for theta in samples(&d, &mut rng, 1000) {
+            let theta2 = theta.component_div(&dx);
+            let (k, k2) = (e.locate(&theta, ON_PIECE)[0], e2.locate(&theta2, ON_PIECE));
+            assert!(!k2.is_empty(), "{name}: θ' = {theta2} in no region");
+            let (c, c2) = (e.regions[k].c(&theta), e2.regions[k2[0]].c(&theta2));
+            assert!((c - c2).abs() <= 1e-9, "{name}: c {c} vs {c2}");
+            let kappa = e.kappa(k, &theta, &d);
+            let kappa2 = e2.kappa(k2[0], &theta2, &d2).component_mul(&du);
+            assert!((kappa - kappa2).amax() <= 1e-9 * gu, "{name}: κ at {theta}");
+        }
+    }
+}
+
 /// `Ωo = [−1, 1]²`, `Ωv = [−2, 2]²`: four trapezoid cells whose optimal
 /// face is a segment, so the least-`‖Fv ρ‖` selection splits each into
 /// pieces. On the cell `θ1 ≥ 1 + |θ2| − …` to the right, by hand:

@@ -36,7 +36,11 @@ pub const REFINE_VOLUME_TOL: f64 = 1e-9;
 
 /// One region of the explicit law: `c = c_law'θ + c_offset`,
 /// `ρ = rho_law θ + rho_offset`, `w(y) = w_law y + w_offset` for
-/// `y = ρ/c` on the face, and `κ = kappa_law θ + kappa_offset`.
+/// `y = ρ/c` on the face, and `κ = kappa_law θ + kappa_offset` — exact in
+/// exact arithmetic, but its coefficients carry the steep slopes of thin
+/// cells (`c` going from 0 to 1 across 3e-6 where `Ωo` touches `∂Ωv`); at
+/// such a vertex it left `U` by 4e-7, so `κ` is evaluated by
+/// [`Region::kappa`] and the affine form serves reports and merging.
 #[derive(Debug, Clone)]
 pub struct Region {
     /// The IBC piece it refines.
@@ -83,13 +87,6 @@ impl Region {
     }
     pub fn rho(&self, theta: &DVector<f64>) -> DVector<f64> {
         &self.rho_law * theta + &self.rho_offset
-    }
-    /// The affine form of `κ`: exact in exact arithmetic, but its
-    /// coefficients carry the steep slopes of thin cells (`c` going from 0
-    /// to 1 across 3e-6 where `Ωo` touches `∂Ωv`), and at such a vertex it
-    /// left `U` by 4e-7.
-    pub fn kappa_affine(&self, theta: &DVector<f64>) -> DVector<f64> {
-        &self.kappa_law * theta + &self.kappa_offset
     }
     /// `κ` as the controller evaluates it, the convex combination
     /// `c·w(θv) + (1 − c)·(−K θo)` with `θv = ρ/c` pulled back onto `Ωv`

@@ -53,6 +53,10 @@ pub const VOLUME_TOL: f64 = 1e-9;
 /// A piece with a Chebyshev radius below this (relative to the cell's) is
 /// not full-dimensional: the seed sat on a boundary between pieces.
 pub const THIN_TOL: f64 = 1e-9;
+/// A seed is inside a region when it is this fraction of the step beyond
+/// the region's rows, at most (and strictly inside when this far within):
+/// far below the step, far above round-off.
+pub const SEED_MARGIN: f64 = 1e-3;
 /// The largest step across a facet, relative to the domain's diameter,
 /// when the nearer seeds returned the old law.
 pub const MAX_STEP: f64 = 1e-3;
@@ -102,12 +106,6 @@ pub struct Piece {
     pub law: DMatrix<f64>,
     pub offset: DVector<f64>,
     pub volume: f64,
-}
-
-impl Piece {
-    pub fn eval(&self, theta: &DVector<f64>) -> DVector<f64> {
-        &self.law * theta + &self.offset
-    }
 }
 
 impl LeastNorm {
@@ -387,6 +385,7 @@ pub fn explore(
 ) -> Result<Vec<Piece>, ExplicitError> {
     let (centre, radius) = domain.chebyshev_ball()?;
     let diameter = cell_diameter(domain)?;
+    let margin = SEED_MARGIN * STEP * diameter;
     let mut pieces: Vec<Piece> = Vec::new();
     let mut given_up = 0;
     let mut seeds = vec![Seed {
@@ -397,10 +396,7 @@ pub fn explore(
     }];
     while let Some(current) = seeds.pop() {
         let seed = current.point.clone();
-        if pieces
-            .iter()
-            .any(|p| p.region.violation(&seed) < -STEP * diameter * 1e-3)
-        {
+        if pieces.iter().any(|p| p.region.violation(&seed) < -margin) {
             continue;
         }
         if pieces.len() >= MAX_PIECES {
@@ -423,7 +419,7 @@ pub fn explore(
             Ok(found) if r >= THIN_TOL * radius => Some(found),
             _ => None,
         };
-        let contains = |region: &Polytope| region.violation(&seed) <= STEP * diameter * 1e-3;
+        let contains = |region: &Polytope| region.violation(&seed) <= margin;
         let (region, vrep) = match found {
             Some((region, vrep)) if contains(&region) => (region, vrep),
             found => {

@@ -55,13 +55,6 @@ pub struct FaceLaw {
     pub pieces: Vec<Piece>,
 }
 
-impl FaceLaw {
-    /// `s` of a point `y` of the face.
-    pub fn coordinates(&self, y: &DVector<f64>) -> DVector<f64> {
-        &self.coframe * (y - &self.origin)
-    }
-}
-
 /// `(frame, coframe)` of the face through `vertices` about `origin`.
 fn principal_frame(
     vertices: &[DVector<f64>],

@@ -50,12 +50,19 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 )))
             }
         };
-        if theta.len() != n || !theta.iter().all(|v| v.is_finite()) {
+        if theta.len() != n {
             return Err(Failure::Input(format!(
-                "{}:{}: expected {n} finite numbers, found {}",
+                "{}:{}: expected {n} numbers, found {}",
                 args.points.display(),
                 line_no + 1,
                 theta.len()
+            )));
+        }
+        if !theta.iter().all(|v| v.is_finite()) {
+            return Err(Failure::Input(format!(
+                "{}:{}: a number is not finite",
+                args.points.display(),
+                line_no + 1
             )));
         }
         if t.data.outer.gauge(&theta) > 1.0 + LOCATE_TOL {

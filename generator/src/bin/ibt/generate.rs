@@ -40,7 +40,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let body = table::body(&sys, &d, &e);
     // The table is written even when a check fails, so that it can be
     // inspected; the exit status says it is not certified.
-    let bytes = table::write(&args.output, &body).map_err(Failure::Internal)?;
+    // A table that cannot be written is the output path's fault: bad input.
+    let bytes = table::write(&args.output, &body).map_err(Failure::Input)?;
     let (min, mean, max) = crate::facet_stats(&facets);
     if args.json {
         let out = json!({
