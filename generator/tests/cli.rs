@@ -24,6 +24,7 @@ fn help_for_every_command() {
         vec!["generate", "--help"],
         vec!["inspect", "--help"],
         vec!["eval", "--help"],
+        vec!["bench", "--help"],
     ] {
         let out = ibt().args(&args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
@@ -500,6 +501,14 @@ fn generate_inspect_eval_round_trip() {
     assert_eq!(i["regions"], g["regions"]);
     assert_eq!(i["bytes"], g["bytes"]);
     assert_eq!(i["n"], 2);
+    // The tree's stated worst case: at least one split, every leaf testing
+    // fewer regions than sequential search would.
+    let depth = i["point_location"]["depth"].as_u64().expect("depth");
+    let widest = i["point_location"]["widest_leaf"]
+        .as_u64()
+        .expect("widest leaf");
+    assert!(depth >= 1 && widest >= 1, "{}", i["point_location"]);
+    assert!(widest < i["regions"].as_u64().unwrap());
     let points = dir.join("points.csv");
     std::fs::write(
         &points,
@@ -540,6 +549,74 @@ fn generate_inspect_eval_round_trip() {
         "c = {c_vertex} at a vertex of Ωv"
     );
     assert_eq!(rows[5], ["outside", "", "", ""]);
+}
+
+/// A fresh directory `name` holding the double integrator's table.
+fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
+    let dir = temp_dir(name);
+    let table = dir.join("di.ibt");
+    assert!(generate("systems/double_integrator.toml", &table, &[])
+        .status
+        .success());
+    (dir, table)
+}
+
+/// `ibt bench --json`: the documented keys, explicit and online timed on
+/// the same points, agreeing on `u` and `κ`; a table of another system and
+/// `--points 0` are bad input.
+#[test]
+fn bench_times_both_side_by_side() {
+    let (dir, table) = double_integrator_table("bench");
+    let system = data("systems/double_integrator.toml");
+    let out = ibt()
+        .arg("bench")
+        .arg(&system)
+        .arg(&table)
+        .args(["--points", "20", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let b: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    for key in [
+        "explicit_step_ns",
+        "online_step_ns",
+        "explicit_law_ns",
+        "online_law_ns",
+    ] {
+        let (median, p99) = (b[key]["median"].as_f64(), b[key]["p99"].as_f64());
+        assert!(
+            matches!((median, p99), (Some(m), Some(p)) if m > 0.0 && p >= m),
+            "{key}: {}",
+            b[key]
+        );
+    }
+    assert!(b["ratio_median"].as_f64().is_some_and(|r| r > 0.0));
+    assert_eq!(b["points"], 20);
+    assert!(b["max_u_difference"].as_f64().unwrap() <= 1e-6);
+    assert!(b["max_kappa_difference"].as_f64().unwrap() <= 1e-6);
+    let other = dir.join("unstable.ibt");
+    assert!(generate("systems/unstable.toml", &other, &[])
+        .status
+        .success());
+    let out = ibt()
+        .arg("bench")
+        .arg(&system)
+        .arg(&other)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = ibt()
+        .arg("bench")
+        .arg(&system)
+        .arg(&table)
+        .args(["--points", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
 }
 
 /// A truncated, corrupted or foreign file is refused with exit status 2
@@ -661,11 +738,7 @@ fn simulate_with_the_table() {
 /// input (exit 2), each with its reason.
 #[test]
 fn eval_and_generate_refuse_bad_input() {
-    let dir = temp_dir("eval-bad");
-    let table = dir.join("di.ibt");
-    assert!(generate("systems/double_integrator.toml", &table, &[])
-        .status
-        .success());
+    let (dir, table) = double_integrator_table("eval-bad");
     for (content, message) in [
         ("1,2,3\n", "expected 2 numbers, found 3"),
         ("0,0\nfoo,1\n", "not a list of numbers"),

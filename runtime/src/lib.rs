@@ -11,6 +11,7 @@
 extern crate alloc;
 
 pub mod controller;
+pub mod locate;
 pub mod matrix;
 pub mod polytope;
 pub mod problem;

@@ -15,12 +15,14 @@
 //!
 //! The body holds the controller data (A, B, K, Fv, Fo, Fu, gu, Qg), the
 //! regions `{θ : H θ ≤ h}` with their affine laws (`c`, `ρ`, `w` on the
-//! face of `Ωv`, and `κ`), and what the generator measured. Loading checks
+//! face of `Ωv`, and `κ`), the point-location tree ([`crate::locate`]) and
+//! what the generator measured. Loading checks
 //! the header, the checksum, then every dimension, index and number: a
 //! truncated, corrupted, foreign or wrong-version file is an error, never a
 //! panic.
 
 use crate::controller::ControllerData;
+use crate::locate::LocateTree;
 use crate::matrix::{dot, Matrix};
 use crate::polytope::NormalizedPolytope;
 use alloc::string::String;
@@ -28,7 +30,8 @@ use alloc::vec::Vec;
 use serde::{Deserialize, Serialize};
 
 pub const MAGIC: [u8; 8] = *b"IBTTABLE";
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added the point-location tree.
+pub const FORMAT_VERSION: u32 = 2;
 pub const HEADER_LEN: usize = 40;
 /// Loading refuses tables beyond these (a corrupted count must not make
 /// the decoder reserve gigabytes).
@@ -152,6 +155,8 @@ pub struct Body {
     pub gu: Vec<f64>,
     pub qg: WireMatrix,
     pub regions: Vec<WireRegion>,
+    /// Point location over `regions` ([`crate::locate`]).
+    pub tree: LocateTree,
     /// The generator's checks. (No generation time: a table's bytes are a
     /// function of its system alone, whatever the machine or the number of
     /// threads, so that tables can be compared byte for byte.)
@@ -194,6 +199,7 @@ pub struct Table {
     pub system: String,
     pub data: ControllerData,
     pub regions: Vec<Region>,
+    pub tree: LocateTree,
     pub checks: Vec<WireCheck>,
 }
 
@@ -323,10 +329,14 @@ impl Table {
                 kappa_offset: r.kappa_offset,
             });
         }
+        body.tree
+            .validate(n, regions.len())
+            .map_err(|e| TableError::Inconsistent(e.0))?;
         Ok(Table {
             system: body.system,
             data,
             regions,
+            tree: body.tree,
             checks: body.checks,
         })
     }
@@ -338,9 +348,38 @@ impl Table {
         self.data.m()
     }
 
+    /// A region holding `θ` (length n) to the tree's tolerance: the first
+    /// of its leaf's regions that does ([`crate::locate`]), in at most
+    /// `tree.depth` hyperplane tests and `tree.widest_leaf` region tests.
+    /// If none of them does (possible only within twice the tree's margin
+    /// of a split nearly tangent to `∂Ωv`), sequential search, so that a
+    /// point of a region is never lost. `None` for a point in no region, or
+    /// of the wrong length. No allocation.
+    pub fn locate(&self, theta: &[f64]) -> Option<usize> {
+        self.locate_in_leaf(theta)
+            .or_else(|| self.locate_sequential(theta, self.tree.tolerance))
+    }
+
+    /// The first region of `θ`'s leaf holding `θ` to the tree's tolerance:
+    /// [`Table::locate`] without its sequential fallback.
+    pub fn locate_in_leaf(&self, theta: &[f64]) -> Option<usize> {
+        if theta.len() != self.n() {
+            return None;
+        }
+        let tol = self.tree.tolerance;
+        self.tree
+            .leaf(theta)
+            .iter()
+            .map(|&k| k as usize)
+            .find(|&k| self.regions[k].violation(theta) <= tol)
+    }
+
     /// The first region holding `θ` to `tol` (rows of unit norm), by
     /// sequential search: the obviously correct point location.
     pub fn locate_sequential(&self, theta: &[f64], tol: f64) -> Option<usize> {
+        if theta.len() != self.n() {
+            return None;
+        }
         self.regions.iter().position(|r| r.violation(theta) <= tol)
     }
 

@@ -77,7 +77,7 @@ fn damaged_tables_are_always_refused() {
         // magic number are exercised too.
         if k % 2 == 0 && b.len() >= 12 {
             b[..8].copy_from_slice(b"IBTTABLE");
-            b[8..12].copy_from_slice(&1u32.to_le_bytes());
+            b[8..12].copy_from_slice(&ibt_runtime::table::FORMAT_VERSION.to_le_bytes());
         }
         assert!(Table::from_bytes(&b).is_err());
     }

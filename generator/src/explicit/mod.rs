@@ -7,12 +7,14 @@
 //! - [`ibc`]: both together, `c*(θ)` and `ρ(θ)` affine on each piece;
 //! - [`vertex`]: the vertex LP (17) and its selection on a face of `Ωv`;
 //! - [`law`]: the composed law `κ(θ)` on the common refinement;
-//! - [`check`]: the checks that the regions are right.
+//! - [`check`]: the checks that the regions are right;
+//! - [`locate`]: the point-location tree of the table.
 
 pub mod cayley;
 pub mod check;
 pub mod ibc;
 pub mod law;
+pub mod locate;
 pub mod mpqp;
 pub mod table;
 pub mod vertex;
@@ -44,6 +46,8 @@ use std::time::{Duration, Instant};
 pub struct Explicit {
     pub ibc: ibc::IbcPartition,
     pub regions: Vec<law::Region>,
+    /// Point location over `regions`, as the table stores it.
+    pub tree: ibt_runtime::locate::LocateTree,
     pub checks: Vec<Certificate>,
     /// The regions left if neighbours with the same affine `c` and `κ` were
     /// merged ([`law::merged_count`]).
@@ -93,12 +97,14 @@ impl Explicit {
             &d.outer_vertices.vertices,
             progress,
         )?;
+        let tree = locate::tree(&regions, &d.outer_vertices.vertices)?;
         let elapsed = start.elapsed();
         let merged = law::merged_count(&regions)?;
         let checks = check::partition_checks(&ibc, &regions, &check::CheckData::of(sys, d));
         Ok(Explicit {
             ibc,
             regions,
+            tree,
             checks,
             merged,
             elapsed,

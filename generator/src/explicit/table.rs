@@ -46,6 +46,7 @@ pub fn body(sys: &System, d: &Design, e: &Explicit) -> Body {
                 kappa_offset: vec(&r.kappa_offset),
             })
             .collect(),
+        tree: e.tree.clone(),
         checks: e
             .checks
             .iter()

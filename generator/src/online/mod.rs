@@ -1017,9 +1017,7 @@ impl OnlineController {
     }
 }
 
-/// A point belongs to a region of the table when it violates none of its
-/// rows (unit norm) by more than this.
-pub const LOCATE_TOL: f64 = 1e-9;
+pub use ibt_runtime::locate::LOCATE_TOL;
 
 /// `c`, `ρ` and `κ` at `θ` from an explicit law.
 fn explicit_law(
@@ -1028,7 +1026,7 @@ fn explicit_law(
 ) -> Result<(f64, DVector<f64>, DVector<f64>), StepError> {
     let (n, m) = (table.n(), table.m());
     let k = table
-        .locate_sequential(theta.as_slice(), LOCATE_TOL)
+        .locate(theta.as_slice())
         .ok_or(StepError::NotInTable)?;
     let mut kappa = DVector::zeros(m);
     let mut scratch = vec![0.0; 2 * n];

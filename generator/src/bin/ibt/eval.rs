@@ -4,10 +4,9 @@ use crate::Failure;
 use std::io::Write;
 use std::path::PathBuf;
 
-/// A point belongs to a region when it violates none of its rows (unit
-/// norm) by more than this, and to `Ωv` when its gauge is at most
-/// `1 + LOCATE_TOL`.
-pub const LOCATE_TOL: f64 = 1e-9;
+/// A point belongs to `Ωv` when its gauge is at most `1 + LOCATE_TOL`,
+/// the runtime's tolerance for a region.
+use ibt_runtime::locate::LOCATE_TOL;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -71,7 +70,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             out.push('\n');
             continue;
         }
-        match t.locate_sequential(&theta, LOCATE_TOL) {
+        match t.locate(&theta) {
             Some(k) => {
                 // + 0.0: no "-0" in the output.
                 let c = t.eval(k, &theta, &mut kappa, &mut scratch) + 0.0;

@@ -10,8 +10,9 @@ pub struct Args {
     /// A table file written by `ibt generate`.
     table: PathBuf,
     /// Print one JSON object: system, n, m, regions, facets_per_region
-    /// {min, mean, max}, outer_facets, inner_facets, bytes, point_location,
-    /// checks. (The generation time is not in the table, whose bytes depend
+    /// {min, mean, max}, outer_facets, inner_facets, bytes, point_location
+    /// {structure, depth, widest_leaf, nodes, worst_case_region_tests,
+    /// worst_case_rows}, checks. (The generation time is not in the table, whose bytes depend
     /// on the system alone; `ibt generate` prints it.)
     #[arg(long)]
     json: bool,
@@ -31,6 +32,10 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let (t, bytes) = load(&args.table)?;
     let facets: Vec<usize> = t.regions.iter().map(|r| r.h.rows()).collect();
     let (min, mean, max) = crate::facet_stats(&facets);
+    let tree = &t.tree;
+    // The worst query: `depth` comparisons, then the widest leaf's regions
+    // tested row by row (bounded by the widest leaf times the most rows).
+    let worst_rows = tree.widest_leaf as usize * max;
     if args.json {
         let out = json!({
             "system": t.system,
@@ -41,7 +46,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "outer_facets": t.data.outer.facets(),
             "inner_facets": t.data.inner.facets(),
             "bytes": bytes,
-            "point_location": "sequential",
+            "point_location": {
+                "structure": "binary tree over hyperplanes",
+                "depth": tree.depth,
+                "widest_leaf": tree.widest_leaf,
+                "nodes": tree.nodes.len(),
+                "worst_case_region_tests": tree.widest_leaf,
+                "worst_case_rows": worst_rows,
+            },
             "checks": t.checks.iter().map(|c| json!({"name": c.name, "ok": c.ok, "excess": c.excess})).collect::<Vec<_>>(),
         });
         println!(
@@ -62,7 +74,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             t.data.outer.facets(),
             t.data.inner.facets()
         );
-        println!("{bytes} bytes; point location: sequential search");
+        println!(
+            "{bytes} bytes; point location: hyperplane tree of {} nodes, depth {}, at most {} regions ({} rows) tested per query",
+            tree.nodes.len(),
+            tree.depth,
+            tree.widest_leaf,
+            worst_rows
+        );
         println!("checks at generation:");
         for c in &t.checks {
             println!(

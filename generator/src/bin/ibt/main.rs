@@ -2,6 +2,7 @@
 //! (files, arguments), 1 on an internal failure (a computation or a
 //! certificate that failed).
 
+mod bench;
 mod demo;
 mod eval;
 mod generate;
@@ -62,6 +63,17 @@ enum Command {
     /// `outside` for a point outside Ωv (the numbers left empty); exit
     /// status 1 if a point inside Ωv is in no region (`unlocated`).
     Eval(eval::Args),
+    /// Time explicit and online side by side in one run: the control step, the law, point location.
+    ///
+    /// At sampled points θ of Ωv: the step at x = θ, x̃ = 0 (the governor is
+    /// solved online in both; the runtime's own governor QP is not built
+    /// yet), the law alone (c and κ: two LPs with their second stages online;
+    /// point location and the stored affine maps explicit), and point
+    /// location (the table's tree against sequential search). Median and
+    /// 99th percentile per call, and their ratio; the largest differences of
+    /// u and κ between the two. A benchmark: on a shared machine, compare
+    /// ratios, not absolute times.
+    Bench(bench::Args),
     /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
     Plot(plot::Args),
     /// The main job on a shipped example: sets, standard, extended and smoothed extended IBT simulated, summary, CSVs, pictures.
@@ -176,6 +188,7 @@ fn main() -> ExitCode {
         Command::Generate(args) => generate::run(&args),
         Command::Inspect(args) => inspect::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Demo(args) => demo::run(&args),
     };

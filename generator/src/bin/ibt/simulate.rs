@@ -21,8 +21,8 @@ pub enum SolverArg {
     /// Every problem solved at every step (our verified simplex and exact
     /// QP, clarabel where the feasible set has an interior).
     Online,
-    /// c and κ from the explicit table (--table; sequential point
-    /// location), the reference governor still solved online: the runtime's
+    /// c and κ from the explicit table (--table; located by its tree),
+    /// the reference governor still solved online: the runtime's
     /// own governor QP is the next piece of work.
     Explicit,
 }
@@ -233,7 +233,7 @@ pub fn failure(e: SimError, scenario: &std::path::Path) -> Failure {
 /// The table at `path`, refused unless it was built for this system (the
 /// same A, B, K and sets; the governor weight may differ, the governor
 /// being the controller's own).
-fn law_for(
+pub fn law_for(
     path: &std::path::Path,
     data: &ibt_runtime::ControllerData,
 ) -> Result<std::sync::Arc<ibt_runtime::Table>, Failure> {

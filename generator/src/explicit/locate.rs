@@ -1,0 +1,269 @@
+//! Building the point-location tree of a table ([`ibt_runtime::locate`]).
+//!
+//! The tree splits the regions by hyperplanes taken from their own facets,
+//! as Tøndel, Johansen and Bemporad do: at each node, the facet that
+//! leaves the fewest regions on its fuller side. A region goes to a side
+//! when its part inside the node's cell reaches into that side (by more
+//! than round-off, [`SPLIT_EPS`]); a region that straddles the split goes
+//! to both. The choice of split is scored on the regions' vertices; the
+//! side of a region that straddles the chosen split is then decided
+//! exactly by LPs over the region intersected with the node's cell.
+//!
+//! A region that only touches a side is not sent there. Around a point
+//! where `Ωo` touches `∂Ωv` the regions form a fan whose every facet passes
+//! through its apex; sending touching regions across would put every region
+//! on both sides of every split. Nothing is lost: the regions that reach
+//! into a side cover it (the partition covers `Ωv`; the touching parts have
+//! no volume). Leaves keep region order. Should round-off ever leave a point
+//! of `Ωv` in no region of its leaf, the runtime falls back to sequential
+//! search ([`ibt_runtime::Table::locate`]); the tests count those.
+
+use super::law::Region;
+use super::ExplicitError;
+use crate::geometry::hull;
+use crate::geometry::polytope::{Polytope, Support};
+use ibt_runtime::locate::{LocateTree, Node, LOCATE_TOL};
+use nalgebra::DMatrix;
+use nalgebra::DVector;
+use rayon::prelude::*;
+
+/// A leaf holds at most this many regions unless no split separates them:
+/// testing two regions' rows costs about what two more levels would.
+pub const LEAF_SIZE: usize = 2;
+/// Splits stop at this depth (the runtime refuses deeper trees).
+pub const MAX_DEPTH: u32 = 64;
+/// A region reaches a side of a split when it passes the split by more
+/// than this, relative to the width of `Ωv` across the split: above the
+/// round-off of vertices and LP optima (~1e-14), and a thousand times below
+/// the runtime's tolerance, so a point in a sliver left out is still within
+/// the tolerance of the regions kept.
+pub const SPLIT_EPS: f64 = 1e-12;
+/// At most this many facets are tried as the split of one node, evenly
+/// spread over its regions' facets (the tree's quality barely changes
+/// beyond it; its build time grows with it).
+pub const MAX_CANDIDATES: usize = 96;
+
+/// The tree over `regions`, a partition of `Ωv` with vertices `outer`.
+pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, ExplicitError> {
+    let vertices = regions
+        .par_iter()
+        .map(|r| Ok(hull::vertices(&r.region)?.vertices))
+        .collect::<Result<Vec<_>, ExplicitError>>()?;
+    if vertices.iter().any(|v| v.is_empty()) {
+        return Err(ExplicitError::Geometry(
+            "a region has no vertices; no point location".into(),
+        ));
+    }
+    let mut b = Builder {
+        regions,
+        vertices: &vertices,
+        outer,
+        tree: LocateTree {
+            tolerance: LOCATE_TOL,
+            nodes: Vec::new(),
+            planes: Vec::new(),
+            candidates: Vec::new(),
+            depth: 0,
+            widest_leaf: 0,
+        },
+    };
+    b.grow((0..regions.len() as u32).collect(), &[], 0)?;
+    Ok(b.tree)
+}
+
+struct Builder<'a> {
+    regions: &'a [Region],
+    vertices: &'a [Vec<DVector<f64>>],
+    outer: &'a [DVector<f64>],
+    tree: LocateTree,
+}
+
+/// A split: the hyperplane `a'θ ≤ b` and the regions on each side.
+struct Split {
+    a: DVector<f64>,
+    b: f64,
+    below: Vec<u32>,
+    above: Vec<u32>,
+}
+
+impl Builder<'_> {
+    /// Adds the subtree of `regions` in the cell `cell` (rows `a'θ ≤ b`)
+    /// at depth `depth`; returns its index.
+    fn grow(
+        &mut self,
+        regions: Vec<u32>,
+        cell: &[(DVector<f64>, f64)],
+        depth: u32,
+    ) -> Result<u32, ExplicitError> {
+        let index = self.tree.nodes.len() as u32;
+        let split = match self.best_split(&regions) {
+            Some(s) if regions.len() > LEAF_SIZE && depth < MAX_DEPTH => {
+                Some(self.in_cell(s, cell)?)
+            }
+            _ => None,
+        };
+        // The exact sides may separate less than the vertices promised.
+        let split = split.filter(|s| s.below.len().max(s.above.len()) < regions.len());
+        let Some(s) = split else {
+            self.tree.nodes.push(Node::Leaf {
+                first: self.tree.candidates.len() as u32,
+                len: regions.len() as u32,
+            });
+            self.tree.candidates.extend_from_slice(&regions);
+            self.tree.depth = self.tree.depth.max(depth);
+            self.tree.widest_leaf = self.tree.widest_leaf.max(regions.len() as u32);
+            return Ok(index);
+        };
+        let plane = (self.tree.planes.len() / (s.a.len() + 1)) as u32;
+        self.tree.planes.extend(s.a.iter().copied());
+        self.tree.planes.push(s.b);
+        self.tree.nodes.push(Node::Leaf { first: 0, len: 0 }); // replaced below
+        let mut sub = cell.to_vec();
+        sub.push((s.a.clone(), s.b));
+        let below = self.grow(s.below, &sub, depth + 1)?;
+        *sub.last_mut().expect("pushed") = (-&s.a, -s.b);
+        let above = self.grow(s.above, &sub, depth + 1)?;
+        self.tree.nodes[index as usize] = Node::Split {
+            plane,
+            below,
+            above,
+        };
+        Ok(index)
+    }
+
+    /// `s` with the sides of the regions that straddle it decided on their
+    /// parts inside `cell`: LPs for the least and greatest `a'θ` there.
+    fn in_cell(&self, s: Split, cell: &[(DVector<f64>, f64)]) -> Result<Split, ExplicitError> {
+        let eps = self.eps(&s.a);
+        // In region order, as both sides are.
+        let straddling: Vec<u32> = s
+            .below
+            .iter()
+            .copied()
+            .filter(|k| s.above.binary_search(k).is_ok())
+            .collect();
+        let sides = straddling
+            .par_iter()
+            .map(|&k| {
+                let p = with_cell(&self.regions[k as usize].region, cell)?;
+                let reach = |d: DVector<f64>| -> Result<Option<f64>, ExplicitError> {
+                    Ok(match p.support(&d)? {
+                        Support::Finite(h) => Some(h),
+                        _ => None, // empty: kept on both sides, harmless
+                    })
+                };
+                let (hi, lo) = (reach(s.a.clone())?, reach(-&s.a)?.map(|v| -v));
+                Ok(match (lo, hi) {
+                    (Some(lo), Some(hi)) => (lo < s.b - eps, hi > s.b + eps),
+                    _ => (false, false),
+                })
+            })
+            .collect::<Result<Vec<_>, ExplicitError>>()?;
+        let side = |k: u32| straddling.binary_search(&k).ok().map(|i| sides[i]);
+        let keep = |k: &u32, below: bool| match side(*k) {
+            Some((down, up)) => {
+                let (reach, other) = if below { (down, up) } else { (up, down) };
+                reach || !other
+            }
+            None => true,
+        };
+        Ok(Split {
+            below: s.below.iter().filter(|k| keep(k, true)).copied().collect(),
+            above: s.above.iter().filter(|k| keep(k, false)).copied().collect(),
+            a: s.a,
+            b: s.b,
+        })
+    }
+
+    /// [`SPLIT_EPS`] for a split of normal `a`.
+    fn eps(&self, a: &DVector<f64>) -> f64 {
+        let (lo, hi) = range(self.outer, a);
+        SPLIT_EPS * (hi - lo)
+    }
+
+    /// The facet of one of `regions` that leaves the fewest of them on its
+    /// fuller side (then the fewest in all), if that is fewer than all.
+    fn best_split(&self, regions: &[u32]) -> Option<Split> {
+        let facets: Vec<(u32, usize)> = regions
+            .iter()
+            .flat_map(|&k| (0..self.regions[k as usize].region.rows()).map(move |i| (k, i)))
+            .collect();
+        let stride = facets.len().div_ceil(MAX_CANDIDATES).max(1);
+        let mut best: Option<((usize, usize), Split)> = None;
+        for &(k, i) in facets.iter().step_by(stride) {
+            let r = &self.regions[k as usize].region;
+            let a: DVector<f64> = r.f().row(i).transpose();
+            let b = r.g()[i];
+            let s = self.split_by(regions, a, b);
+            if s.below.len().max(s.above.len()) == regions.len() {
+                continue; // separates nothing
+            }
+            let score = split_score(regions.len(), s.below.len(), s.above.len());
+            if !matches!(&best, Some((q, _)) if *q <= score) {
+                best = Some((score, s));
+            }
+        }
+        best.map(|(_, s)| s)
+    }
+
+    /// The regions whose vertices reach below `a'θ = b` and those whose
+    /// vertices reach above it, by more than [`SPLIT_EPS`]. A region that
+    /// reaches neither side goes to both: no region is dropped.
+    fn split_by(&self, regions: &[u32], a: DVector<f64>, b: f64) -> Split {
+        let eps = self.eps(&a);
+        let (mut below, mut above) = (Vec::new(), Vec::new());
+        for &k in regions {
+            let (lo, hi) = range(&self.vertices[k as usize], &a);
+            let (down, up) = (lo < b - eps, hi > b + eps);
+            if down || !up {
+                below.push(k);
+            }
+            if up || !down {
+                above.push(k);
+            }
+        }
+        Split { a, b, below, above }
+    }
+}
+
+/// What a split costs (less is better): the regions on its fuller side,
+/// and a quarter of those it copies to both sides. Measured on the shipped
+/// systems: without the copies the triple integrator's tree has 117,000
+/// nodes (3.4 MB); weighing them fully leaves leaves of 125 regions; a
+/// quarter gives 25,000 nodes and at most 2 regions a leaf.
+fn split_score(total: usize, below: usize, above: usize) -> (usize, usize) {
+    (
+        4 * below.max(above) + (below + above - total),
+        below + above,
+    )
+}
+
+/// The least and greatest `a'v` over `points`.
+fn range(points: &[DVector<f64>], a: &DVector<f64>) -> (f64, f64) {
+    points
+        .iter()
+        .map(|v| a.dot(v))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+            (l.min(x), h.max(x))
+        })
+}
+
+/// `region` with the rows of `cell` added.
+fn with_cell(region: &Polytope, cell: &[(DVector<f64>, f64)]) -> Result<Polytope, ExplicitError> {
+    let (rows, n) = (region.rows(), region.dim());
+    let f = DMatrix::from_fn(rows + cell.len(), n, |i, j| {
+        if i < rows {
+            region.f()[(i, j)]
+        } else {
+            cell[i - rows].0[j]
+        }
+    });
+    let g = DVector::from_fn(rows + cell.len(), |i, _| {
+        if i < rows {
+            region.g()[i]
+        } else {
+            cell[i - rows].1
+        }
+    });
+    Ok(Polytope::new(f, g)?)
+}

@@ -1,0 +1,80 @@
+//! The runtime's explicit law allocates nothing: point location (tree and
+//! sequential) and `κ` evaluation under a counting global allocator, on
+//! points all over `Ωv` of a shipped table (issue 10 item 4, for the part
+//! of the step the runtime holds today).
+
+use ibt::explicit::{table, Explicit};
+use ibt_runtime::table::Table;
+use ibt_tests::{point_in_outer, shipped, Rng};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+/// Counts the allocations made on the thread that switched counting on.
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// The allocations `f` makes on this thread.
+fn allocations(f: impl FnOnce()) -> usize {
+    COUNT.with(|c| c.set(0));
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    COUNT.with(|c| c.get())
+}
+
+#[test]
+fn the_explicit_law_allocates_nothing() {
+    // The counter must see an allocation, or a zero proves nothing.
+    assert_eq!(allocations(|| drop(std::hint::black_box(vec![1u8; 16]))), 1);
+    for name in ["double_integrator", "two_input", "triple_integrator"] {
+        let (sys, d) = shipped(name);
+        let e = Explicit::build(&sys, &d).expect("explicit law");
+        let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
+        let t = Table::from_bytes(&bytes).expect("loads");
+        let mut rng = Rng::new(3);
+        let points: Vec<Vec<f64>> = (0..2000)
+            .map(|_| {
+                let g = rng.uniform();
+                point_in_outer(&mut rng, &d, g).as_slice().to_vec()
+            })
+            .collect();
+        let (mut kappa, mut scratch) = (vec![0.0; t.m()], vec![0.0; 2 * t.n()]);
+        let mut located = 0;
+        let count = allocations(|| {
+            for p in &points {
+                if let Some(k) = t.locate(p) {
+                    located += 1;
+                    std::hint::black_box(t.eval(k, p, &mut kappa, &mut scratch));
+                }
+                std::hint::black_box(t.locate_sequential(p, t.tree.tolerance));
+            }
+        });
+        assert_eq!(located, points.len(), "{name}: every point of Ωv located");
+        assert_eq!(count, 0, "{name}: {count} allocations in 2000 evaluations");
+    }
+}
