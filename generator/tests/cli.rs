@@ -25,6 +25,7 @@ fn help_for_every_command() {
         vec!["inspect", "--help"],
         vec!["eval", "--help"],
         vec!["bench", "--help"],
+        vec!["export", "--help"],
     ] {
         let out = ibt().args(&args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
@@ -561,6 +562,46 @@ fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
     (dir, table)
 }
 
+/// `ibt export`: the header and the source, nothing else; a file that is
+/// not a table is bad input (exit 2) and writes nothing.
+#[test]
+fn export_writes_c_or_refuses() {
+    let (dir, table) = double_integrator_table("export");
+    let out_dir = dir.join("c");
+    let out = ibt()
+        .arg("export")
+        .arg(&table)
+        .args(["--format", "c", "-o"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut files: Vec<String> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["ibt_table.c", "ibt_table.h"]);
+    let header = std::fs::read_to_string(out_dir.join("ibt_table.h")).unwrap();
+    assert!(header.contains("#define IBT_N 2") && header.contains("int ibt_locate"));
+    let junk = dir.join("junk.ibt");
+    std::fs::write(&junk, b"not a table").unwrap();
+    let other = dir.join("c2");
+    let out = ibt()
+        .arg("export")
+        .arg(&junk)
+        .arg("-o")
+        .arg(&other)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!other.exists());
+}
+
 /// `ibt bench --json`: the documented keys, explicit and online timed on
 /// the same points, agreeing on `u` and `κ`; a table of another system and
 /// `--points 0` are bad input.
@@ -662,7 +703,7 @@ fn damaged_tables_are_refused() {
     }
 }
 
-/// `simulate --solver explicit --table`: the table's law in closed loop
+/// `simulate --solver explicit --table`: the runtime's step in closed loop
 /// (the summary says so, and the tracking cost is the online one to the
 /// drift the README explains); a table built for another system, or no
 /// table, is refused with exit 2.
@@ -706,7 +747,11 @@ fn simulate_with_the_table() {
         );
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         (
-            v["solver"].as_str().unwrap().to_string(),
+            format!(
+                "{} ({})",
+                v["solver"].as_str().unwrap(),
+                v["step"].as_str().unwrap()
+            ),
             v["tracking_cost"].as_f64().unwrap(),
         )
     };
@@ -717,7 +762,11 @@ fn simulate_with_the_table() {
         "--table".as_ref(),
         di.as_os_str(),
     ]));
-    assert_eq!((s_on.as_str(), s_ex.as_str()), ("online", "explicit"));
+    // Standard IBT with a table is the runtime's whole step.
+    assert_eq!(
+        (s_on.as_str(), s_ex.as_str()),
+        ("online (online)", "explicit (runtime)")
+    );
     assert!((c_on - c_ex).abs() <= 1e-4 * c_on, "{c_on} vs {c_ex}");
     for extra in [
         vec![

@@ -1,20 +1,28 @@
 //! `ibt-runtime`: the deployable side of ibt.
 //!
 //! `no_std`; `alloc` is used only when data are loaded, never inside a
-//! control step. This crate holds what a controller needs at run time — the
-//! system data (A, B, K, the normalized outer and inner sets, the input set,
-//! the governor weight) — and the assembly of the online problems, written
-//! once so that the runtime's own solver and the generator's reference
-//! solver solve the very same problem.
+//! control step. This crate holds what a controller needs at run time:
+//!
+//! - [`controller`]: the system data (A, B, K, the normalized outer and
+//!   inner sets, the input set, the governor weight);
+//! - [`problem`]: the assembly of the online problems, written once so that
+//!   the runtime's own solver and the generator's reference solver solve
+//!   the very same problem;
+//! - [`table`]: the table file, loading and the stored law;
+//! - [`locate`]: the point-location tree;
+//! - [`qp`]: the dense QP solver of the governor;
+//! - [`control`]: the control step.
 #![no_std]
 
 extern crate alloc;
 
+pub mod control;
 pub mod controller;
 pub mod locate;
 pub mod matrix;
 pub mod polytope;
 pub mod problem;
+pub mod qp;
 pub mod table;
 
 pub use controller::{ControllerData, DataError};

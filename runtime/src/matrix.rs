@@ -50,3 +50,21 @@ impl Matrix {
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
+
+/// `√x` for `x ≥ 0` without `std` (0 for `x ≤ 0`, and for NaN): Newton's
+/// iteration from an exponent-halving first guess, within a factor of
+/// √2 of the root, so that six steps reach full precision (each doubles
+/// the correct digits); a last step pins the rounding.
+pub fn sqrt(x: f64) -> f64 {
+    if x.is_nan() || x <= 0.0 {
+        return 0.0;
+    }
+    if x == f64::INFINITY {
+        return x;
+    }
+    let mut y = f64::from_bits((x.to_bits() >> 1) + (1023u64 << 51));
+    for _ in 0..7 {
+        y = 0.5 * (y + x / y);
+    }
+    y
+}

@@ -19,6 +19,10 @@
 use crate::controller::ControllerData;
 use crate::matrix::dot;
 
+/// The largest state dimension the assembly's stack buffer holds (a table
+/// never exceeds it: `table::MAX_DIM`).
+pub const MAX_STATE: usize = 64;
+
 /// Shapes of one problem: variables, inequality rows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -52,6 +56,18 @@ pub fn predict(d: &ControllerData, x: &[f64], u: &[f64], out: &mut [f64]) {
     }
 }
 
+/// `(B'QgB)_ij`, the curvature of the governor's objective in `ũ`.
+pub fn btqb(d: &ControllerData, i: usize, j: usize) -> f64 {
+    let n = d.n();
+    let mut s = 0.0;
+    for k in 0..n {
+        for l in 0..n {
+            s += d.b.get(k, i) * d.qg.get(k, l) * d.b.get(l, j);
+        }
+    }
+    s
+}
+
 /// The governor objective `‖r − A x̃ − B ũ‖²_Qg` as `½ ũ'Hũ + q'ũ + const`
 /// in `ũ` at offset `off` of a problem with `vars` variables: `H = 2 B'QgB`,
 /// `q = −2 B'Qg (r − A x̃)`.
@@ -66,13 +82,7 @@ fn governor_objective(
     let (n, m) = (d.n(), d.m());
     for i in 0..m {
         for j in 0..m {
-            let mut s = 0.0;
-            for k in 0..n {
-                for l in 0..n {
-                    s += d.b.get(k, i) * d.qg.get(k, l) * d.b.get(l, j);
-                }
-            }
-            b.hess[(off + i) * vars + off + j] = 2.0 * s;
+            b.hess[(off + i) * vars + off + j] = 2.0 * btqb(d, i, j);
         }
     }
     for i in 0..m {
@@ -119,13 +129,26 @@ pub fn governor_reduced(
         b.g[i * m..(i + 1) * m].copy_from_slice(d.fu.row(i));
         b.h[i] = (1.0 - alpha) * d.gu[i];
     }
+    // A x̃ once, not once per row (the rows are most of the step's cost),
+    // in a stack buffer when n fits (always for a loaded table).
+    let mut ax = [0.0; MAX_STATE];
+    let small = n <= MAX_STATE;
+    if small {
+        for k in 0..n {
+            ax[k] = dot(d.a.row(k), &xt[..n]);
+        }
+    }
     for i in 0..d.outer.facets() {
         let fv = d.outer.f().row(i);
         let row = pu + i;
         for j in 0..m {
             b.g[row * m + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
         }
-        let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
+        let fax = if small {
+            dot(fv, &ax[..n])
+        } else {
+            (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum()
+        };
         b.h[row] = (1.0 - alpha) - fax;
     }
 }

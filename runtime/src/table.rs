@@ -35,7 +35,7 @@ pub const FORMAT_VERSION: u32 = 2;
 pub const HEADER_LEN: usize = 40;
 /// Loading refuses tables beyond these (a corrupted count must not make
 /// the decoder reserve gigabytes).
-pub const MAX_DIM: u32 = 64;
+pub const MAX_DIM: u32 = crate::problem::MAX_STATE as u32;
 pub const MAX_REGIONS: u32 = 10_000_000;
 
 /// Why a table is refused.

@@ -1,7 +1,7 @@
-//! The runtime's explicit law allocates nothing: point location (tree and
-//! sequential) and `κ` evaluation under a counting global allocator, on
-//! points all over `Ωv` of a shipped table (issue 10 item 4, for the part
-//! of the step the runtime holds today).
+//! The runtime allocates nothing once loaded (issue 10 item 4): point
+//! location (tree and sequential) and `κ` evaluation on points all over
+//! `Ωv`, and whole control steps in closed loop, under a counting global
+//! allocator.
 
 use ibt::explicit::{table, Explicit};
 use ibt_runtime::table::Table;
@@ -76,5 +76,54 @@ fn the_explicit_law_allocates_nothing() {
         });
         assert_eq!(located, points.len(), "{name}: every point of Ωv located");
         assert_eq!(count, 0, "{name}: {count} allocations in 2000 evaluations");
+    }
+}
+
+#[test]
+fn the_control_step_allocates_nothing() {
+    use ibt_runtime::control::{Controller, Settings};
+    for name in ["double_integrator", "two_input", "triple_integrator"] {
+        let (sys, d) = shipped(name);
+        let e = Explicit::build(&sys, &d).expect("explicit law");
+        let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
+        let t = Table::from_bytes(&bytes).expect("loads");
+        let (n, m) = (t.n(), t.m());
+        let mut ctl = Controller::new(&t, Settings::default(), &vec![0.0; n]).expect("controller");
+        // From near a vertex of Ωv toward a reference outside X and back.
+        let mut x: Vec<f64> = d.outer_vertices.vertices[0]
+            .iter()
+            .map(|v| 0.9 * v)
+            .collect();
+        let references: Vec<Vec<f64>> = (0..200)
+            .map(|k| {
+                (0..n)
+                    .map(|i| {
+                        if (k / 50) % 2 == 0 {
+                            3.0 * (i + 1) as f64
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let (mut next, mut steps, mut regulated) = (vec![0.0; n], 0, 0);
+        let a = t.data.a.clone();
+        let b = t.data.b.clone();
+        let count = allocations(|| {
+            for r in &references {
+                let s = ctl.step(&x, r).expect("step");
+                regulated += usize::from(s.region.is_some());
+                for (i, next) in next.iter_mut().enumerate() {
+                    *next = (0..n).map(|j| a.get(i, j) * x[j]).sum::<f64>()
+                        + (0..m).map(|j| b.get(i, j) * s.u[j]).sum::<f64>();
+                }
+                x.copy_from_slice(&next);
+                steps += 1;
+            }
+        });
+        assert_eq!(steps, references.len());
+        assert!(regulated > 0, "{name}: the law was used");
+        assert_eq!(count, 0, "{name}: {count} allocations in {steps} steps");
     }
 }

@@ -90,3 +90,66 @@ fn damaged_tables_are_always_refused() {
     forged.extend_from_slice(&junk);
     assert_eq!(Table::from_bytes(&forged), Err(TableError::Decode));
 }
+
+/// Damaged bodies behind a valid header and checksum, so that the decoder
+/// and the loader's checks — not the checksum — meet them: one to four
+/// bit flips, byte overwrites, cuts or insertions. Each is refused, or
+/// loads into a table that then locates and evaluates points without a
+/// panic (a flipped digit of a coefficient is still a table).
+fn mutated_bodies(count: usize) {
+    let (bytes, _, _) = table_bytes("double_integrator");
+    let body = &bytes[ibt_runtime::table::HEADER_LEN..];
+    let mut rng = Rng::new(23);
+    let (mut refused, mut loaded) = (0usize, 0usize);
+    let (mut kappa, mut scratch) = (vec![0.0; 1], vec![0.0; 4]);
+    for _ in 0..count {
+        let mut b = body.to_vec();
+        for _ in 0..1 + rng.below(4) {
+            let at = rng.below(b.len().max(1));
+            match rng.below(4) {
+                0 => b[at] ^= 1 << rng.below(8),
+                1 => b[at] = rng.below(256) as u8,
+                2 => b.truncate(at),
+                _ => b.insert(at, rng.below(256) as u8),
+            }
+            if b.is_empty() {
+                b.push(0);
+            }
+        }
+        let mut file = bytes[..ibt_runtime::table::HEADER_LEN].to_vec();
+        file[24..32].copy_from_slice(&(b.len() as u64).to_le_bytes());
+        file[32..40].copy_from_slice(&ibt_runtime::table::checksum(&b).to_le_bytes());
+        file.extend_from_slice(&b);
+        match Table::from_bytes(&file) {
+            Err(_) => refused += 1,
+            Ok(t) => {
+                loaded += 1;
+                for _ in 0..4 {
+                    let p: Vec<f64> = (0..t.n()).map(|_| rng.range(-3.0, 3.0)).collect();
+                    if let Some(k) = t.locate(&p) {
+                        kappa.resize(t.m(), 0.0);
+                        scratch.resize(2 * t.n(), 0.0);
+                        t.eval(k, &p, &mut kappa, &mut scratch);
+                    }
+                }
+            }
+        }
+    }
+    println!("{count} damaged bodies: {refused} refused, {loaded} loaded and evaluated");
+    assert!(
+        refused > count / 2,
+        "most damage is caught ({refused} of {count})"
+    );
+}
+
+#[test]
+fn damaged_bodies_are_refused_or_harmless() {
+    mutated_bodies(10_000);
+}
+
+/// The million (release: about 15 s).
+#[test]
+#[ignore]
+fn a_million_damaged_bodies() {
+    mutated_bodies(1_000_000);
+}

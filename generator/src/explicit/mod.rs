@@ -8,10 +8,12 @@
 //! - [`vertex`]: the vertex LP (17) and its selection on a face of `Ωv`;
 //! - [`law`]: the composed law `κ(θ)` on the common refinement;
 //! - [`check`]: the checks that the regions are right;
-//! - [`locate`]: the point-location tree of the table.
+//! - [`locate`]: the point-location tree of the table;
+//! - [`export`]: the table as C source.
 
 pub mod cayley;
 pub mod check;
+pub mod export;
 pub mod ibc;
 pub mod law;
 pub mod locate;

@@ -42,17 +42,10 @@ pub const LEX_TOL: f64 = 0.0;
 /// answers are verified to 1e-9 relative, and are exact to ~1e-15 in
 /// practice), so nothing that is not an endpoint is taken for one.
 pub const C_END_TOL: f64 = 1e-12;
-/// `α` below this counts as zero: the error is then zero and the
-/// regulation term vanishes (θ = ε/α is undefined).
-pub const ALPHA_ZERO: f64 = 1e-12;
-/// Room added to every relaxation (restoration, second stage), so that a
-/// feasible set reduced to a point
-/// is not declared empty by round-off (our simplex, solving through the
-/// dual, reports even a 1e-16 infeasibility). A few solves a step for 200
-/// steps stay below the 1e-9 constraint bar even where nothing contracts;
-/// 1e-13 proved too little room on the triple integrator, 1e-12 too much
-/// drift on the double integrator.
-pub const EXACT_ROOM: f64 = 3e-13;
+/// `α` below this is zero, every relaxation gets `EXACT_ROOM`, and
+/// restoration stops at `RESTORE_TOL`: the runtime's constants, so that
+/// both controllers decide alike (`ibt_runtime::control` says why each).
+pub use ibt_runtime::control::{ALPHA_ZERO, EXACT_ROOM, RESTORE_TOL};
 /// Half-width of the slab that fixes a stage's optimal image for the next
 /// stage of the extended governor, relative to `1 + |value|` in the
 /// dimensionless variables: a hundred times the round-off of evaluating
@@ -68,10 +61,6 @@ pub const POINT_WIDTH: f64 = 1e-10;
 /// A feasible set whose largest uniform slack is below this has no interior
 /// an interior-point method can use.
 pub const THIN_SET: f64 = 1e-9;
-/// The largest relaxation restoration may apply before the governor is
-/// declared infeasible: round-off of a few steps (1e-10 each), far below any
-/// real infeasibility (a state outside Ωv by a visible amount).
-pub const RESTORE_TOL: f64 = 1e-8;
 /// Largest constraint residual, relative to `1 + ‖h‖∞`, of a clarabel point
 /// that could not be polished and is still used: its accuracy at its own
 /// tolerance (REFERENCE_TOL), no more.
@@ -94,35 +83,8 @@ pub const DEFAULT_RATE: f64 = 2.0;
 /// weight is then semi-definite and a third stage breaks the tie left.
 pub const QG_RANK_TOL: f64 = 1e-12;
 
-/// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AlphaPolicy {
-    /// `α_lo = γ_Ωv(x − x̃)`: the governor gets the most authority.
-    Smallest,
-    /// `α_hi`: the regulation gets the most authority.
-    Largest,
-    /// The point nearest `γ_Ωo(ε)`: the error sits in `αΩo` (pure LQR on
-    /// the error) whenever the governor can afford it.
-    NearestInner,
-}
-
-impl AlphaPolicy {
-    pub const ALL: [AlphaPolicy; 3] = [
-        AlphaPolicy::Smallest,
-        AlphaPolicy::Largest,
-        AlphaPolicy::NearestInner,
-    ];
-    pub fn name(self) -> &'static str {
-        match self {
-            AlphaPolicy::Smallest => "smallest",
-            AlphaPolicy::Largest => "largest",
-            AlphaPolicy::NearestInner => "nearest-inner",
-        }
-    }
-    pub fn parse(s: &str) -> Option<AlphaPolicy> {
-        AlphaPolicy::ALL.into_iter().find(|p| p.name() == s)
-    }
-}
+/// The α policies, the same type the runtime uses.
+pub use ibt_runtime::control::AlphaPolicy;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
@@ -155,6 +117,8 @@ pub enum StepError {
     /// With an explicit law: `θ` lies in no region of the table (a hole in
     /// the partition; never a guess).
     NotInTable,
+    /// The runtime's control step refused (in a simulation with it).
+    Runtime(ibt_runtime::control::StepError),
 }
 
 impl fmt::Display for StepError {
@@ -177,6 +141,7 @@ impl fmt::Display for StepError {
             StepError::NotInTable => {
                 write!(f, "the normalized error lies in no region of the table")
             }
+            StepError::Runtime(e) => write!(f, "runtime step: {e}"),
         }
     }
 }
@@ -657,12 +622,8 @@ impl OnlineController {
     }
 
     fn select_alpha(&self, (lo, hi): (f64, f64), eps: &DVector<f64>) -> f64 {
-        let hi = hi.max(lo);
-        match self.policy {
-            AlphaPolicy::Smallest => lo,
-            AlphaPolicy::Largest => hi,
-            AlphaPolicy::NearestInner => self.data.inner.gauge(eps.as_slice()).clamp(lo, hi),
-        }
+        self.policy
+            .select(lo, hi, self.data.inner.gauge(eps.as_slice()))
     }
 
     /// (7) as the QP in `ũ` at `α_lo` (DESIGN.md §3).

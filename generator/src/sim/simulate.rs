@@ -126,7 +126,77 @@ pub fn simulate(
     input: &Polytope,
     sc: &Scenario,
 ) -> Result<(Vec<Row>, Summary), SimError> {
-    let d = &ctl.data;
+    run(&ctl.data, state, input, sc, |x, xt, r, prev| {
+        let s = ctl.step_after(x, xt, r, prev)?;
+        Ok(Decision {
+            fallback: !s.fallbacks.is_empty(),
+            xt: s.xt,
+            ut: s.ut,
+            u: s.u,
+            alpha: s.alpha,
+            c: s.c,
+            xt_next: s.xt_next,
+        })
+    })
+}
+
+/// [`simulate`] with the runtime's control step (standard IBT: its own
+/// governor QP, the table's point location and law), the deployed
+/// controller. The loop hands the runtime the virtual state it keeps (the
+/// same numbers the runtime computed the step before).
+pub fn simulate_runtime(
+    table: &ibt_runtime::Table,
+    settings: ibt_runtime::control::Settings,
+    state: &Polytope,
+    input: &Polytope,
+    sc: &Scenario,
+) -> Result<(Vec<Row>, Summary), SimError> {
+    let n = table.n();
+    let mut ctl = ibt_runtime::control::Controller::new(table, settings, &vec![0.0; n])
+        .map_err(|e| SimError::Start(StepError::Runtime(e)))?;
+    run(&table.data, state, input, sc, |x, xt, r, prev| {
+        ctl.set_virtual_state(xt.as_slice(), prev.map(|p| p.as_slice()))
+            .map_err(StepError::Runtime)?;
+        let s = ctl
+            .step(x.as_slice(), r.as_slice())
+            .map_err(StepError::Runtime)?;
+        Ok(Decision {
+            fallback: false,
+            xt: DVector::from_column_slice(s.xt),
+            ut: DVector::from_column_slice(s.ut),
+            u: DVector::from_column_slice(s.u),
+            alpha: s.alpha,
+            c: s.c,
+            xt_next: DVector::from_column_slice(s.xt_next),
+        })
+    })
+}
+
+/// What the closed loop needs from one step.
+struct Decision {
+    xt: DVector<f64>,
+    ut: DVector<f64>,
+    u: DVector<f64>,
+    alpha: f64,
+    c: f64,
+    xt_next: DVector<f64>,
+    /// A selection was not made exactly (online, with fallbacks allowed).
+    fallback: bool,
+}
+
+/// The closed loop of scenario `sc` with `step` deciding at each step.
+fn run(
+    d: &ibt_runtime::ControllerData,
+    state: &Polytope,
+    input: &Polytope,
+    sc: &Scenario,
+    mut step: impl FnMut(
+        &DVector<f64>,
+        &DVector<f64>,
+        &DVector<f64>,
+        Option<&DVector<f64>>,
+    ) -> Result<Decision, StepError>,
+) -> Result<(Vec<Row>, Summary), SimError> {
     let (n, m) = (d.n(), d.m());
     let a = nalgebra::DMatrix::from_row_slice(n, n, d.a.data());
     let b = nalgebra::DMatrix::from_row_slice(n, m, d.b.data());
@@ -140,22 +210,24 @@ pub fn simulate(
     let mut prev_ut: Option<DVector<f64>> = None;
     let (mut cost, mut virtual_cost, mut viol, mut err_excess, mut alpha_sum) =
         (0.0, 0.0, f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0);
-    let start = Instant::now();
+    // The controller's time alone, not the loop's bookkeeping.
+    let mut elapsed = Duration::ZERO;
     for k in 0..sc.steps {
-        let s = ctl
-            .step_after(&x, &xt, &sc.reference[k + 1], prev_ut.as_ref())
-            .map_err(|e| {
-                if k == 0 {
-                    SimError::Start(e)
-                } else {
-                    SimError::Step(k, e)
-                }
-            })?;
+        let start = Instant::now();
+        let s = step(&x, &xt, &sc.reference[k + 1], prev_ut.as_ref());
+        elapsed += start.elapsed();
+        let s = s.map_err(|e| {
+            if k == 0 {
+                SimError::Start(e)
+            } else {
+                SimError::Step(k, e)
+            }
+        })?;
         viol = viol
             .max(state.relative_violation(&x))
             .max(input.relative_violation(&s.u));
         err_excess = err_excess.max(d.outer.gauge((&x - &s.xt).as_slice()) - s.alpha);
-        fallback_steps += usize::from(!s.fallbacks.is_empty());
+        fallback_steps += usize::from(s.fallback);
         alpha_sum += s.alpha;
         rows.push(Row {
             k,
@@ -173,7 +245,6 @@ pub fn simulate(
         prev_ut = Some(s.ut);
         cost += (&x - &sc.reference[k + 1]).norm_squared();
     }
-    let elapsed = start.elapsed();
     viol = viol.max(state.relative_violation(&x));
     let chatter = Chatter::of(&rows, state, &half_extents(input));
     Ok((

@@ -1,6 +1,7 @@
 //! `ibt bench SYSTEM TABLE [--json]`: explicit and online, side by side in
-//! one run, on the same sampled points: the control step, the law alone
-//! (`c`, `κ` at `θ`), and point location (tree and sequential).
+//! one run, on the same sampled points: the control step (the runtime's,
+//! standard IBT, against the fully online one), the law alone (`c`, `κ` at
+//! `θ`), and point location (tree and sequential).
 
 use crate::simulate::{law_for, policy, rate, PolicyArg};
 use crate::Failure;
@@ -97,7 +98,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     };
     let online = controller();
     let table = law_for(&args.table, &online.data)?;
-    let explicit = controller().with_law(table.clone());
+    let settings = ibt_runtime::control::Settings {
+        policy: online.policy,
+        rate: nu,
+    };
+    let mut explicit =
+        ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])
+            .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
     let points = sample(&table, &design.outer_vertices.vertices, args.points);
     let (n, m) = (table.n(), table.m());
     let (mut kappa, mut scratch) = (vec![0.0; m], vec![0.0; 2 * n]);
@@ -112,15 +119,28 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let on = online
             .step(&theta, &zero, &zero)
             .map_err(|e| Failure::Internal(format!("online step at {theta:?}: {e}")))?;
+        let origin = vec![0.0; n];
+        let fresh = |c: &mut ibt_runtime::control::Controller<'_>| {
+            // The virtual state back at the origin, no previous input: the
+            // same step every time.
+            c.set_virtual_state(&origin, None).map(|_| ())
+        };
+        fresh(&mut explicit).map_err(|e| Failure::Internal(e.to_string()))?;
         let ex = explicit
-            .step(&theta, &zero, &zero)
-            .map_err(|e| Failure::Internal(format!("explicit step at {theta:?}: {e}")))?;
-        worst_u = worst_u.max((&on.u - &ex.u).amax() / gu);
+            .step(p, &origin)
+            .map_err(|e| Failure::Internal(format!("runtime step at {theta:?}: {e}")))?;
+        worst_u = worst_u.max(
+            on.u.iter()
+                .zip(ex.u)
+                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
+                / gu,
+        );
         t.online_step.push(time(1, || {
             black_box(online.step(&theta, &zero, &zero).ok());
         }));
-        t.explicit_step.push(time(1, || {
-            black_box(explicit.step(&theta, &zero, &zero).ok());
+        t.explicit_step.push(time(REPEATS, || {
+            let _ = fresh(&mut explicit);
+            black_box(explicit.step(black_box(p), &origin).ok());
         }));
         // The law alone at θ: two LPs and their second stages online, point
         // location and two affine maps explicit.
@@ -180,7 +200,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "locate_ratio_median": locate_ratio,
             "tree_depth": table.tree.depth, "tree_widest_leaf": table.tree.widest_leaf,
             "max_u_difference": worst_u, "max_kappa_difference": worst_kappa,
-            "governor": "solved online in both steps",
+            "explicit_step": "the runtime's control step: its own governor QP, the tree, the stored law",
         });
         println!(
             "{}",
@@ -198,7 +218,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         println!("                      explicit median / p99      online median / p99    online/explicit");
         for (what, (e, o), r) in [
-            ("step (governor online)", &step, step_ratio),
+            ("control step", &step, step_ratio),
             ("law c, κ at θ", &law, law_ratio),
             ("point location", &locate, locate_ratio),
         ] {

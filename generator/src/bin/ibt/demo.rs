@@ -76,14 +76,15 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     );
     std::fs::create_dir_all(&args.output)
         .map_err(|e| Failure::Input(format!("cannot create {}: {e}", args.output.display())))?;
-    // The explicit law and its table (the runtime that steps with it is
-    // the next piece of work; the runs below are online).
+    // The explicit law and its table, loaded back as the runtime loads it.
     let e = crate::explicit(&sys, &d, None)?;
     let table_path = args.output.join(format!("{}.ibt", sys.name));
     let body = ibt::explicit::table::body(&sys, &d, &e);
-    let bytes = ibt_runtime::Table::encode(&body)
-        .map_err(|e| Failure::Internal(e.to_string()))?
-        .len();
+    let encoded =
+        ibt_runtime::Table::encode(&body).map_err(|e| Failure::Internal(e.to_string()))?;
+    let bytes = encoded.len();
+    let table =
+        ibt_runtime::Table::from_bytes(&encoded).map_err(|e| Failure::Internal(e.to_string()))?;
     let failed: Vec<&str> = e.checks.iter().filter(|c| !c.ok).map(|c| c.name).collect();
     println!(
         "explicit law: {} IBC cells, {} regions, {bytes} bytes ({}), checks {}  [{:.1} ms]",
@@ -124,20 +125,36 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .with_rate(nu);
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
             .map_err(|e| crate::simulate::failure(e, &scenario))?;
-        println!(
-            "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.4} {:>12} {:>12.1}",
-            name,
-            s.cost,
-            s.virtual_cost,
-            s.mean_alpha,
-            s.max_violation.max(0.0),
-            s.chatter.mean_du_outside,
-            s.chatter.longest_alternation,
-            s.time_per_step.as_secs_f64() * 1e6
-        );
+        summary_row(name, &s);
         trajectories.push((name, rows, s));
     }
-    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
+    // The deployed controller: the runtime's step on the table, standard
+    // IBT, against the online standard run.
+    let settings = ibt_runtime::control::Settings {
+        policy: crate::simulate::policy(args.alpha_policy),
+        rate: nu,
+    };
+    let (rows, s) =
+        ibt::sim::simulate::simulate_runtime(&table, settings, &sys.state, &sys.input, &sc)
+            .map_err(|e| crate::simulate::failure(e, &scenario))?;
+    summary_row("explicit", &s);
+    let (_, online_rows, online) = &trajectories[0];
+    let gu = sys.input.g().amax();
+    let (dx, du) = rows
+        .iter()
+        .zip(online_rows)
+        .fold((0.0f64, 0.0f64), |(dx, du), (a, b)| {
+            (
+                dx.max((&a.x - &b.x).amax()),
+                du.max((&a.u - &b.u).amax() / gu),
+            )
+        });
+    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X;");
+    println!(
+        " explicit: the runtime's step on the table, standard IBT — against the online standard run: largest |Δx| {dx:.1e}, |Δu|/max|gu| {du:.1e}, {:.1}× faster per step)",
+        online.time_per_step.as_secs_f64() / s.time_per_step.as_secs_f64()
+    );
+    trajectories.push(("explicit", rows, s));
     // Files only once both runs have succeeded: a failed demo leaves no
     // CSV behind (each is written to a temporary name and renamed).
     for (name, rows, s) in &trajectories {
@@ -158,8 +175,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         plot::partition(path, &e.slice(), &d.outer, &d.inner, sys.n())
             .map_err(Failure::Internal)?;
     }
+    // The explicit run lies on the standard one: the pictures show the
+    // three online runs.
     let runs: Vec<Run> = trajectories
         .iter()
+        .filter(|(label, _, _)| *label != "explicit")
         .map(|(label, rows, _)| Run { label, rows })
         .collect();
     let paths = plot::all(
@@ -173,7 +193,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     )
     .map_err(Failure::Internal)?;
     println!(
-        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv, {1} and",
+        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv, {0}/explicit.csv, {1} and",
         args.output.display(),
         table_path.display()
     );
@@ -187,4 +207,19 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         )));
     }
     Ok(())
+}
+
+/// One line of the demo's table of runs.
+fn summary_row(name: &str, s: &ibt::sim::simulate::Summary) {
+    println!(
+        "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.4} {:>12} {:>12.1}",
+        name,
+        s.cost,
+        s.virtual_cost,
+        s.mean_alpha,
+        s.max_violation.max(0.0),
+        s.chatter.mean_du_outside,
+        s.chatter.longest_alternation,
+        s.time_per_step.as_secs_f64() * 1e6
+    );
 }

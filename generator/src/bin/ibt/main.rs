@@ -5,6 +5,7 @@
 mod bench;
 mod demo;
 mod eval;
+mod export;
 mod generate;
 mod inspect;
 mod plot;
@@ -65,15 +66,22 @@ enum Command {
     Eval(eval::Args),
     /// Time explicit and online side by side in one run: the control step, the law, point location.
     ///
-    /// At sampled points θ of Ωv: the step at x = θ, x̃ = 0 (the governor is
-    /// solved online in both; the runtime's own governor QP is not built
-    /// yet), the law alone (c and κ: two LPs with their second stages online;
+    /// At sampled points θ of Ωv: the standard-IBT step at x = θ, x̃ = 0
+    /// (the runtime's: its own governor QP, the tree, the stored law;
+    /// against the fully online step), the law alone (c and κ: two LPs with their second stages online;
     /// point location and the stored affine maps explicit), and point
     /// location (the table's tree against sequential search). Median and
     /// 99th percentile per call, and their ratio; the largest differences of
     /// u and κ between the two. A benchmark: on a shared machine, compare
     /// ratios, not absolute times.
     Bench(bench::Args),
+    /// Write the explicit law as C source: a header and a source file (C99, static arrays, no allocation).
+    ///
+    /// `ibt_locate(theta)` finds the region by the table's tree,
+    /// `ibt_eval(region, theta, kappa)` evaluates κ and returns c, both as
+    /// the runtime does (bit for bit when compiled without floating-point
+    /// contraction, e.g. `-ffp-contract=off`).
+    Export(export::Args),
     /// SVG pictures of simulated runs (sets and trajectories, α and c, states and inputs).
     Plot(plot::Args),
     /// The main job on a shipped example: sets, standard, extended and smoothed extended IBT simulated, summary, CSVs, pictures.
@@ -189,6 +197,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Demo(args) => demo::run(&args),
     };

@@ -21,9 +21,10 @@ pub enum SolverArg {
     /// Every problem solved at every step (our verified simplex and exact
     /// QP, clarabel where the feasible set has an interior).
     Online,
-    /// c and κ from the explicit table (--table; located by its tree),
-    /// the reference governor still solved online: the runtime's
-    /// own governor QP is the next piece of work.
+    /// The explicit table (--table). Standard mode: the runtime's whole
+    /// control step (its own governor QP, the table's tree and law), as
+    /// deployed. Extended mode: c and κ from the table, the extended
+    /// governor still solved online (the runtime's is not built yet).
     Explicit,
 }
 
@@ -126,17 +127,30 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     .with_smoothing(if mode == Mode::Extended { mu } else { 0.0 })
     .with_rate(nu)
     .with_fallback(args.allow_fallback);
-    if let Some(path) = table {
-        let law = law_for(path, &ctl.data)?;
-        ctl = ctl.with_law(law);
-    }
-    let solver = if table.is_some() {
-        "explicit"
-    } else {
-        "online"
+    let law = table.map(|path| law_for(path, &ctl.data)).transpose()?;
+    // Who decides each step: the runtime's whole step (standard IBT), the
+    // online governor with the table's law (extended: the runtime's
+    // extended governor is not built yet), or everything online.
+    let (solver, stepper) = match (&law, mode) {
+        (Some(_), Mode::Standard) => ("explicit", "runtime"),
+        (Some(_), Mode::Extended) => ("explicit", "online governor, table law"),
+        (None, _) => ("online", "online"),
     };
-    let (rows, s) =
-        simulate(&ctl, &sys.state, &sys.input, &sc).map_err(|e| failure(e, &args.scenario))?;
+    let run = match (law, mode) {
+        (Some(t), Mode::Standard) => {
+            let settings = ibt_runtime::control::Settings {
+                policy: ctl.policy,
+                rate: nu,
+            };
+            ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
+        }
+        (Some(t), Mode::Extended) => {
+            ctl = ctl.with_law(t);
+            simulate(&ctl, &sys.state, &sys.input, &sc)
+        }
+        (None, _) => simulate(&ctl, &sys.state, &sys.input, &sc),
+    };
+    let (rows, s) = run.map_err(|e| failure(e, &args.scenario))?;
     if let Some(out) = &args.output {
         write_csv(
             out,
@@ -150,7 +164,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let violation = s.max_violation.max(0.0);
     if args.json {
         let v = json!({
-            "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": solver,
+            "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": solver, "step": stepper,
             "smoothing": ctl.smoothing, "rate": ctl.rate,
             "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
             "max_violation": violation,
@@ -167,7 +181,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver {solver}",
+            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver {solver} ({stepper})",
             sys.name,
             args.scenario.display(),
             mode.name(),

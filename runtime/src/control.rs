@@ -1,0 +1,372 @@
+//! The control step of the deployed controller (DESIGN.md §4 "Runtime",
+//! issue 10 item 4), standard IBT: the reference governor (7) by the
+//! runtime's own QP solver, the scaling factor `α` by its policy, point
+//! location in the table and the stored affine law.
+//!
+//! Exactly as the online controller (`ibt::online`) does it:
+//!
+//! 1. `α_lo = γ_Ωv(x − x̃)`; (7c)–(7d) need `α_lo + γ_Ωv(x̃) ≤ 1`;
+//! 2. (7) is the strictly convex QP in `ũ` at `α = α_lo` (DESIGN.md §3),
+//!    plus the rate term `ν‖B(ũ − ũ_prev)‖²_Qg` after the first step, every
+//!    row relaxed by [`EXACT_ROOM`] (more, up to [`RESTORE_TOL`], only if
+//!    round-off left the rows without a common point);
+//! 3. `α` in `[α_lo, α_hi]` by the policy;
+//! 4. `θ = (x − x̃)/α` (pulled onto `Ωv`), its region, `c` and `κ(θ)`;
+//! 5. `u = ũ + α κ`, and `x̃ ← A x̃ + B ũ`.
+//!
+//! [`Controller::new`] allocates every buffer; [`Controller::step`]
+//! allocates nothing and never panics: bad input, a state outside `Ωv`, an
+//! infeasible governor, an exhausted iteration cap are errors.
+
+// Index loops mirror the formulas (rows i, columns j).
+#![allow(clippy::needless_range_loop)]
+
+use crate::matrix::dot;
+use crate::problem::{self, QpBuffers};
+use crate::qp::{QpError, QpWorkspace};
+use crate::table::Table;
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// `α` below this counts as zero: the error is then zero and the
+/// regulation term vanishes (`θ = ε/α` is undefined). Shared with the
+/// online controller.
+pub const ALPHA_ZERO: f64 = 1e-12;
+/// Room added to every relaxation (the governor's rows here; restoration
+/// and second stages online), so that a feasible set reduced to a point is
+/// not declared empty by round-off (the online simplex, solving through
+/// the dual, reports even a 1e-16 infeasibility). A few solves a step for
+/// 200 steps stay below the 1e-9 constraint bar even where nothing
+/// contracts; 1e-13 proved too little room on the triple integrator, 1e-12
+/// too much drift on the double integrator. Shared with the online
+/// controller.
+pub const EXACT_ROOM: f64 = 3e-13;
+/// The largest relaxation before the governor is declared infeasible:
+/// round-off of a few steps (1e-10 each), far below any real infeasibility
+/// (a state outside `Ωv` by a visible amount). Shared with the online
+/// controller.
+pub const RESTORE_TOL: f64 = 1e-8;
+
+/// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlphaPolicy {
+    /// `α_lo = γ_Ωv(x − x̃)`: the governor gets the most authority.
+    Smallest,
+    /// `α_hi`: the regulation gets the most authority.
+    Largest,
+    /// The point nearest `γ_Ωo(ε)`: the error sits in `αΩo` (pure LQR on
+    /// the error) whenever the governor can afford it.
+    NearestInner,
+}
+
+impl AlphaPolicy {
+    pub const ALL: [AlphaPolicy; 3] = [
+        AlphaPolicy::Smallest,
+        AlphaPolicy::Largest,
+        AlphaPolicy::NearestInner,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            AlphaPolicy::Smallest => "smallest",
+            AlphaPolicy::Largest => "largest",
+            AlphaPolicy::NearestInner => "nearest-inner",
+        }
+    }
+    pub fn parse(s: &str) -> Option<AlphaPolicy> {
+        AlphaPolicy::ALL.into_iter().find(|p| p.name() == s)
+    }
+    /// The point of `[lo, hi]` this policy takes; `inner` is `γ_Ωo(ε)`.
+    pub fn select(self, lo: f64, hi: f64, inner: f64) -> f64 {
+        let hi = hi.max(lo);
+        match self {
+            AlphaPolicy::Smallest => lo,
+            AlphaPolicy::Largest => hi,
+            AlphaPolicy::NearestInner => inner.clamp(lo, hi),
+        }
+    }
+}
+
+/// The controller's settings, with the online controller's defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Default [`AlphaPolicy::NearestInner`] (the README's comparison).
+    pub policy: AlphaPolicy,
+    /// The rate weight `ν ≥ 0` (default 2, the online default).
+    pub rate: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Settings {
+        Settings {
+            policy: AlphaPolicy::NearestInner,
+            rate: 2.0,
+        }
+    }
+}
+
+/// Why a step was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepError {
+    /// An input of the wrong length; names it.
+    Length(&'static str),
+    /// A NaN or an infinity; names the input.
+    NonFinite(&'static str),
+    /// `x − x̃ ∉ Ωv` or `x̃ ∉ Ωv`: (7c)/(7d) cannot hold for any `α ≤ 1`.
+    OutsideOuter { gauge: f64 },
+    /// The governor QP has no solution (beyond round-off).
+    GovernorInfeasible,
+    /// The QP solver stopped (iteration cap, non-convex data).
+    Solver(QpError),
+    /// `θ` lies in no region of the table (a hole: never a guess).
+    NotInTable,
+}
+
+impl core::fmt::Display for StepError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            StepError::Length(what) => write!(f, "{what} has the wrong length"),
+            StepError::NonFinite(what) => write!(f, "non-finite {what}"),
+            StepError::OutsideOuter { gauge } => write!(
+                f,
+                "state outside the outer set: γ_Ωv(x − x̃) + γ_Ωv(x̃) = {gauge:.6} > 1"
+            ),
+            StepError::GovernorInfeasible => write!(f, "the reference governor is infeasible"),
+            StepError::Solver(e) => write!(f, "governor: {e}"),
+            StepError::NotInTable => {
+                write!(f, "the normalized error lies in no region of the table")
+            }
+        }
+    }
+}
+
+/// What one step decided (borrowed from the controller until the next
+/// step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step<'a> {
+    /// The input to apply, `u = ũ + α κ`.
+    pub u: &'a [f64],
+    /// The virtual input `ũ`.
+    pub ut: &'a [f64],
+    /// The scaling factor.
+    pub alpha: f64,
+    /// The interpolation coefficient `c(θ)` (0 when `α = 0`).
+    pub c: f64,
+    /// The region of `θ` (`None` when `α = 0`: no regulation).
+    pub region: Option<usize>,
+    /// The virtual state this step used, `x̃_k`.
+    pub xt: &'a [f64],
+    /// The new virtual state `x̃_(k+1) = A x̃ + B ũ`.
+    pub xt_next: &'a [f64],
+}
+
+/// The deployed standard-IBT controller over a loaded table.
+#[derive(Debug, Clone)]
+pub struct Controller<'t> {
+    table: &'t Table,
+    settings: Settings,
+    qp: QpWorkspace,
+    hess: Vec<f64>,
+    lin: Vec<f64>,
+    g: Vec<f64>,
+    h: Vec<f64>,
+    /// `2ν B'QgB`, the rate term's Hessian (m × m).
+    rate_hess: Vec<f64>,
+    xt: Vec<f64>,
+    xt_used: Vec<f64>,
+    ut: Vec<f64>,
+    has_prev: bool,
+    u: Vec<f64>,
+    kappa: Vec<f64>,
+    theta: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl<'t> Controller<'t> {
+    /// A controller on `table` whose virtual state starts at `xt0` (the
+    /// origin, or the initial state: Lemma III.3). Allocates every buffer
+    /// the steps need.
+    pub fn new(
+        table: &'t Table,
+        settings: Settings,
+        xt0: &[f64],
+    ) -> Result<Controller<'t>, StepError> {
+        let d = &table.data;
+        let (n, m) = (d.n(), d.m());
+        if xt0.len() != n {
+            return Err(StepError::Length("initial virtual state"));
+        }
+        if !xt0.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFinite("initial virtual state"));
+        }
+        if !(settings.rate.is_finite() && settings.rate >= 0.0) {
+            return Err(StepError::NonFinite("rate weight"));
+        }
+        let dims = problem::governor_reduced_dims(d);
+        let mut rate_hess = vec![0.0; m * m];
+        for i in 0..m {
+            for j in 0..m {
+                rate_hess[i * m + j] = 2.0 * settings.rate * problem::btqb(d, i, j);
+            }
+        }
+        Ok(Controller {
+            table,
+            settings,
+            qp: QpWorkspace::new(dims.vars, dims.rows),
+            hess: vec![0.0; dims.vars * dims.vars],
+            lin: vec![0.0; dims.vars],
+            g: vec![0.0; dims.rows * dims.vars],
+            h: vec![0.0; dims.rows],
+            rate_hess,
+            xt: xt0.to_vec(),
+            xt_used: vec![0.0; n],
+            ut: vec![0.0; m],
+            has_prev: false,
+            u: vec![0.0; m],
+            kappa: vec![0.0; m],
+            theta: vec![0.0; n],
+            scratch: vec![0.0; 2 * n],
+        })
+    }
+
+    /// The current virtual state `x̃`.
+    pub fn virtual_state(&self) -> &[f64] {
+        &self.xt
+    }
+
+    /// Sets the virtual state to `xt` and the previous virtual input (the
+    /// rate term's `ũ_prev`) to `prev` (`None`: as at the first step). For
+    /// restarts, and for holding two controllers on one state. No
+    /// allocation.
+    pub fn set_virtual_state(&mut self, xt: &[f64], prev: Option<&[f64]>) -> Result<(), StepError> {
+        let (n, m) = (self.xt.len(), self.ut.len());
+        if xt.len() != n || prev.is_some_and(|p| p.len() != m) {
+            return Err(StepError::Length("virtual state"));
+        }
+        if !xt.iter().chain(prev.unwrap_or(&[])).all(|v| v.is_finite()) {
+            return Err(StepError::NonFinite("virtual state"));
+        }
+        self.xt.copy_from_slice(xt);
+        self.has_prev = prev.is_some();
+        if let Some(p) = prev {
+            self.ut.copy_from_slice(p);
+        }
+        Ok(())
+    }
+
+    /// One step at state `x` toward the reference `xref_next`
+    /// (`xref_(k+1)`). On an error the controller's state is unchanged.
+    pub fn step(&mut self, x: &[f64], xref_next: &[f64]) -> Result<Step<'_>, StepError> {
+        let table = self.table;
+        let d = &table.data;
+        let (n, m) = (d.n(), d.m());
+        for (v, what) in [(x, "state"), (xref_next, "reference")] {
+            if v.len() != n {
+                return Err(StepError::Length(what));
+            }
+            if !v.iter().all(|a| a.is_finite()) {
+                return Err(StepError::NonFinite(what));
+            }
+        }
+        // 1. α_lo and (7c)–(7d).
+        for i in 0..n {
+            self.theta[i] = x[i] - self.xt[i];
+        }
+        let lo = d.outer.gauge(&self.theta);
+        let total = lo + d.outer.gauge(&self.xt);
+        if total.is_nan() || total > 1.0 + RESTORE_TOL {
+            return Err(StepError::OutsideOuter { gauge: total });
+        }
+        // 2. The governor QP in ũ (its rate term reads the previous ũ).
+        self.governor(lo.min(1.0), xref_next)?;
+        self.ut.copy_from_slice(&self.qp.solution()[..m]);
+        // 3. α.
+        let (alpha_lo, alpha_hi) =
+            problem::alpha_interval(d, x, &self.xt, &self.ut, &mut self.scratch[..n]);
+        for i in 0..n {
+            self.theta[i] = x[i] - self.xt[i];
+        }
+        let inner = d.inner.gauge(&self.theta);
+        let alpha = self.settings.policy.select(alpha_lo, alpha_hi, inner);
+        // 4. The law at θ.
+        let (c, region) = if alpha <= ALPHA_ZERO {
+            self.kappa.fill(0.0);
+            (0.0, None)
+        } else {
+            for i in 0..n {
+                self.theta[i] /= alpha;
+            }
+            let g = d.outer.gauge(&self.theta).max(1.0);
+            for i in 0..n {
+                self.theta[i] /= g;
+            }
+            let k = table.locate(&self.theta).ok_or(StepError::NotInTable)?;
+            let c = table.eval(k, &self.theta, &mut self.kappa, &mut self.scratch);
+            (c, Some(k))
+        };
+        // 5. u and the new virtual state.
+        for j in 0..m {
+            self.u[j] = self.ut[j] + alpha * self.kappa[j];
+        }
+        self.xt_used.copy_from_slice(&self.xt);
+        for i in 0..n {
+            self.xt[i] = dot(d.a.row(i), &self.xt_used) + dot(d.b.row(i), &self.ut);
+        }
+        self.has_prev = true;
+        Ok(Step {
+            u: &self.u,
+            ut: &self.ut,
+            alpha,
+            c,
+            region,
+            xt: &self.xt_used,
+            xt_next: &self.xt,
+        })
+    }
+
+    /// (7) at `α`: the reduced QP with the rate term, every row relaxed by
+    /// [`EXACT_ROOM`]; if round-off leaves no common point, relaxed by the
+    /// shortfall too, up to [`RESTORE_TOL`].
+    fn governor(&mut self, alpha: f64, r: &[f64]) -> Result<(), StepError> {
+        let table = self.table;
+        let d = &table.data;
+        let m = d.m();
+        problem::governor_reduced(
+            d,
+            &self.xt,
+            r,
+            alpha,
+            &mut QpBuffers {
+                hess: &mut self.hess,
+                lin: &mut self.lin,
+                g: &mut self.g,
+                h: &mut self.h,
+            },
+        );
+        if self.has_prev && self.settings.rate > 0.0 {
+            // + ν‖B(ũ − ũ_prev)‖²_Qg: Hessian 2νB'QgB, linear −2νB'QgB ũ_prev.
+            for i in 0..m {
+                for j in 0..m {
+                    self.hess[i * m + j] += self.rate_hess[i * m + j];
+                }
+                self.lin[i] -= dot(&self.rate_hess[i * m..(i + 1) * m], &self.ut);
+            }
+        }
+        self.h.iter_mut().for_each(|h| *h += EXACT_ROOM);
+        let mut relaxed = EXACT_ROOM;
+        loop {
+            match self.qp.solve(&self.hess, &self.lin, &self.g, &self.h) {
+                Ok(_) => return Ok(()),
+                Err(QpError::Infeasible { excess, .. }) if excess > 0.0 => {
+                    let more = excess + EXACT_ROOM;
+                    relaxed += more;
+                    if relaxed > RESTORE_TOL {
+                        return Err(StepError::GovernorInfeasible);
+                    }
+                    self.h.iter_mut().for_each(|h| *h += more);
+                }
+                Err(QpError::Infeasible { .. }) => return Err(StepError::GovernorInfeasible),
+                Err(e) => return Err(StepError::Solver(e)),
+            }
+        }
+    }
+}

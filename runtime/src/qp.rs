@@ -1,0 +1,432 @@
+//! A small dense QP solver for the control step (issue 10 item 3):
+//! `min ½ z'Hz + q'z  s.t.  G z ≤ h`, `H ≻ 0`, by the dual active-set
+//! method of Goldfarb and Idnani — the method of DAQP and QuadProg.
+//!
+//! It starts at the unconstrained minimizer and adds the most violated
+//! row, moving primal and dual together so that the iterate stays optimal
+//! for the rows in the active set; a row whose multiplier would turn
+//! negative is dropped. Every iterate is dual feasible, so there is no
+//! phase 1, and a thin or degenerate feasible set (rows that are nearly
+//! equalities, many rows through one point — the governor's set when
+//! `α` is near 1) needs no special care: a row linearly dependent on the
+//! active ones is added only by dropping another. When no multiplier can
+//! block, the rows are infeasible (Goldfarb–Idnani's certificate).
+//!
+//! The whole state is one [`QpWorkspace`], allocated once for the largest
+//! problem; [`QpWorkspace::solve`] allocates nothing. The active set's
+//! projections are recomputed from `L⁻¹G_A'` at each iteration instead of
+//! being updated by rotations: with at most `vars` active rows of a few
+//! variables that costs little and cannot drift.
+
+// Index loops mirror the formulas (rows i, columns j).
+#![allow(clippy::needless_range_loop)]
+
+use crate::matrix::{dot, sqrt};
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// A row holds at the solution when its excess is at most this, relative
+/// to the row's scale `‖g_i‖₁·max(1, ‖z‖∞) + |h_i|`: the round-off of
+/// evaluating it.
+pub const QP_FEASIBILITY_TOL: f64 = 1e-12;
+/// A row is linearly dependent on the active rows when what is left of it
+/// after projection is below this, relative to its norm in the metric of
+/// `H` (the same scale Goldfarb–Idnani's step uses).
+pub const QP_DEPENDENCE_TOL: f64 = 1e-12;
+/// A Cholesky pivot below this, relative to the largest diagonal entry of
+/// `H`, means `H` is not positive definite.
+pub const QP_PIVOT_TOL: f64 = 1e-14;
+
+/// Why a QP has no answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum QpError {
+    /// `H` is not positive definite.
+    NotConvex,
+    /// No point satisfies the rows; `row` is the one that could not be
+    /// met, `excess` by how much (in its own units) at the last iterate.
+    /// On a degenerate vertex (more rows through a point than variables)
+    /// round-off can end here with an excess of ~1e-17: the caller decides
+    /// what is round-off, and relaxes by it (the control step does).
+    Infeasible { row: usize, excess: f64 },
+    /// The iteration cap was reached.
+    IterationLimit,
+    /// A problem larger than the workspace, or non-finite data.
+    BadProblem,
+}
+
+impl core::fmt::Display for QpError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            QpError::NotConvex => write!(f, "QP Hessian not positive definite"),
+            QpError::Infeasible { row, excess } => {
+                write!(f, "QP infeasible (row {row} exceeded by {excess:.2e})")
+            }
+            QpError::IterationLimit => write!(f, "QP iteration limit reached"),
+            QpError::BadProblem => write!(f, "QP larger than its workspace or not finite"),
+        }
+    }
+}
+
+/// Everything the solver needs, allocated once.
+#[derive(Debug, Clone)]
+pub struct QpWorkspace {
+    vars: usize,
+    rows: usize,
+    /// Lower Cholesky factor of `H`, row-major.
+    chol: Vec<f64>,
+    /// The solution.
+    z: Vec<f64>,
+    /// Active rows and their multipliers.
+    active: Vec<usize>,
+    dual: Vec<f64>,
+    /// `L⁻¹ G_A'`, column k for active row k (vars × vars, column-major).
+    proj: Vec<f64>,
+    /// `M'M` and its Cholesky factor (vars × vars).
+    gram: Vec<f64>,
+    /// Per-variable scratch.
+    w: Vec<f64>,
+    dz: Vec<f64>,
+    dl: Vec<f64>,
+    t: Vec<f64>,
+    /// Iterations of the last solve.
+    pub iterations: usize,
+    /// The cap on iterations (default `10·(vars + rows)`).
+    pub max_iterations: usize,
+}
+
+impl QpWorkspace {
+    /// A workspace for problems of up to `vars` variables and `rows` rows.
+    pub fn new(vars: usize, rows: usize) -> QpWorkspace {
+        QpWorkspace {
+            vars,
+            rows,
+            chol: vec![0.0; vars * vars],
+            z: vec![0.0; vars],
+            active: Vec::with_capacity(vars),
+            dual: Vec::with_capacity(vars),
+            proj: vec![0.0; vars * vars],
+            gram: vec![0.0; vars * vars],
+            w: vec![0.0; vars],
+            dz: vec![0.0; vars],
+            dl: vec![0.0; vars],
+            t: vec![0.0; vars],
+            iterations: 0,
+            max_iterations: 10 * (vars + rows),
+        }
+    }
+
+    /// The solution of the last successful solve.
+    pub fn solution(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// The rows active at the last solution.
+    pub fn active(&self) -> &[usize] {
+        &self.active
+    }
+
+    /// Solves `min ½ z'Hz + q'z s.t. G z ≤ h` with `H` (vars², row-major,
+    /// symmetric), `q` (vars), `G` (rows × vars, row-major), `h` (rows).
+    /// No allocation.
+    pub fn solve(
+        &mut self,
+        hess: &[f64],
+        q: &[f64],
+        g: &[f64],
+        h: &[f64],
+    ) -> Result<&[f64], QpError> {
+        let v = q.len();
+        let r = h.len();
+        if v == 0 || v > self.vars || r > self.rows || hess.len() != v * v || g.len() != r * v {
+            return Err(QpError::BadProblem);
+        }
+        let finite = |s: &[f64]| s.iter().all(|x| x.is_finite());
+        if !(finite(hess) && finite(q) && finite(g) && finite(h)) {
+            return Err(QpError::BadProblem);
+        }
+        if v == 1 {
+            return self.solve_scalar(hess[0], q[0], g, h);
+        }
+        self.factor(hess, v)?;
+        // The unconstrained minimizer z = −H⁻¹q.
+        for i in 0..v {
+            self.w[i] = -q[i];
+        }
+        self.solve_h(v);
+        self.z[..v].copy_from_slice(&self.w[..v]);
+        self.active.clear();
+        self.dual.clear();
+        self.iterations = 0;
+        loop {
+            let Some(p) = self.most_violated(g, h, v) else {
+                return Ok(&self.z[..v]);
+            };
+            self.add(p, g, h, v)?;
+        }
+    }
+
+    /// One variable (the governor of a single-input system): the
+    /// unconstrained minimizer clipped to the interval the rows leave — the
+    /// exact solution, in one pass over the rows.
+    fn solve_scalar(&mut self, hess: f64, q: f64, g: &[f64], h: &[f64]) -> Result<&[f64], QpError> {
+        if hess.is_nan() || hess <= 0.0 {
+            return Err(QpError::NotConvex);
+        }
+        self.active.clear();
+        self.dual.clear();
+        self.iterations = 1;
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        let (mut lo_row, mut hi_row) = (usize::MAX, usize::MAX);
+        for i in 0..h.len() {
+            if g[i] > 0.0 {
+                let b = h[i] / g[i];
+                if b < hi {
+                    (hi, hi_row) = (b, i);
+                }
+            } else if g[i] < 0.0 {
+                let b = h[i] / g[i];
+                if b > lo {
+                    (lo, lo_row) = (b, i);
+                }
+            } else if h[i] < 0.0 {
+                return Err(QpError::Infeasible {
+                    row: i,
+                    excess: -h[i],
+                });
+            }
+        }
+        if lo > hi {
+            return Err(QpError::Infeasible {
+                row: hi_row,
+                excess: g[hi_row] * (lo - hi),
+            });
+        }
+        let free = -q / hess;
+        let z = free.clamp(lo, hi);
+        if z == hi && free > hi {
+            self.active.push(hi_row);
+            self.dual.push((free - hi) * hess / g[hi_row]);
+        } else if z == lo && free < lo {
+            self.active.push(lo_row);
+            self.dual.push((free - lo) * hess / g[lo_row]);
+        }
+        self.z[0] = z;
+        Ok(&self.z[..1])
+    }
+
+    /// `H = L L'` into `chol`.
+    fn factor(&mut self, hess: &[f64], v: usize) -> Result<(), QpError> {
+        let scale = (0..v).map(|i| hess[i * v + i].abs()).fold(0.0, f64::max);
+        if scale <= 0.0 {
+            return Err(QpError::NotConvex);
+        }
+        for i in 0..v {
+            for j in 0..=i {
+                let mut s = hess[i * v + j];
+                for k in 0..j {
+                    s -= self.chol[i * v + k] * self.chol[j * v + k];
+                }
+                if i == j {
+                    if s <= QP_PIVOT_TOL * scale {
+                        return Err(QpError::NotConvex);
+                    }
+                    self.chol[i * v + i] = sqrt(s);
+                } else {
+                    self.chol[i * v + j] = s / self.chol[j * v + j];
+                }
+            }
+            for j in i + 1..v {
+                self.chol[i * v + j] = 0.0;
+            }
+        }
+        Ok(())
+    }
+
+    /// `w ← L⁻¹ w`.
+    fn forward(&mut self, v: usize) {
+        for i in 0..v {
+            let mut s = self.w[i];
+            for k in 0..i {
+                s -= self.chol[i * v + k] * self.w[k];
+            }
+            self.w[i] = s / self.chol[i * v + i];
+        }
+    }
+
+    /// `w ← L⁻ᵀ w`.
+    fn backward(&mut self, v: usize) {
+        for i in (0..v).rev() {
+            let mut s = self.w[i];
+            for k in i + 1..v {
+                s -= self.chol[k * v + i] * self.w[k];
+            }
+            self.w[i] = s / self.chol[i * v + i];
+        }
+    }
+
+    /// `w ← H⁻¹ w`.
+    fn solve_h(&mut self, v: usize) {
+        self.forward(v);
+        self.backward(v);
+    }
+
+    /// The row, not active, that the current point violates most relative
+    /// to its scale; `None` when every row holds.
+    fn most_violated(&self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
+        let zmax = self.z[..v].iter().fold(1.0f64, |a, x| a.max(x.abs()));
+        let mut best: Option<(usize, f64)> = None;
+        for i in 0..h.len() {
+            if self.active.contains(&i) {
+                continue;
+            }
+            let row = &g[i * v..(i + 1) * v];
+            let scale = row.iter().map(|x| x.abs()).sum::<f64>() * zmax + h[i].abs();
+            let excess = (dot(row, &self.z[..v]) - h[i]) / scale.max(f64::MIN_POSITIVE);
+            if excess > QP_FEASIBILITY_TOL && !matches!(best, Some((_, e)) if e >= excess) {
+                best = Some((i, excess));
+            }
+        }
+        best.map(|(i, _)| i)
+    }
+
+    /// Adds row `p` to the active set (Goldfarb–Idnani's step 2), dropping
+    /// rows whose multipliers reach zero on the way.
+    fn add(&mut self, p: usize, g: &[f64], h: &[f64], v: usize) -> Result<(), QpError> {
+        let row = &g[p * v..(p + 1) * v];
+        let mut lambda_p = 0.0;
+        loop {
+            self.iterations += 1;
+            if self.iterations > self.max_iterations {
+                return Err(QpError::IterationLimit);
+            }
+            let q = self.active.len();
+            // w = L⁻¹ g_p; the active rows' M = L⁻¹ G_A' (columns).
+            self.w[..v].copy_from_slice(row);
+            self.forward(v);
+            let norm_w2 = self.w[..v].iter().map(|x| x * x).sum::<f64>();
+            self.project(g, v, q);
+            // dλ_A = −(M'M)⁻¹ M'w, and what is left of w: w + M dλ_A.
+            for k in 0..q {
+                let col = &self.proj[k * v..(k + 1) * v];
+                self.dl[k] = -dot(col, &self.w[..v]);
+            }
+            self.gram_solve(q, v);
+            for i in 0..v {
+                let mut s = self.w[i];
+                for k in 0..q {
+                    s += self.proj[k * v + i] * self.dl[k];
+                }
+                self.t[i] = s;
+            }
+            let left2 = self.t[..v].iter().map(|x| x * x).sum::<f64>();
+            // With `vars` rows active they span everything: any other row
+            // depends on them (and the workspace holds no more).
+            let dependent = q >= v || left2 <= QP_DEPENDENCE_TOL * QP_DEPENDENCE_TOL * norm_w2;
+            // dz = −L⁻ᵀ (w + M dλ_A): the primal move per unit of λ_p.
+            if dependent {
+                self.dz[..v].fill(0.0);
+            } else {
+                self.w[..v].copy_from_slice(&self.t[..v]);
+                self.backward(v);
+                for i in 0..v {
+                    self.dz[i] = -self.w[i];
+                }
+            }
+            let excess = dot(row, &self.z[..v]) - h[p];
+            // Full step: the row becomes tight (g_p'dz = −‖w + M dλ‖² < 0).
+            let full = if dependent {
+                f64::INFINITY
+            } else {
+                excess / left2
+            };
+            // Partial step: the first active multiplier to reach zero.
+            let mut partial = f64::INFINITY;
+            let mut blocking = usize::MAX;
+            for k in 0..q {
+                if self.dl[k] < 0.0 {
+                    let t = self.dual[k] / -self.dl[k];
+                    if t < partial {
+                        partial = t;
+                        blocking = k;
+                    }
+                }
+            }
+            if full == f64::INFINITY && partial == f64::INFINITY {
+                return Err(QpError::Infeasible { row: p, excess });
+            }
+            let step = full.min(partial).max(0.0);
+            for i in 0..v {
+                self.z[i] += step * self.dz[i];
+            }
+            for k in 0..q {
+                self.dual[k] = (self.dual[k] + step * self.dl[k]).max(0.0);
+            }
+            lambda_p += step;
+            if full <= partial {
+                self.active.push(p);
+                self.dual.push(lambda_p);
+                return Ok(());
+            }
+            self.active.remove(blocking);
+            self.dual.remove(blocking);
+        }
+    }
+
+    /// `proj` ← `M = L⁻¹ G_A'` for the `q` active rows, and `gram` ← the
+    /// Cholesky factor of `M'M`.
+    fn project(&mut self, g: &[f64], v: usize, q: usize) {
+        for k in 0..q {
+            let a = self.active[k];
+            for i in 0..v {
+                let mut s = g[a * v + i];
+                for j in 0..i {
+                    s -= self.chol[i * v + j] * self.proj[k * v + j];
+                }
+                self.proj[k * v + i] = s / self.chol[i * v + i];
+            }
+        }
+        for a in 0..q {
+            for b in 0..=a {
+                let s = dot(
+                    &self.proj[a * v..(a + 1) * v],
+                    &self.proj[b * v..(b + 1) * v],
+                );
+                self.gram[a * v + b] = s;
+            }
+        }
+        // In-place Cholesky of the (positive definite: active rows are
+        // independent) Gram matrix, lower triangle.
+        for a in 0..q {
+            for b in 0..=a {
+                let mut s = self.gram[a * v + b];
+                for k in 0..b {
+                    s -= self.gram[a * v + k] * self.gram[b * v + k];
+                }
+                if a == b {
+                    self.gram[a * v + a] = sqrt(s.max(f64::MIN_POSITIVE));
+                } else {
+                    self.gram[a * v + b] = s / self.gram[b * v + b];
+                }
+            }
+        }
+    }
+
+    /// `dl ← (M'M)⁻¹ dl` with the Gram matrix factored by
+    /// [`QpWorkspace::project`] (stride `v`).
+    fn gram_solve(&mut self, q: usize, v: usize) {
+        for a in 0..q {
+            let mut s = self.dl[a];
+            for k in 0..a {
+                s -= self.gram[a * v + k] * self.dl[k];
+            }
+            self.dl[a] = s / self.gram[a * v + a];
+        }
+        for a in (0..q).rev() {
+            let mut s = self.dl[a];
+            for k in a + 1..q {
+                s -= self.gram[k * v + a] * self.dl[k];
+            }
+            self.dl[a] = s / self.gram[a * v + a];
+        }
+    }
+}

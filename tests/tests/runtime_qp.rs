@@ -1,0 +1,139 @@
+//! The runtime's dense QP solver (dual active set) against clarabel, an
+//! interior-point method written by others, on random strictly convex QPs:
+//! with interiors, with duplicated and opposite rows (thin sets, a row
+//! pair that pins a direction), with more active rows than variables at
+//! the optimum, and infeasible ones.
+
+use ibt::online::reference::{solve_qp, RefStatus};
+use ibt_runtime::qp::{QpError, QpWorkspace};
+use ibt_tests::Rng;
+use nalgebra::{DMatrix, DVector};
+
+/// Solutions agree to this, relative to `1 + ‖z‖∞` (clarabel polished).
+const AGREE: f64 = 1e-7;
+/// An infeasibility this small is round-off (the control step relaxes it).
+const ROUND_OFF: f64 = 1e-12;
+
+#[test]
+fn dense_qp_is_clarabel_on_random_problems() {
+    let mut rng = Rng::new(41);
+    let (mut optimal, mut infeasible, mut degenerate, mut retried, mut unjudged) = (0, 0, 0, 0, 0);
+    for trial in 0..5000 {
+        let v = 1 + trial % 5;
+        let rows = 2 + rng.below(25);
+        let l = rng.matrix(v, v);
+        let hess = &l * l.transpose() + DMatrix::identity(v, v) * 0.1;
+        let q = rng.vector(v) * 3.0;
+        let mut g = rng.matrix(rows, v);
+        let mut h = DVector::from_fn(rows, |_, _| rng.range(-0.5, 1.5));
+        let kind = trial % 4;
+        if kind == 1 {
+            // A thin slab: a row and its opposite, 1e-12 apart, plus a copy.
+            let r = g.row(0).into_owned();
+            g.row_mut(1).copy_from(&(-&r));
+            h[1] = -h[0] + 1e-12;
+            if rows > 2 {
+                g.row_mut(2).copy_from(&r);
+                h[2] = h[0];
+            }
+            degenerate += 1;
+        } else if kind == 2 {
+            // Many rows through one point: z0 is on all of them.
+            let z0 = rng.vector(v);
+            for i in 0..rows {
+                h[i] = g.row(i).dot(&z0.transpose());
+            }
+            degenerate += 1;
+        }
+        let flat = |m: &DMatrix<f64>| -> Vec<f64> {
+            (0..m.nrows())
+                .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+                .collect()
+        };
+        let mut ws = QpWorkspace::new(v, rows);
+        // As the control step uses it: an infeasibility of round-off size
+        // (a degenerate vertex, rows through one point) is relaxed away.
+        let mut relaxed = h.clone();
+        let ours = loop {
+            match ws.solve(&flat(&hess), q.as_slice(), &flat(&g), relaxed.as_slice()) {
+                Err(QpError::Infeasible { excess, .. }) if excess <= ROUND_OFF => {
+                    relaxed.add_scalar_mut(excess + 3e-13);
+                    retried += 1;
+                }
+                other => break other.map(DVector::from_column_slice),
+            }
+        };
+        let reference = solve_qp(
+            Some(&hess),
+            &q,
+            &g,
+            &h,
+            &DMatrix::zeros(0, v),
+            &DVector::zeros(0),
+        );
+        match (ours, reference.status) {
+            (Ok(z), RefStatus::Optimal) => {
+                let gap = (&z - &reference.x).amax() / (1.0 + reference.x.amax());
+                assert!(
+                    gap <= AGREE,
+                    "trial {trial} (kind {kind}): ours {z} vs clarabel {} (gap {gap:.1e})",
+                    reference.x
+                );
+                // Ours is feasible to round-off and no worse than clarabel.
+                let excess = (&g * &z - &h).max();
+                assert!(
+                    excess <= 1e-10 * (1.0 + h.amax()),
+                    "trial {trial}: excess {excess:.1e}"
+                );
+                optimal += 1;
+            }
+            (Err(QpError::Infeasible { .. }), RefStatus::Infeasible) => infeasible += 1,
+            // clarabel itself cannot finish some 1e-12 slabs: no verdict
+            // to compare with (counted, and kept rare).
+            (_, RefStatus::Failed) => unjudged += 1,
+            (ours, status) => {
+                panic!("trial {trial} (kind {kind}): ours {ours:?}, clarabel {status:?}")
+            }
+        }
+    }
+    println!("{optimal} optimal, {infeasible} infeasible, {degenerate} degenerate, {retried} round-off infeasibilities relaxed, {unjudged} clarabel could not solve");
+    assert!(unjudged * 100 <= optimal, "clarabel failed on {unjudged}");
+    assert!(
+        optimal > 1500 && infeasible > 200,
+        "{optimal} optimal, {infeasible} infeasible"
+    );
+}
+
+#[test]
+fn dense_qp_refuses_what_it_cannot_solve() {
+    let mut ws = QpWorkspace::new(2, 2);
+    // Not positive definite.
+    assert_eq!(
+        ws.solve(&[1.0, 0.0, 0.0, -1.0], &[0.0, 0.0], &[1.0, 0.0], &[1.0]),
+        Err(QpError::NotConvex)
+    );
+    // Larger than the workspace, or not finite.
+    assert_eq!(
+        ws.solve(&[1.0; 9], &[0.0; 3], &[0.0; 3], &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    assert_eq!(
+        ws.solve(&[1.0, 0.0, 0.0, 1.0], &[f64::NAN, 0.0], &[1.0, 0.0], &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    // x ≤ −1 and −x ≤ −1 (x ≥ 1): infeasible, in one variable and in two.
+    let mut one = QpWorkspace::new(1, 2);
+    assert!(matches!(
+        one.solve(&[1.0], &[0.0], &[1.0, -1.0], &[-1.0, -1.0]),
+        Err(QpError::Infeasible { .. })
+    ));
+    assert!(matches!(
+        ws.solve(
+            &[1.0, 0.0, 0.0, 1.0],
+            &[0.0, 0.0],
+            &[1.0, 0.0, -1.0, 0.0],
+            &[-1.0, -1.0]
+        ),
+        Err(QpError::Infeasible { .. })
+    ));
+}

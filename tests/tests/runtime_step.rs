@@ -1,0 +1,203 @@
+//! The runtime's control step (standard IBT: its own governor QP, the α
+//! policy, the table's law) against the fully online controller on every
+//! shipped scenario, step by step from the same states; and bad input
+//! refused with an error, never a panic.
+
+use ibt::explicit::{table, Explicit};
+use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::sets::design::Design;
+use ibt::sim::scenario::{Scenario, Virtual0};
+use ibt_runtime::control::{Controller, Settings, StepError};
+use ibt_runtime::table::Table;
+use ibt_tests::{shipped, shipped_systems};
+use nalgebra::DVector;
+
+/// The runtime's step and the online one must agree to this, relative to
+/// `max|gu|` (u, ũ) or absolutely (α, c): DESIGN.md §4's bar for κ.
+const STEP_TOL: f64 = 1e-6;
+
+fn table_of(name: &str) -> (ibt::system::System, Design, Table) {
+    let (sys, d) = shipped(name);
+    let e = Explicit::build(&sys, &d).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
+    (sys, d, Table::from_bytes(&bytes).expect("loads"))
+}
+
+fn scenarios(name: &str) -> Vec<&'static str> {
+    match name {
+        "double_integrator" => vec!["paper", "model_inside", "steps", "sinusoid"],
+        "four_state" => vec!["four_state"],
+        "triple_integrator" => vec!["triple_integrator"],
+        "two_input" => vec!["two_input"],
+        "unstable" => vec!["unstable"],
+        other => panic!("no scenario listed for {other}"),
+    }
+}
+
+#[test]
+fn runtime_step_is_the_online_step_on_every_shipped_scenario() {
+    for (name, _) in shipped_systems() {
+        let (sys, d, t) = table_of(&name);
+        let gu = sys.input.g().amax();
+        for file in scenarios(&name) {
+            let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
+            let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+            // Three starts: the scenario's; x̃ = 0 (with x̃ = x the error
+            // stays zero in standard IBT and the law is never used); and a
+            // state near a vertex of Ωv with x̃ = 0, the whole state an
+            // error for the law to regulate (the shipped scenarios of the
+            // bigger systems start at the origin).
+            let vertex = &d.outer_vertices.vertices[0] * 0.9;
+            let starts = [
+                (sc.x0.clone(), sc.virtual0),
+                (sc.x0.clone(), Virtual0::Origin),
+                (vertex, Virtual0::Origin),
+            ];
+            for (policy, (x0, start)) in AlphaPolicy::ALL
+                .into_iter()
+                .flat_map(|p| starts.clone().map(|s| (p, s)))
+            {
+                let online = OnlineController::new(d.controller_data(&sys), Mode::Standard, policy)
+                    .with_rate(2.0);
+                let xt0 = match start {
+                    Virtual0::Origin => DVector::zeros(sys.n()),
+                    Virtual0::State => x0.clone(),
+                };
+                let mut runtime =
+                    Controller::new(&t, Settings { policy, rate: 2.0 }, xt0.as_slice()).unwrap();
+                let (mut x, mut xt) = (x0.clone(), xt0);
+                let mut prev: Option<DVector<f64>> = None;
+                let (mut worst, mut regulated) = (0.0f64, 0);
+                for k in 0..sc.steps {
+                    let r = &sc.reference[k + 1];
+                    let so = online.step_after(&x, &xt, r, prev.as_ref()).unwrap();
+                    let sr = runtime
+                        .step(x.as_slice(), r.as_slice())
+                        .unwrap_or_else(|e| {
+                            panic!("{file} {policy:?} step {k}: runtime refused: {e}")
+                        });
+                    let du =
+                        so.u.iter()
+                            .zip(sr.u)
+                            .fold(0.0f64, |a, (p, q)| a.max((p - q).abs()));
+                    let dut = so
+                        .ut
+                        .iter()
+                        .zip(sr.ut)
+                        .fold(0.0f64, |a, (p, q)| a.max((p - q).abs()));
+                    let diff = (du / gu)
+                        .max(dut / gu)
+                        .max((so.alpha - sr.alpha).abs())
+                        .max((so.c - sr.c).abs());
+                    worst = worst.max(diff);
+                    regulated += usize::from(sr.region.is_some());
+                    assert!(
+                        diff <= STEP_TOL,
+                        "{file} {policy:?} step {k}: u {} vs {:?}, ũ {} vs {:?}, α {} vs {}, c {} vs {}",
+                        so.u, sr.u, so.ut, sr.ut, so.alpha, sr.alpha, so.c, sr.c
+                    );
+                    // Both from the same state: the runtime's own virtual
+                    // state must be the online one.
+                    let dxt = so
+                        .xt_next
+                        .iter()
+                        .zip(sr.xt_next)
+                        .fold(0.0f64, |a, (p, q)| a.max((p - q).abs()));
+                    assert!(
+                        dxt <= STEP_TOL * (1.0 + so.xt_next.amax()),
+                        "{file} step {k}: x̃ {dxt:.1e}"
+                    );
+                    x = &sys.a * &x + &sys.b * &so.u;
+                    xt = so.xt_next;
+                    prev = Some(so.ut);
+                    // Keep the runtime on the online virtual state, so that
+                    // round-off does not accumulate into a different run.
+                    runtime
+                        .set_virtual_state(xt.as_slice(), prev.as_ref().map(|p| p.as_slice()))
+                        .unwrap();
+                }
+                println!(
+                    "{file} {policy:?} from {:?} ({start:?}): {} steps, {regulated} through the table, worst difference {worst:.1e}",
+                    x0.as_slice(),
+                    sc.steps
+                );
+                if start == Virtual0::Origin && x0.amax() > 0.0 {
+                    assert!(regulated > 0, "{file}: the law was never used");
+                }
+            }
+        }
+    }
+}
+
+/// The runtime on its own, closed loop, against the online controller on
+/// its own: the two trajectories, each from its own decisions.
+#[test]
+fn runtime_trajectory_follows_the_online_one() {
+    let (sys, d, t) = table_of("double_integrator");
+    for file in ["paper", "model_inside", "steps", "sinusoid"] {
+        let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
+        let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+        let ctl = OnlineController::new(
+            d.controller_data(&sys),
+            Mode::Standard,
+            AlphaPolicy::NearestInner,
+        )
+        .with_rate(2.0);
+        let (rows, _) = ibt::sim::simulate::simulate(&ctl, &sys.state, &sys.input, &sc).unwrap();
+        let xt0 = match sc.virtual0 {
+            Virtual0::Origin => DVector::zeros(sys.n()),
+            Virtual0::State => sc.x0.clone(),
+        };
+        let mut runtime = Controller::new(&t, Settings::default(), xt0.as_slice()).unwrap();
+        let mut x = sc.x0.clone();
+        let mut worst = 0.0f64;
+        for (k, row) in rows.iter().enumerate() {
+            worst = worst.max((&x - &row.x).amax());
+            let s = runtime
+                .step(x.as_slice(), sc.reference[k + 1].as_slice())
+                .unwrap();
+            let u = DVector::from_column_slice(s.u);
+            x = &sys.a * &x + &sys.b * &u;
+        }
+        println!("{file}: runtime vs online trajectories, worst |Δx| {worst:.1e}");
+        assert!(
+            worst <= 1e-3,
+            "{file}: the runtime's run left the online one by {worst:.1e}"
+        );
+    }
+}
+
+#[test]
+fn runtime_step_refuses_bad_input() {
+    let (_, _, t) = table_of("double_integrator");
+    let mut c = Controller::new(&t, Settings::default(), &[0.0, 0.0]).unwrap();
+    assert_eq!(
+        c.step(&[0.0], &[0.0, 0.0]).unwrap_err(),
+        StepError::Length("state")
+    );
+    assert_eq!(
+        c.step(&[f64::NAN, 0.0], &[0.0, 0.0]).unwrap_err(),
+        StepError::NonFinite("state")
+    );
+    assert_eq!(
+        c.step(&[0.0, 0.0], &[f64::INFINITY, 0.0]).unwrap_err(),
+        StepError::NonFinite("reference")
+    );
+    assert!(matches!(
+        c.step(&[50.0, 0.0], &[0.0, 0.0]),
+        Err(StepError::OutsideOuter { .. })
+    ));
+    // After the refusals the controller is as it was.
+    assert_eq!(c.virtual_state(), &[0.0, 0.0]);
+    assert!(c.step(&[1.0, 0.0], &[0.0, 0.0]).is_ok());
+    assert!(Controller::new(&t, Settings::default(), &[0.0]).is_err());
+    assert!(Controller::new(
+        &t,
+        Settings {
+            rate: -1.0,
+            ..Settings::default()
+        },
+        &[0.0, 0.0]
+    )
+    .is_err());
+}
