@@ -26,6 +26,7 @@ fn help_for_every_command() {
         vec!["eval", "--help"],
         vec!["bench", "--help"],
         vec!["export", "--help"],
+        vec!["verify", "--help"],
     ] {
         let out = ibt().args(&args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
@@ -560,6 +561,57 @@ fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
         .status
         .success());
     (dir, table)
+}
+
+/// `ibt verify`: the double integrator's own table passes (exit 0, every
+/// difference within its bar); the same table with the vertex inputs of
+/// its law moved by 1 % of `max|gu|` fails (exit 1) on the law and on the
+/// steps.
+#[test]
+fn verify_passes_the_table_and_catches_a_wrong_law() {
+    use ibt::explicit::{table, Explicit};
+    let (dir, good) = double_integrator_table("verify");
+    let system = data("systems/double_integrator.toml");
+    let verify = |t: &PathBuf| {
+        ibt()
+            .current_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))
+            .arg("verify")
+            .arg(&system)
+            .arg(t)
+            .args(["--points", "300", "--json"])
+            .output()
+            .unwrap()
+    };
+    let out = verify(&good);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["scenarios"].as_array().unwrap().len(), 4);
+    assert!(v["steps"].as_u64().unwrap() > 1000);
+    // A wrong law for the same system.
+    let sys = ibt::system::System::from_file(&system).unwrap();
+    let d = ibt::sets::design::Design::compute(&sys).unwrap();
+    let e = Explicit::build(&sys, &d).unwrap();
+    let mut body = table::body(&sys, &d, &e);
+    for r in &mut body.regions {
+        r.w_offset[0] += 0.05; // max|gu| = 5
+    }
+    let bad = dir.join("bad.ibt");
+    table::write(&bad, &body).unwrap();
+    let out = verify(&bad);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(v["ok"], false);
+    assert!(v["law_kappa"].as_f64().unwrap() > 1e-3);
 }
 
 /// `ibt export`: the header and the source, nothing else; a file that is

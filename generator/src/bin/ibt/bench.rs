@@ -50,7 +50,7 @@ fn time(times: usize, mut f: impl FnMut()) -> f64 {
 
 /// Points of Ωv: uniform in its bounding box, kept when inside (a fixed
 /// linear congruential sequence: the same points every run).
-fn sample(table: &ibt_runtime::Table, outer: &[DVector<f64>], count: usize) -> Vec<Vec<f64>> {
+pub fn sample(table: &ibt_runtime::Table, outer: &[DVector<f64>], count: usize) -> Vec<Vec<f64>> {
     let n = table.n();
     let (lo, hi): (Vec<f64>, Vec<f64>) = (0..n)
         .map(|i| {

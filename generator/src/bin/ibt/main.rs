@@ -11,6 +11,7 @@ mod inspect;
 mod plot;
 mod sets;
 mod simulate;
+mod verify;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -64,6 +65,17 @@ enum Command {
     /// `outside` for a point outside Ωv (the numbers left empty); exit
     /// status 1 if a point inside Ωv is in no region (`unlocated`).
     Eval(eval::Args),
+    /// Check a table against the fully online controller: the law at points of Ωv, the step along scenarios.
+    ///
+    /// The law (c, κ from the table's tree and stored law against the
+    /// online LPs and their second stages) at points uniform in Ωv, within
+    /// 1e-6 of its boundary and inside Ωo; and, along the system's shipped
+    /// scenarios (or --scenario), the runtime's standard-IBT step against
+    /// the online one from the same state at every step (u, ũ, α, c). Exit
+    /// status 1 if a difference exceeds DESIGN.md's bars (|Δc| ≤ 1e-7,
+    /// ‖Δκ‖∞, ‖Δu‖∞ ≤ 1e-6·max|gu|), a point is in no region, or a step is
+    /// refused; 2 on bad input.
+    Verify(verify::Args),
     /// Time explicit and online side by side in one run: the control step, the law, point location.
     ///
     /// At sampled points θ of Ωv: the standard-IBT step at x = θ, x̃ = 0
@@ -197,6 +209,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Verify(args) => verify::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Demo(args) => demo::run(&args),

@@ -1,0 +1,229 @@
+//! `ibt verify SYSTEM TABLE`: the table against the fully online
+//! controller, on what the deployed controller does —
+//!
+//! 1. the law at points of `Ωv` (uniform, within 1e-6 of `∂Ωv`, inside
+//!    `Ωo`): the table's `c`, `κ` (tree location, stored law) against the
+//!    online LPs (10), (17) and their second stages;
+//! 2. the control step along scenarios: from the same state at every step,
+//!    the runtime's step (its own governor QP, standard IBT) against the
+//!    online step: `u`, `ũ`, `α`, `c`.
+//!
+//! The bars are DESIGN.md §4's: `|Δc| ≤ 1e-7`, `‖Δκ‖∞ ≤ 1e-6·max|gu|`, and
+//! the same for `u`, `ũ` and `α`. A difference above them, a point the
+//! table cannot locate, or a step either controller refuses is a failure
+//! (exit 1): a check that cannot complete does not pass.
+
+use crate::bench::sample;
+use crate::simulate::{law_for, policy, rate, PolicyArg};
+use crate::Failure;
+use ibt::online::{Mode, OnlineController};
+use ibt::sim::scenario::{Scenario, Virtual0};
+use ibt::system::System;
+use ibt_runtime::control::{Controller, Settings};
+use nalgebra::DVector;
+use serde_json::json;
+use std::path::PathBuf;
+
+/// `|Δc|` allowed (DESIGN.md §4).
+pub const C_BAR: f64 = 1e-7;
+/// `‖Δκ‖∞`, `‖Δu‖∞`, `‖Δũ‖∞` allowed, relative to `max|gu|`, and `|Δα|`.
+pub const KAPPA_BAR: f64 = 1e-6;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A system file (TOML).
+    system: PathBuf,
+    /// Its table, from `ibt generate`.
+    table: PathBuf,
+    /// Points of Ωv for the law (a third uniform, a third within 1e-6 of
+    /// ∂Ωv, a third in Ωo).
+    #[arg(long, default_value_t = 3000)]
+    points: usize,
+    /// Scenarios to run step by step (repeatable). Default: the shipped
+    /// scenarios of this system (data/scenarios/paper.toml and
+    /// <system>.toml), those that exist.
+    #[arg(long)]
+    scenario: Vec<PathBuf>,
+    /// Print one JSON object: points, steps, the largest differences
+    /// (law_c, law_kappa, step_u, step_ut, step_alpha, step_c), the bars,
+    /// and ok.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Default)]
+struct Worst {
+    law_c: f64,
+    law_kappa: f64,
+    step_u: f64,
+    step_ut: f64,
+    step_alpha: f64,
+    step_c: f64,
+}
+
+fn amax_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+}
+
+pub fn run(args: &Args) -> Result<(), Failure> {
+    let sys = System::from_file(&args.system)
+        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let design = crate::design(&sys)?;
+    let nu = rate(None, &sys)?;
+    let online = OnlineController::new(
+        design.controller_data(&sys),
+        Mode::Standard,
+        policy(PolicyArg::NearestInner),
+    )
+    .with_rate(nu);
+    let table = law_for(&args.table, &online.data)?;
+    let scenarios: Vec<PathBuf> = if args.scenario.is_empty() {
+        let names: Vec<String> = if sys.name == "double_integrator" {
+            ["paper", "model_inside", "steps", "sinusoid"]
+                .map(String::from)
+                .to_vec()
+        } else {
+            vec![sys.name.clone()]
+        };
+        names
+            .iter()
+            .map(|n| PathBuf::from(format!("data/scenarios/{n}.toml")))
+            .filter(|p| p.exists())
+            .collect()
+    } else {
+        args.scenario.clone()
+    };
+    let gu = table.data.gu.iter().fold(0.0f64, |a, &g| a.max(g.abs()));
+    let (n, m) = (table.n(), table.m());
+    let mut worst = Worst::default();
+    // 1. The law at points of Ωv.
+    let uniform = sample(&table, &design.outer_vertices.vertices, args.points);
+    let points = uniform.iter().enumerate().map(|(i, p)| {
+        let outer = table.data.outer.gauge(p).max(f64::MIN_POSITIVE);
+        let inner = table.data.inner.gauge(p).max(f64::MIN_POSITIVE);
+        let scale = match i % 3 {
+            0 => 1.0,
+            1 => (1.0 - 1e-6) / outer,
+            // Inner gauge 0.1, 0.2, …, 1.0 in turn: inside Ωo ⊂ Ωv.
+            _ => ((i / 3) % 10 + 1) as f64 / 10.0 / inner,
+        };
+        p.iter().map(|v| v * scale).collect::<Vec<f64>>()
+    });
+    let (mut kappa, mut scratch) = (vec![0.0; m], vec![0.0; 2 * n]);
+    let mut count = 0;
+    for p in points {
+        count += 1;
+        let theta = DVector::from_column_slice(&p);
+        let (c, rho) = online
+            .ibc(&theta)
+            .map_err(|e| Failure::Internal(format!("online IBC LP at {p:?}: {e}")))?;
+        let k_online = online
+            .kappa(&theta, c, &rho)
+            .map_err(|e| Failure::Internal(format!("online vertex LP at {p:?}: {e}")))?;
+        let k = table.locate(&p).ok_or_else(|| {
+            Failure::Internal(format!("{p:?} is inside Ωv but in no region of the table"))
+        })?;
+        let c_table = table.eval(k, &p, &mut kappa, &mut scratch);
+        worst.law_c = worst.law_c.max((c - c_table).abs());
+        worst.law_kappa = worst
+            .law_kappa
+            .max(amax_diff(k_online.as_slice(), &kappa) / gu);
+    }
+    // 2. The step along each scenario, from the same state; each run as
+    // written and again from near a vertex of Ωv with x̃ = 0 (a start at
+    // x̃ = x keeps the error, and so the law, at zero in standard IBT).
+    let near_vertex = design.outer_vertices.vertices.first().map(|v| v * 0.9);
+    let mut steps = 0;
+    let runs = scenarios.iter().flat_map(|path| {
+        [false, true]
+            .into_iter()
+            .filter(|&v| !v || near_vertex.is_some())
+            .map(move |v| (path, v))
+    });
+    for (path, from_vertex) in runs {
+        let mut sc = Scenario::from_file(path, &sys.a, &sys.b)
+            .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+        if let (true, Some(v)) = (from_vertex, &near_vertex) {
+            sc.x0 = v.clone();
+            sc.virtual0 = Virtual0::Origin;
+        }
+        let xt0 = match sc.virtual0 {
+            Virtual0::Origin => DVector::zeros(n),
+            Virtual0::State => sc.x0.clone(),
+        };
+        let settings = Settings {
+            policy: online.policy,
+            rate: nu,
+        };
+        let mut runtime = Controller::new(&table, settings, xt0.as_slice())
+            .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
+        let (mut x, mut xt, mut prev) = (sc.x0.clone(), xt0, None::<DVector<f64>>);
+        for k in 0..sc.steps {
+            let r = &sc.reference[k + 1];
+            let at = |e: &dyn std::fmt::Display| {
+                Failure::Internal(format!("{} step {k}: {e}", path.display()))
+            };
+            let so = online
+                .step_after(&x, &xt, r, prev.as_ref())
+                .map_err(|e| at(&e))?;
+            runtime
+                .set_virtual_state(xt.as_slice(), prev.as_ref().map(|p| p.as_slice()))
+                .map_err(|e| at(&e))?;
+            let sr = runtime
+                .step(x.as_slice(), r.as_slice())
+                .map_err(|e| at(&e))?;
+            worst.step_u = worst.step_u.max(amax_diff(so.u.as_slice(), sr.u) / gu);
+            worst.step_ut = worst.step_ut.max(amax_diff(so.ut.as_slice(), sr.ut) / gu);
+            worst.step_alpha = worst.step_alpha.max((so.alpha - sr.alpha).abs());
+            worst.step_c = worst.step_c.max((so.c - sr.c).abs());
+            x = &sys.a * &x + &sys.b * &so.u;
+            xt = so.xt_next;
+            prev = Some(so.ut);
+            steps += 1;
+        }
+    }
+    let checks = [
+        ("law: |Δc|", worst.law_c, C_BAR),
+        ("law: ‖Δκ‖∞/max|gu|", worst.law_kappa, KAPPA_BAR),
+        ("step: ‖Δu‖∞/max|gu|", worst.step_u, KAPPA_BAR),
+        ("step: ‖Δũ‖∞/max|gu|", worst.step_ut, KAPPA_BAR),
+        ("step: |Δα|", worst.step_alpha, KAPPA_BAR),
+        ("step: |Δc|", worst.step_c, C_BAR),
+    ];
+    let ok = checks.iter().all(|(_, v, bar)| v <= bar);
+    if args.json {
+        let out = json!({
+            "system": sys.name, "points": count, "steps": steps,
+            "scenarios": scenarios.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "law_c": worst.law_c, "law_kappa": worst.law_kappa,
+            "step_u": worst.step_u, "step_ut": worst.step_ut,
+            "step_alpha": worst.step_alpha, "step_c": worst.step_c,
+            "c_bar": C_BAR, "kappa_bar": KAPPA_BAR, "ok": ok,
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("serializable")
+        );
+    } else {
+        println!(
+            "{}: {count} points of Ωv, {steps} steps of {} scenario(s), each as written and from near a vertex of Ωv",
+            sys.name,
+            scenarios.len()
+        );
+        for (name, v, bar) in checks {
+            println!(
+                "  {:4} {name:<22} {v:.2e}  (bar {bar:.0e})",
+                if v <= bar { "ok" } else { "FAIL" }
+            );
+        }
+    }
+    if ok {
+        Ok(())
+    } else {
+        Err(Failure::Internal(
+            "the table and the online controller differ beyond the bars".into(),
+        ))
+    }
+}
