@@ -208,13 +208,16 @@ impl<'t> Controller<'t> {
                 rate_hess[i * m + j] = 2.0 * settings.rate * problem::btqb(d, i, j);
             }
         }
+        // The governor's rows do not move: written once.
+        let mut g = vec![0.0; dims.rows * dims.vars];
+        problem::governor_reduced_rows(d, &mut g);
         Ok(Controller {
             table,
             settings,
             qp: QpWorkspace::new(dims.vars, dims.rows),
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
-            g: vec![0.0; dims.rows * dims.vars],
+            g,
             h: vec![0.0; dims.rows],
             rate_hess,
             xt: xt0.to_vec(),
@@ -272,7 +275,8 @@ impl<'t> Controller<'t> {
             self.theta[i] = x[i] - self.xt[i];
         }
         let lo = d.outer.gauge(&self.theta);
-        let total = lo + d.outer.gauge(&self.xt);
+        let xt_gauge = d.outer.gauge(&self.xt);
+        let total = lo + xt_gauge;
         if total.is_nan() || total > 1.0 + RESTORE_TOL {
             return Err(StepError::OutsideOuter { gauge: total });
         }
@@ -280,11 +284,15 @@ impl<'t> Controller<'t> {
         self.governor(lo.min(1.0), xref_next)?;
         self.ut.copy_from_slice(&self.qp.solution()[..m]);
         // 3. α.
-        let (alpha_lo, alpha_hi) =
-            problem::alpha_interval(d, x, &self.xt, &self.ut, &mut self.scratch[..n]);
-        for i in 0..n {
-            self.theta[i] = x[i] - self.xt[i];
-        }
+        let (alpha_lo, alpha_hi) = problem::alpha_interval_from(
+            d,
+            lo,
+            xt_gauge,
+            &self.xt,
+            &self.ut,
+            &mut self.scratch[..n],
+        );
+        // θ still holds x − x̃.
         let inner = d.inner.gauge(&self.theta);
         let alpha = self.settings.policy.select(alpha_lo, alpha_hi, inner);
         // 4. The law at θ.
@@ -330,7 +338,7 @@ impl<'t> Controller<'t> {
         let table = self.table;
         let d = &table.data;
         let m = d.m();
-        problem::governor_reduced(
+        problem::governor_reduced_data(
             d,
             &self.xt,
             r,

@@ -25,9 +25,17 @@ impl NormalizedPolytope {
     /// The gauge `γ(x) = max(0, maxᵢ Fᵢ x)`: the smallest `α ≥ 0` with
     /// `x ∈ αΩ`.
     pub fn gauge(&self, x: &[f64]) -> f64 {
-        (0..self.f.rows())
-            .map(|i| dot(self.f.row(i), x))
-            .fold(0.0, f64::max)
+        // A plain comparison, not `f64::max`: the same value for numbers
+        // (a NaN row is skipped either way), without `max`'s NaN handling
+        // on the step's hottest loop.
+        let mut g = 0.0;
+        for row in self.f.data().chunks_exact(self.f.cols().max(1)) {
+            let v = dot(row, x);
+            if v > g {
+                g = v;
+            }
+        }
+        g
     }
     pub fn contains(&self, x: &[f64], tol: f64) -> bool {
         self.gauge(x) <= 1.0 + tol

@@ -120,13 +120,43 @@ pub fn governor_reduced(
     alpha: f64,
     b: &mut QpBuffers<'_>,
 ) {
+    governor_reduced_rows(d, b.g);
+    governor_reduced_data(d, xt, r, alpha, b);
+}
+
+/// The rows `G` of [`governor_reduced`], `[Fu; Fv B]`: the same at every
+/// step, so the runtime writes them once.
+pub fn governor_reduced_rows(d: &ControllerData, g: &mut [f64]) {
     let (n, m) = (d.n(), d.m());
+    let pu = d.gu.len();
+    for i in 0..pu {
+        g[i * m..(i + 1) * m].copy_from_slice(d.fu.row(i));
+    }
+    for i in 0..d.outer.facets() {
+        let fv = d.outer.f().row(i);
+        let row = pu + i;
+        for j in 0..m {
+            g[row * m + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
+        }
+    }
+}
+
+/// Everything of [`governor_reduced`] but its rows: the objective and the
+/// right-hand side, which move with `x̃`, `r` and `α`. Leaves `b.g` alone.
+pub fn governor_reduced_data(
+    d: &ControllerData,
+    xt: &[f64],
+    r: &[f64],
+    alpha: f64,
+    b: &mut QpBuffers<'_>,
+) {
+    let n = d.n();
     let dims = governor_reduced_dims(d);
-    b.clear();
+    b.hess.fill(0.0);
+    b.lin.fill(0.0);
     governor_objective(d, xt, r, dims.vars, 0, b);
     let pu = d.gu.len();
     for i in 0..pu {
-        b.g[i * m..(i + 1) * m].copy_from_slice(d.fu.row(i));
         b.h[i] = (1.0 - alpha) * d.gu[i];
     }
     // A x̃ once, not once per row (the rows are most of the step's cost),
@@ -140,16 +170,12 @@ pub fn governor_reduced(
     }
     for i in 0..d.outer.facets() {
         let fv = d.outer.f().row(i);
-        let row = pu + i;
-        for j in 0..m {
-            b.g[row * m + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
-        }
         let fax = if small {
             dot(fv, &ax[..n])
         } else {
             (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum()
         };
-        b.h[row] = (1.0 - alpha) - fax;
+        b.h[pu + i] = (1.0 - alpha) - fax;
     }
 }
 
@@ -383,7 +409,21 @@ pub fn alpha_interval(
         scratch[k] = x[k] - xt[k];
     }
     let lo = d.outer.gauge(&scratch[..n]);
-    let mut worst = d.outer.gauge(&xt[..n]);
+    alpha_interval_from(d, lo, d.outer.gauge(&xt[..n]), xt, ut, scratch)
+}
+
+/// [`alpha_interval`] given `α_lo = γ_Ωv(x − x̃)` and `γ_Ωv(x̃)`, which the
+/// control step has already computed.
+pub fn alpha_interval_from(
+    d: &ControllerData,
+    lo: f64,
+    xt_gauge: f64,
+    xt: &[f64],
+    ut: &[f64],
+    scratch: &mut [f64],
+) -> (f64, f64) {
+    let n = d.n();
+    let mut worst = xt_gauge;
     for i in 0..d.gu.len() {
         worst = worst.max(dot(d.fu.row(i), ut) / d.gu[i]);
     }
