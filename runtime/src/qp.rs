@@ -44,9 +44,12 @@ pub enum QpError {
     NotConvex,
     /// No point satisfies the rows; `row` is the one that could not be
     /// met, `excess` by how much (in its own units) at the last iterate.
-    /// On a degenerate vertex (more rows through a point than variables)
-    /// round-off can end here with an excess of ~1e-17: the caller decides
-    /// what is round-off, and relaxes by it (the control step does).
+    /// With one variable `excess` is the least relaxation of every row
+    /// that leaves a common point (as the online restoration computes it);
+    /// with more, the blocking row's excess. On a degenerate vertex (more
+    /// rows through a point than variables) round-off can end here with an
+    /// excess of ~1e-17: the caller decides what is round-off, and relaxes
+    /// by it (the control step does).
     Infeasible { row: usize, excess: f64 },
     /// The iteration cap was reached.
     IterationLimit,
@@ -188,17 +191,13 @@ impl QpWorkspace {
                 if b > lo {
                     (lo, lo_row) = (b, i);
                 }
-            } else if h[i] < 0.0 {
-                return Err(QpError::Infeasible {
-                    row: i,
-                    excess: -h[i],
-                });
             }
         }
-        if lo > hi {
+        let flat_infeasible = (0..h.len()).any(|i| g[i] == 0.0 && h[i] < 0.0);
+        if lo > hi || flat_infeasible {
             return Err(QpError::Infeasible {
-                row: hi_row,
-                excess: g[hi_row] * (lo - hi),
+                row: if lo > hi { hi_row } else { lo_row },
+                excess: least_relaxation(g, h),
             });
         }
         let free = -q / hess;
@@ -429,4 +428,29 @@ impl QpWorkspace {
             self.dl[a] = s / self.gram[a * v + a];
         }
     }
+}
+
+/// For one variable, the least `s` such that every row relaxed by `s`,
+/// `g_i z ≤ h_i + s`, leaves a common point: the online controller's
+/// restoration value (its LP `min s s.t. G z − s ≤ h`), here in closed
+/// form. A pair of rows `a z ≤ h_i` (`a > 0`) and `−b z ≤ h_j` (`b > 0`)
+/// needs `s ≥ −(a h_j + b h_i)/(a + b)`; a row without `z` needs
+/// `s ≥ −h`. Relaxing by the excess of one row instead over-relaxes by up
+/// to `a/b` (800× on the double integrator's thin governor sets), and the
+/// steps then drift apart from the online ones.
+fn least_relaxation(g: &[f64], h: &[f64]) -> f64 {
+    let mut s = f64::NEG_INFINITY;
+    for i in 0..h.len() {
+        if g[i] == 0.0 {
+            s = s.max(-h[i]);
+        } else if g[i] > 0.0 {
+            for j in 0..h.len() {
+                if g[j] < 0.0 {
+                    let (a, b) = (g[i], -g[j]);
+                    s = s.max(-(a * h[j] + b * h[i]) / (a + b));
+                }
+            }
+        }
+    }
+    s
 }

@@ -200,27 +200,7 @@ fn closed_loop_run(
     let ctl = OnlineController::new(d.controller_data(sys), mode, policy)
         .with_smoothing(mu)
         .with_rate(nu);
-    let t = rng.uniform();
-    let x0 = point_in_outer(&mut rng, d, t);
-    let mut reference = Vec::new();
-    let mut level = rng.vector(n) * 3.0;
-    for k in 0..=steps {
-        if rng.below(25) == 0 {
-            level = rng.vector(n) * 3.0; // a jump, often outside X
-        }
-        reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
-    }
-    let virtual0 = if run.is_multiple_of(2) {
-        Virtual0::Origin
-    } else {
-        Virtual0::State
-    };
-    let sc = Scenario {
-        steps,
-        x0,
-        virtual0,
-        reference,
-    };
+    let sc = random_scenario(&mut rng, d, run, steps);
     let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
         .unwrap_or_else(|e| panic!("{name} {mode:?} μ = {mu} ν = {nu} run {run}: {e}"));
     // Without allow_fallback a fallback is an error above; the counter
@@ -237,6 +217,78 @@ fn closed_loop_run(
         s.max_error_excess
     );
     (s.max_violation, s.max_error_excess)
+}
+
+/// Scenario `run` of the random closed-loop tests: a random start in Ωv
+/// (virtual state at the origin for even runs, at the state for odd ones)
+/// and a reference that wanders and jumps, often outside X.
+pub fn random_scenario(rng: &mut Rng, d: &Design, run: usize, steps: usize) -> Scenario {
+    let n = d.outer.dim();
+    let t = rng.uniform();
+    let x0 = point_in_outer(rng, d, t);
+    let mut reference = Vec::new();
+    let mut level = rng.vector(n) * 3.0;
+    for k in 0..=steps {
+        if rng.below(25) == 0 {
+            level = rng.vector(n) * 3.0; // a jump, often outside X
+        }
+        reference.push(&level + DVector::from_element(n, (k as f64 / 9.0).sin()));
+    }
+    let virtual0 = if run.is_multiple_of(2) {
+        Virtual0::Origin
+    } else {
+        Virtual0::State
+    };
+    Scenario {
+        steps,
+        x0,
+        virtual0,
+        reference,
+    }
+}
+
+/// [`closed_loop`] with the runtime's control step on `table` (standard
+/// IBT), the same scenarios, policies and rate terms, and the same checks
+/// at every step. Returns the worst violation and error excess.
+pub fn runtime_closed_loop(
+    name: &str,
+    sys: &System,
+    d: &Design,
+    table: &ibt_runtime::Table,
+    runs: usize,
+    steps: usize,
+    tol: f64,
+) -> (f64, f64) {
+    let n = sys.n();
+    let (mut viol, mut excess) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for run in 0..runs {
+        let mut rng = Rng::new(((n as u64) << 32) + run as u64);
+        let settings = ibt_runtime::control::Settings {
+            policy: AlphaPolicy::ALL[run % 3],
+            rate: if (run / 4) % 2 == 1 {
+                ibt::online::DEFAULT_RATE
+            } else {
+                0.0
+            },
+        };
+        let sc = random_scenario(&mut rng, d, run, steps);
+        let (_, s) =
+            ibt::sim::simulate::simulate_runtime(table, settings, &sys.state, &sys.input, &sc)
+                .unwrap_or_else(|e| panic!("{name} runtime run {run} ({settings:?}): {e}"));
+        assert!(
+            s.max_violation <= tol,
+            "{name} runtime run {run}: violation {}",
+            s.max_violation
+        );
+        assert!(
+            s.max_error_excess <= tol,
+            "{name} runtime run {run}: error excess {}",
+            s.max_error_excess
+        );
+        viol = viol.max(s.max_violation);
+        excess = excess.max(s.max_error_excess);
+    }
+    (viol, excess)
 }
 
 /// A random system file: `A = I + 0.15·N(0, 1)`, `B = 0.2·N(0, 1)`, state

@@ -167,6 +167,20 @@ fn runtime_trajectory_follows_the_online_one() {
     }
 }
 
+/// The random closed-loop scenarios of the online controller (starts all
+/// over Ωv, references jumping far outside X, all policies, with and
+/// without the rate term) with the runtime's step: at every step u ∈ U,
+/// x ∈ X, x − x̃ ∈ αΩv, every step feasible (Propositions III.1–III.4), to
+/// DESIGN.md's 1e-9.
+#[test]
+fn runtime_closed_loop_properties_on_random_scenarios() {
+    for (name, _) in shipped_systems() {
+        let (sys, d, t) = table_of(&name);
+        let (viol, excess) = ibt_tests::runtime_closed_loop(&name, &sys, &d, &t, 60, 200, 1e-9);
+        println!("{name}: 60 random runs × 200 steps, worst violation {viol:.1e}, error excess {excess:.1e}");
+    }
+}
+
 #[test]
 fn runtime_step_refuses_bad_input() {
     let (_, _, t) = table_of("double_integrator");
