@@ -144,25 +144,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         }));
         // The law alone at θ: two LPs and their second stages online, point
         // location and two affine maps explicit.
-        let (c, rho) = online
-            .ibc(&theta)
-            .map_err(|e| Failure::Internal(format!("online IBC LP at {theta:?}: {e}")))?;
-        let k_online = online
-            .kappa(&theta, c, &rho)
-            .map_err(|e| Failure::Internal(format!("online vertex LP at {theta:?}: {e}")))?;
-        let k = table.locate(p).ok_or_else(|| {
-            Failure::Internal(format!(
-                "{theta:?} is inside Ωv but in no region of the table"
-            ))
-        })?;
-        table.eval(k, p, &mut kappa, &mut scratch);
-        worst_kappa = worst_kappa.max(
-            k_online
-                .iter()
-                .zip(&kappa)
-                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
-                / gu,
-        );
+        let (_, dk) = law_difference(&online, &table, p, &mut kappa, &mut scratch)?;
+        worst_kappa = worst_kappa.max(dk / gu);
         t.online_law.push(time(1, || {
             if let Ok((c, rho)) = online.ibc(&theta) {
                 black_box(online.kappa(&theta, c, &rho).ok());
@@ -236,6 +219,35 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// The law at `p` online (the LPs (10), (17) and their second stages) and
+/// from the table (its tree and stored maps): `(|Δc|, ‖Δκ‖∞)`. `kappa`
+/// (m) and `scratch` (2n) are the table's work space. A point in no region
+/// or an LP that fails is an internal failure.
+pub fn law_difference(
+    online: &OnlineController,
+    table: &ibt_runtime::Table,
+    p: &[f64],
+    kappa: &mut [f64],
+    scratch: &mut [f64],
+) -> Result<(f64, f64), Failure> {
+    let theta = DVector::from_column_slice(p);
+    let (c, rho) = online
+        .ibc(&theta)
+        .map_err(|e| Failure::Internal(format!("online IBC LP at {p:?}: {e}")))?;
+    let k_online = online
+        .kappa(&theta, c, &rho)
+        .map_err(|e| Failure::Internal(format!("online vertex LP at {p:?}: {e}")))?;
+    let k = table.locate(p).ok_or_else(|| {
+        Failure::Internal(format!("{p:?} is inside Ωv but in no region of the table"))
+    })?;
+    let c_table = table.eval(k, p, kappa, scratch);
+    let dk = k_online
+        .iter()
+        .zip(kappa.iter())
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    Ok(((c - c_table).abs(), dk))
 }
 
 #[derive(Default)]

@@ -13,7 +13,7 @@
 //! table cannot locate, or a step either controller refuses is a failure
 //! (exit 1): a check that cannot complete does not pass.
 
-use crate::bench::sample;
+use crate::bench::{law_difference, sample};
 use crate::simulate::{law_for, policy, rate, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
@@ -115,21 +115,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let mut count = 0;
     for p in points {
         count += 1;
-        let theta = DVector::from_column_slice(&p);
-        let (c, rho) = online
-            .ibc(&theta)
-            .map_err(|e| Failure::Internal(format!("online IBC LP at {p:?}: {e}")))?;
-        let k_online = online
-            .kappa(&theta, c, &rho)
-            .map_err(|e| Failure::Internal(format!("online vertex LP at {p:?}: {e}")))?;
-        let k = table.locate(&p).ok_or_else(|| {
-            Failure::Internal(format!("{p:?} is inside Ωv but in no region of the table"))
-        })?;
-        let c_table = table.eval(k, &p, &mut kappa, &mut scratch);
-        worst.law_c = worst.law_c.max((c - c_table).abs());
-        worst.law_kappa = worst
-            .law_kappa
-            .max(amax_diff(k_online.as_slice(), &kappa) / gu);
+        let (dc, dk) = law_difference(&online, &table, &p, &mut kappa, &mut scratch)?;
+        worst.law_c = worst.law_c.max(dc);
+        worst.law_kappa = worst.law_kappa.max(dk / gu);
     }
     // 2. The step along each scenario, from the same state; each run as
     // written and again from near a vertex of Ωv with x̃ = 0 (a start at
