@@ -614,6 +614,35 @@ fn verify_passes_the_table_and_catches_a_wrong_law() {
     assert!(v["law_kappa"].as_f64().unwrap() > 1e-3);
 }
 
+/// Output into a pipe that is closed early (`ibt sets … | head`): the
+/// process ends without a panic (killed by SIGPIPE, as Unix filters are,
+/// or done before the pipe closed).
+#[test]
+fn a_closed_pipe_is_not_a_panic() {
+    // `sets` prints with println! once the sets are computed, long after
+    // the reader below has gone.
+    let mut child = ibt()
+        .arg("sets")
+        .arg(data("systems/double_integrator.toml"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader goes away
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert!(
+            out.status.success() || out.status.signal() == Some(13),
+            "{:?}",
+            out.status
+        );
+    }
+}
+
 /// `ibt export`: the header and the source, nothing else; a file that is
 /// not a table is bad input (exit 2) and writes nothing.
 #[test]

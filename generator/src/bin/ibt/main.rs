@@ -201,6 +201,14 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
 }
 
 fn main() -> ExitCode {
+    // A closed pipe (`ibt eval … | head`) ends the process as it ends any
+    // Unix filter, instead of a panic from `println!`: Rust starts with
+    // SIGPIPE ignored.
+    #[cfg(unix)]
+    // SAFETY: `signal` with SIG_DFL, before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sets(args) => sets::run(&args),
