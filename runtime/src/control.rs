@@ -280,16 +280,16 @@ impl<'t> Controller<'t> {
         if total.is_nan() || total > 1.0 + RESTORE_TOL {
             return Err(StepError::OutsideOuter { gauge: total });
         }
-        // 2. The governor QP in ũ (its rate term reads the previous ũ).
+        // 2. The governor QP in ũ (its rate term reads the previous ũ,
+        // which is replaced only once the step has succeeded).
         self.governor(lo.min(1.0), xref_next)?;
-        self.ut.copy_from_slice(&self.qp.solution()[..m]);
         // 3. α.
         let (alpha_lo, alpha_hi) = problem::alpha_interval_from(
             d,
             lo,
             xt_gauge,
             &self.xt,
-            &self.ut,
+            &self.qp.solution()[..m],
             &mut self.scratch[..n],
         );
         // θ still holds x − x̃.
@@ -312,6 +312,7 @@ impl<'t> Controller<'t> {
             (c, Some(k))
         };
         // 5. u and the new virtual state.
+        self.ut.copy_from_slice(&self.qp.solution()[..m]);
         for j in 0..m {
             self.u[j] = self.ut[j] + alpha * self.kappa[j];
         }

@@ -203,6 +203,28 @@ fn runtime_step_refuses_bad_input() {
     ));
     // After the refusals the controller is as it was.
     assert_eq!(c.virtual_state(), &[0.0, 0.0]);
+    // A refusal after the governor (a point in no region of a table cut
+    // down to one region) leaves the virtual state and the rate term's
+    // ũ_prev as they were: the next step is that of a controller that
+    // never met the refusal.
+    let mut holed = t.clone();
+    holed.tree.candidates.iter_mut().for_each(|k| *k = 0);
+    holed.regions.truncate(1);
+    let (mut hit, mut clean) = (
+        Controller::new(&holed, Settings::default(), &[0.0, 0.0]).unwrap(),
+        Controller::new(&holed, Settings::default(), &[0.0, 0.0]).unwrap(),
+    );
+    // x = x̃: α = 0, no point location; both then have a ũ_prev.
+    let r = [1.0, 0.0];
+    hit.step(&[0.0, 0.0], &r).unwrap();
+    clean.step(&[0.0, 0.0], &r).unwrap();
+    let refused = hit.step(&[2.0, -0.5], &r);
+    assert_eq!(refused.unwrap_err(), StepError::NotInTable);
+    assert_eq!(hit.virtual_state(), clean.virtual_state());
+    let xt = clean.virtual_state().to_vec();
+    let a = hit.step(&xt, &r).unwrap().u.to_vec();
+    let b = clean.step(&xt, &r).unwrap().u.to_vec();
+    assert_eq!(a, b, "the refused step left its ũ behind");
     assert!(c.step(&[1.0, 0.0], &[0.0, 0.0]).is_ok());
     assert!(Controller::new(&t, Settings::default(), &[0.0]).is_err());
     assert!(Controller::new(
