@@ -219,6 +219,31 @@ fn closed_loop_run(
     (s.max_violation, s.max_error_excess)
 }
 
+/// The explicit law of `sys` (with its sets `d`), its table body, and the
+/// table as the runtime loads it: encoded and decoded, what a file holds.
+pub fn loaded_table(
+    sys: &System,
+    d: &Design,
+) -> (
+    ibt::explicit::Explicit,
+    ibt_runtime::table::Body,
+    ibt_runtime::Table,
+) {
+    let e = ibt::explicit::Explicit::build(sys, d)
+        .unwrap_or_else(|e| panic!("{}: explicit law: {e}", sys.name));
+    let body = ibt::explicit::table::body(sys, d, &e);
+    let bytes = ibt_runtime::Table::encode(&body).expect("encodes");
+    let t = ibt_runtime::Table::from_bytes(&bytes).expect("loads");
+    (e, body, t)
+}
+
+/// The shipped system `name`, its sets and its loaded table.
+pub fn shipped_table(name: &str) -> (System, Design, ibt_runtime::Table) {
+    let (sys, d) = shipped(name);
+    let (_, _, t) = loaded_table(&sys, &d);
+    (sys, d, t)
+}
+
 /// Scenario `run` of the random closed-loop tests: a random start in Ωv
 /// (virtual state at the origin for even runs, at the state for odd ones)
 /// and a reference that wanders and jumps, often outside X.

@@ -3,9 +3,8 @@
 //! `c` and `κ` to the last bit (the C adds in the runtime's order and is
 //! compiled without floating-point contraction).
 
-use ibt::explicit::{export, table, Explicit};
-use ibt_runtime::table::Table;
-use ibt_tests::{point_in_outer, shipped, Rng};
+use ibt::explicit::export;
+use ibt_tests::{point_in_outer, shipped_table, Rng};
 use std::process::{Command, Stdio};
 
 /// Reads points (IBT_N numbers a line) on stdin; prints
@@ -34,9 +33,7 @@ int main(void) {
 fn c_export_is_the_runtime_law() {
     let base = std::env::temp_dir().join(format!("ibt-export-{}", std::process::id()));
     for name in ["double_integrator", "two_input", "triple_integrator"] {
-        let (sys, d) = shipped(name);
-        let e = Explicit::build(&sys, &d).expect("explicit law");
-        let t = Table::from_bytes(&Table::encode(&table::body(&sys, &d, &e)).unwrap()).unwrap();
+        let (_, d, t) = shipped_table(name);
         let dir = base.join(name);
         std::fs::create_dir_all(&dir).unwrap();
         let (h, c) = export::c_files(&t);

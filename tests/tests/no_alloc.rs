@@ -3,9 +3,7 @@
 //! `Ωv`, and whole control steps in closed loop, under a counting global
 //! allocator.
 
-use ibt::explicit::{table, Explicit};
-use ibt_runtime::table::Table;
-use ibt_tests::{point_in_outer, shipped, Rng};
+use ibt_tests::{point_in_outer, shipped_table, Rng};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -52,10 +50,7 @@ fn the_explicit_law_allocates_nothing() {
     // The counter must see an allocation, or a zero proves nothing.
     assert_eq!(allocations(|| drop(std::hint::black_box(vec![1u8; 16]))), 1);
     for name in ["double_integrator", "two_input", "triple_integrator"] {
-        let (sys, d) = shipped(name);
-        let e = Explicit::build(&sys, &d).expect("explicit law");
-        let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
-        let t = Table::from_bytes(&bytes).expect("loads");
+        let (_, d, t) = shipped_table(name);
         let mut rng = Rng::new(3);
         let points: Vec<Vec<f64>> = (0..2000)
             .map(|_| {
@@ -83,10 +78,7 @@ fn the_explicit_law_allocates_nothing() {
 fn the_control_step_allocates_nothing() {
     use ibt_runtime::control::{Controller, Settings};
     for name in ["double_integrator", "two_input", "triple_integrator"] {
-        let (sys, d) = shipped(name);
-        let e = Explicit::build(&sys, &d).expect("explicit law");
-        let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
-        let t = Table::from_bytes(&bytes).expect("loads");
+        let (_, d, t) = shipped_table(name);
         let (n, m) = (t.n(), t.m());
         let mut ctl = Controller::new(&t, Settings::default(), &vec![0.0; n]).expect("controller");
         // From near a vertex of Ωv toward a reference outside X and back.

@@ -3,25 +3,15 @@
 //! shipped scenario, step by step from the same states; and bad input
 //! refused with an error, never a panic.
 
-use ibt::explicit::{table, Explicit};
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
-use ibt::sets::design::Design;
 use ibt::sim::scenario::{Scenario, Virtual0};
 use ibt_runtime::control::{Controller, Settings, StepError};
-use ibt_runtime::table::Table;
-use ibt_tests::{shipped, shipped_systems};
+use ibt_tests::{shipped_systems, shipped_table};
 use nalgebra::DVector;
 
 /// The runtime's step and the online one must agree to this, relative to
 /// `max|gu|` (u, ũ) or absolutely (α, c): DESIGN.md §4's bar for κ.
 const STEP_TOL: f64 = 1e-6;
-
-fn table_of(name: &str) -> (ibt::system::System, Design, Table) {
-    let (sys, d) = shipped(name);
-    let e = Explicit::build(&sys, &d).unwrap_or_else(|e| panic!("{name}: {e}"));
-    let bytes = Table::encode(&table::body(&sys, &d, &e)).expect("encodes");
-    (sys, d, Table::from_bytes(&bytes).expect("loads"))
-}
 
 fn scenarios(name: &str) -> Vec<&'static str> {
     match name {
@@ -37,7 +27,7 @@ fn scenarios(name: &str) -> Vec<&'static str> {
 #[test]
 fn runtime_step_is_the_online_step_on_every_shipped_scenario() {
     for (name, _) in shipped_systems() {
-        let (sys, d, t) = table_of(&name);
+        let (sys, d, t) = shipped_table(&name);
         let gu = sys.input.g().amax();
         for file in scenarios(&name) {
             let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
@@ -133,7 +123,7 @@ fn runtime_step_is_the_online_step_on_every_shipped_scenario() {
 /// its own: the two trajectories, each from its own decisions.
 #[test]
 fn runtime_trajectory_follows_the_online_one() {
-    let (sys, d, t) = table_of("double_integrator");
+    let (sys, d, t) = shipped_table("double_integrator");
     for file in ["paper", "model_inside", "steps", "sinusoid"] {
         let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
         let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
@@ -175,7 +165,7 @@ fn runtime_trajectory_follows_the_online_one() {
 #[test]
 fn runtime_closed_loop_properties_on_random_scenarios() {
     for (name, _) in shipped_systems() {
-        let (sys, d, t) = table_of(&name);
+        let (sys, d, t) = shipped_table(&name);
         let (viol, excess) = ibt_tests::runtime_closed_loop(&name, &sys, &d, &t, 60, 200, 1e-9);
         println!("{name}: 60 random runs × 200 steps, worst violation {viol:.1e}, error excess {excess:.1e}");
     }
@@ -183,7 +173,7 @@ fn runtime_closed_loop_properties_on_random_scenarios() {
 
 #[test]
 fn runtime_step_refuses_bad_input() {
-    let (_, _, t) = table_of("double_integrator");
+    let (_, _, t) = shipped_table("double_integrator");
     let mut c = Controller::new(&t, Settings::default(), &[0.0, 0.0]).unwrap();
     assert_eq!(
         c.step(&[0.0], &[0.0, 0.0]).unwrap_err(),

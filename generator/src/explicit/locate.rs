@@ -54,10 +54,23 @@ pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, Ex
             "a region has no vertices; no point location".into(),
         ));
     }
+    // Every split is a region's facet: its SPLIT_EPS once per facet, not
+    // once per node that tries it.
+    let eps = regions
+        .par_iter()
+        .map(|r| {
+            (0..r.region.rows())
+                .map(|i| {
+                    let (lo, hi) = range(outer, &r.region.f().row(i).transpose());
+                    SPLIT_EPS * (hi - lo)
+                })
+                .collect()
+        })
+        .collect();
     let mut b = Builder {
         regions,
         vertices: &vertices,
-        outer,
+        eps,
         tree: LocateTree {
             tolerance: LOCATE_TOL,
             nodes: Vec::new(),
@@ -74,14 +87,17 @@ pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, Ex
 struct Builder<'a> {
     regions: &'a [Region],
     vertices: &'a [Vec<DVector<f64>>],
-    outer: &'a [DVector<f64>],
+    /// [`SPLIT_EPS`] times the width of `Ωv` across each region's facets.
+    eps: Vec<Vec<f64>>,
     tree: LocateTree,
 }
 
-/// A split: the hyperplane `a'θ ≤ b` and the regions on each side.
+/// A split: the hyperplane `a'θ ≤ b`, its margin, and the regions on each
+/// side.
 struct Split {
     a: DVector<f64>,
     b: f64,
+    eps: f64,
     below: Vec<u32>,
     above: Vec<u32>,
 }
@@ -134,7 +150,7 @@ impl Builder<'_> {
     /// `s` with the sides of the regions that straddle it decided on their
     /// parts inside `cell`: LPs for the least and greatest `a'θ` there.
     fn in_cell(&self, s: Split, cell: &[(DVector<f64>, f64)]) -> Result<Split, ExplicitError> {
-        let eps = self.eps(&s.a);
+        let eps = s.eps;
         // In region order, as both sides are.
         let straddling: Vec<u32> = s
             .below
@@ -172,13 +188,8 @@ impl Builder<'_> {
             above: s.above.iter().filter(|k| keep(k, false)).copied().collect(),
             a: s.a,
             b: s.b,
+            eps: s.eps,
         })
-    }
-
-    /// [`SPLIT_EPS`] for a split of normal `a`.
-    fn eps(&self, a: &DVector<f64>) -> f64 {
-        let (lo, hi) = range(self.outer, a);
-        SPLIT_EPS * (hi - lo)
     }
 
     /// The facet of one of `regions` that leaves the fewest of them on its
@@ -194,7 +205,7 @@ impl Builder<'_> {
             let r = &self.regions[k as usize].region;
             let a: DVector<f64> = r.f().row(i).transpose();
             let b = r.g()[i];
-            let s = self.split_by(regions, a, b);
+            let s = self.split_by(regions, a, b, self.eps[k as usize][i]);
             if s.below.len().max(s.above.len()) == regions.len() {
                 continue; // separates nothing
             }
@@ -209,8 +220,7 @@ impl Builder<'_> {
     /// The regions whose vertices reach below `a'θ = b` and those whose
     /// vertices reach above it, by more than [`SPLIT_EPS`]. A region that
     /// reaches neither side goes to both: no region is dropped.
-    fn split_by(&self, regions: &[u32], a: DVector<f64>, b: f64) -> Split {
-        let eps = self.eps(&a);
+    fn split_by(&self, regions: &[u32], a: DVector<f64>, b: f64, eps: f64) -> Split {
         let (mut below, mut above) = (Vec::new(), Vec::new());
         for &k in regions {
             let (lo, hi) = range(&self.vertices[k as usize], &a);
@@ -222,7 +232,13 @@ impl Builder<'_> {
                 above.push(k);
             }
         }
-        Split { a, b, below, above }
+        Split {
+            a,
+            b,
+            eps,
+            below,
+            above,
+        }
     }
 }
 

@@ -129,12 +129,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let ex = explicit
             .step(p, &origin)
             .map_err(|e| Failure::Internal(format!("runtime step at {theta:?}: {e}")))?;
-        worst_u = worst_u.max(
-            on.u.iter()
-                .zip(ex.u)
-                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
-                / gu,
-        );
+        worst_u = worst_u.max(amax_diff(on.u.as_slice(), ex.u) / gu);
         t.online_step.push(time(1, || {
             black_box(online.step(&theta, &zero, &zero).ok());
         }));
@@ -243,11 +238,14 @@ pub fn law_difference(
         Failure::Internal(format!("{p:?} is inside Ωv but in no region of the table"))
     })?;
     let c_table = table.eval(k, p, kappa, scratch);
-    let dk = k_online
-        .iter()
-        .zip(kappa.iter())
-        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
-    Ok(((c - c_table).abs(), dk))
+    Ok(((c - c_table).abs(), amax_diff(k_online.as_slice(), kappa)))
+}
+
+/// `‖a − b‖∞`.
+pub fn amax_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
 }
 
 #[derive(Default)]

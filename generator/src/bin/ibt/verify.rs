@@ -13,7 +13,7 @@
 //! table cannot locate, or a step either controller refuses is a failure
 //! (exit 1): a check that cannot complete does not pass.
 
-use crate::bench::{law_difference, sample};
+use crate::bench::{amax_diff, law_difference, sample};
 use crate::simulate::{law_for, policy, rate, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
@@ -59,12 +59,6 @@ struct Worst {
     step_ut: f64,
     step_alpha: f64,
     step_c: f64,
-}
-
-fn amax_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
