@@ -9,22 +9,16 @@ use ibt::sets::design::Design;
 use ibt::system::System;
 use ibt_runtime::locate::{Node, LOCATE_TOL};
 use ibt_runtime::table::{Body, Table, TableError};
-use ibt_tests::{point_in_outer, random_system_toml, shipped_systems, Rng};
+use ibt_tests::{loaded_table, point_in_outer, random_system_toml, shipped_systems, Rng};
 use nalgebra::DVector;
-
-fn loaded(sys: &System, d: &Design) -> (Explicit, Body, Table) {
-    let e = Explicit::build(sys, d).expect("explicit law");
-    let body = table::body(sys, d, &e);
-
-    let t = Table::from_bytes(&Table::encode(&body).expect("encodes")).expect("loads");
-    (e, body, t)
-}
 
 /// Points of every region — its vertices (where fans of regions meet),
 /// midpoints of its vertex pairs (on its facets and inside), random convex
 /// combinations — and random points of `Ωv`: wherever sequential search
-/// finds a region, the tree's leaf holds one (no fallback), and where only
-/// one region holds the point, it is that region.
+/// finds a region, so does the tree; where only one region holds the point
+/// its leaf holds it, and it is that region. The leaf may miss only a point
+/// where regions meet (then sequential search answers), at most once in a
+/// thousand points.
 fn assert_tree_is_sequential(name: &str, d: &Design, e: &Explicit, t: &Table, rng: &mut Rng) {
     let mut points: Vec<DVector<f64>> = Vec::new();
     for r in &e.regions {
@@ -49,34 +43,48 @@ fn assert_tree_is_sequential(name: &str, d: &Design, e: &Explicit, t: &Table, rn
         let g = rng.uniform();
         points.push(point_in_outer(rng, d, g));
     }
-    let (mut unique, mut shared) = (0, 0);
+    let (mut unique, mut shared, mut fallbacks) = (0, 0, 0);
     for theta in &points {
         let theta = theta.as_slice();
         let Some(first) = t.locate_sequential(theta, LOCATE_TOL) else {
             continue;
         };
-        let leaf = t.locate_in_leaf(theta).unwrap_or_else(|| {
-            panic!(
-                "{name}: the tree's leaf {:?} misses {theta:?} (in region {first})",
-                t.tree.leaf(theta)
-            )
-        });
-        assert!(t.regions[leaf].violation(theta) <= LOCATE_TOL);
-        assert_eq!(t.locate(theta), Some(leaf));
         let holders = t
             .regions
             .iter()
             .filter(|r| r.violation(theta) <= LOCATE_TOL)
             .count();
+        let located = t.locate(theta).expect("a point of a region is never lost");
+        assert!(t.regions[located].violation(theta) <= LOCATE_TOL);
+        match t.locate_in_leaf(theta) {
+            Some(leaf) => assert_eq!(leaf, located),
+            None => {
+                // Only where regions meet (an apex several splits pass
+                // through, each read with round-off): then the runtime's
+                // sequential fallback answers.
+                assert!(
+                    holders > 1,
+                    "{name}: the tree's leaf {:?} misses {theta:?}, inside region {first} alone",
+                    t.tree.leaf(theta)
+                );
+                assert_eq!(located, first);
+                fallbacks += 1;
+            }
+        }
         if holders == 1 {
-            assert_eq!(leaf, first, "{name}: at {theta:?}");
+            assert_eq!(located, first, "{name}: at {theta:?}");
             unique += 1;
         } else {
             shared += 1;
         }
     }
+    assert!(
+        fallbacks * 1000 <= points.len(),
+        "{name}: the sequential fallback answered {fallbacks} of {} points",
+        points.len()
+    );
     println!(
-        "{name}: {} regions, tree depth {}, widest leaf {}; {unique} points in one region, {shared} shared",
+        "{name}: {} regions, tree depth {}, widest leaf {}; {unique} points in one region, {shared} shared, {fallbacks} answered by the fallback",
         t.regions.len(),
         t.tree.depth,
         t.tree.widest_leaf
@@ -92,7 +100,7 @@ fn tree_locates_as_sequential_search_on_every_shipped_system() {
     let mut rng = Rng::new(21);
     for (name, sys) in shipped_systems() {
         let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let (e, _, t) = loaded(&sys, &d);
+        let (e, _, t) = loaded_table(&sys, &d);
         assert_tree_is_sequential(&name, &d, &e, &t, &mut rng);
     }
 }
@@ -136,7 +144,7 @@ fn lying_trees_are_refused() {
         .find(|(n, _)| n == "two_input")
         .expect("shipped");
     let d = Design::compute(&sys).expect("design");
-    let (_, body, _) = loaded(&sys, &d);
+    let (_, body, _) = loaded_table(&sys, &d);
     let split = body
         .tree
         .nodes

@@ -2,15 +2,16 @@
 //! shipped system with its shipped scenario, written with the states in
 //! thousandths (x' = 1000 x) and the inputs in thousands (u' = u / 1000),
 //! every weight transformed to match, gives the same trajectories: standard
-//! IBT over whole runs to 1e-9 relative; extended and smoothed extended IBT
+//! IBT over whole runs to 1e-9 relative, online and with the runtime's step
+//! on each unit's own table; extended and smoothed extended IBT
 //! step by step, on the same data, to `EXTENDED_TYPICAL` / `EXTENDED_WORST`.
 
 use ibt::online::{AlphaPolicy, Mode, OnlineController, DEFAULT_SMOOTHING};
 use ibt::sets::design::Design;
 use ibt::sim::scenario::Scenario;
-use ibt::sim::simulate::simulate;
+use ibt::sim::simulate::{simulate, simulate_runtime, Row};
 use ibt::system::System;
-use ibt_tests::{data_dir, in_other_units, shipped_systems};
+use ibt_tests::{data_dir, in_other_units, loaded_table, shipped_systems};
 use nalgebra::{DMatrix, DVector};
 
 /// Steps of each scenario that are compared: enough to reach the
@@ -73,19 +74,39 @@ fn trajectories_do_not_depend_on_units() {
                 .unwrap_or_else(|err| panic!("{name} standard: {err}"))
                 .0
         };
-        let (a, b) = (run(&d, &sys, &sc), run(&e, &other, &sc_other));
-        let xscale = a.iter().map(|r| r.x.amax()).fold(1e-300, f64::max);
-        let uscale = a.iter().map(|r| r.u.amax()).fold(1e-300, f64::max);
-        for (ra, rb) in a.iter().zip(&b) {
-            let gx = (&ra.x - &dx * &rb.x).amax() / xscale;
-            let gt = (&ra.xt - &dx * &rb.xt).amax() / xscale;
-            let gu = (&ra.u - &du * &rb.u).amax() / uscale;
-            assert!(
-                gx.max(gt).max(gu) <= 1e-9 && (ra.alpha - rb.alpha).abs() <= 1e-9,
-                "{name} standard, k = {}: x {gx:.2e}, x̃ {gt:.2e}, u {gu:.2e} (relative)",
-                ra.k
-            );
-        }
+        let same = |a: &[Row], b: &[Row], what: &str| {
+            let xscale = a.iter().map(|r| r.x.amax()).fold(1e-300, f64::max);
+            let uscale = a.iter().map(|r| r.u.amax()).fold(1e-300, f64::max);
+            for (ra, rb) in a.iter().zip(b) {
+                let gx = (&ra.x - &dx * &rb.x).amax() / xscale;
+                let gt = (&ra.xt - &dx * &rb.xt).amax() / xscale;
+                let gu = (&ra.u - &du * &rb.u).amax() / uscale;
+                assert!(
+                    gx.max(gt).max(gu) <= 1e-9 && (ra.alpha - rb.alpha).abs() <= 1e-9,
+                    "{name} {what}, k = {}: x {gx:.2e}, x̃ {gt:.2e}, u {gu:.2e} (relative)",
+                    ra.k
+                );
+            }
+        };
+        let standard = run(&d, &sys, &sc);
+        same(&standard, &run(&e, &other, &sc_other), "standard");
+        let uscale = standard.iter().map(|r| r.u.amax()).fold(1e-300, f64::max);
+        // The runtime's step on each unit's own table: the whole loop too.
+        let runtime = |d: &Design, s: &System, sc: &Scenario| {
+            let (_, _, t) = loaded_table(s, d);
+            let settings = ibt_runtime::control::Settings {
+                policy: AlphaPolicy::NearestInner,
+                rate: 0.0,
+            };
+            simulate_runtime(&t, settings, &s.state, &s.input, sc)
+                .unwrap_or_else(|err| panic!("{name} runtime: {err}"))
+                .0
+        };
+        same(
+            &runtime(&d, &sys, &sc),
+            &runtime(&e, &other, &sc_other),
+            "runtime step",
+        );
         // Extended IBT, plain and smoothed: every step of the trajectory,
         // the same data in both units. (Whole closed loops drift apart
         // faster: the extended governor's optimum is ill-conditioned where

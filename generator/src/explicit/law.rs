@@ -23,8 +23,12 @@ use std::collections::HashMap;
 /// piece's) is a shared boundary, not a region.
 pub const REGION_THIN_TOL: f64 = 1e-9;
 /// A vertex-LP row holds at a vertex of an IBC piece when its slack is
-/// above `−VERTEX_SLACK_TOL` (unit-norm rows, O(1) sets; vertices are
-/// accurate to ~1e-12).
+/// above `−VERTEX_SLACK_TOL` relative to the row's size there,
+/// `‖f‖·max‖v‖∞ + |g|` (vertices are accurate to ~1e-12 of that). Not
+/// relative to `‖f‖` alone: in other units (states ×1000) the vertices'
+/// round-off grows with them, and a row tight along a facet of the piece
+/// then read as violated at all its vertices — an intersection of 31 % of
+/// the piece was dropped as empty (four_state).
 pub const VERTEX_SLACK_TOL: f64 = 1e-10;
 /// The regions of an IBC piece must add up to its volume to this, relative
 /// to `vol(Ωv)`: a vertex-LP boundary within `VERTEX_SLACK_TOL` of a
@@ -250,6 +254,7 @@ fn piece_regions(
     };
     let mut covered = 0.0;
     let mut skipped = 0;
+    let size = piece.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
     for vp in &face.pieces {
         // H (sc) ≤ h c.
         let hs = vp.region.f();
@@ -270,10 +275,11 @@ fn piece_regions(
             let slack = |v: &DVector<f64>| g_extra[i] - f_extra.row(i).dot(&v.transpose());
             let scale = f_extra.row(i).norm();
             let slacks: Vec<f64> = piece.vertices.iter().map(slack).collect();
-            if slacks.iter().all(|&s| s >= -VERTEX_SLACK_TOL * scale) {
+            let tol = VERTEX_SLACK_TOL * (scale * size + g_extra[i].abs());
+            if slacks.iter().all(|&s| s >= -tol) {
                 continue;
             }
-            if slacks.iter().all(|&s| s <= VERTEX_SLACK_TOL * scale) {
+            if slacks.iter().all(|&s| s <= tol) {
                 empty = true;
                 break;
             }
