@@ -1,9 +1,12 @@
 //! The control step of the deployed controller (DESIGN.md §4 "Runtime",
-//! issue 10 item 4), standard IBT: the reference governor (7) by the
-//! runtime's own QP solver, the scaling factor `α` by its policy, point
-//! location in the table and the stored affine law.
+//! issue 10 item 4): the reference governor — standard (7), or extended
+//! (11) and smoothed extended ([`crate::governor`]) — by the runtime's own
+//! QP solver, the scaling factor `α` by its policy, point location in the
+//! table and the stored affine law.
 //!
-//! Exactly as the online controller (`ibt::online`) does it:
+//! Exactly as the online controller (`ibt::online`) does it (standard IBT;
+//! extended IBT replaces 1–2 by the extended governor, which chooses `x̃`
+//! too, its previous prediction serving as the tie-break's anchor):
 //!
 //! 1. `α_lo = γ_Ωv(x − x̃)`; (7c)–(7d) need `α_lo + γ_Ωv(x̃) ≤ 1`;
 //! 2. (7) is the strictly convex QP in `ũ` at `α = α_lo` (DESIGN.md §3),
@@ -21,6 +24,7 @@
 // Index loops mirror the formulas (rows i, columns j).
 #![allow(clippy::needless_range_loop)]
 
+use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
 use crate::problem::{self, QpBuffers};
 use crate::qp::{QpError, QpWorkspace};
@@ -46,6 +50,28 @@ pub const EXACT_ROOM: f64 = 3e-13;
 /// (a state outside `Ωv` by a visible amount). Shared with the online
 /// controller.
 pub const RESTORE_TOL: f64 = 1e-8;
+
+/// `μ` of smoothed extended IBT when the settings give none: chosen from
+/// the sweep in the README. Shared with the online controller.
+pub const DEFAULT_SMOOTHING: f64 = 1.0;
+
+/// Which governor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// IBT (7): `x̃+ = A x̃ + B ũ`.
+    Standard,
+    /// Extended IBT (11): `x̃` re-optimized at every step.
+    Extended,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Standard => "standard",
+            Mode::Extended => "extended",
+        }
+    }
+}
 
 /// Which point of the optimal interval `[α_lo, α_hi]` the governor takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,6 +119,11 @@ pub struct Settings {
     pub policy: AlphaPolicy,
     /// The rate weight `ν ≥ 0` (default 2, the online default).
     pub rate: f64,
+    /// Default [`Mode::Standard`].
+    pub mode: Mode,
+    /// `μ ≥ 0` of smoothed extended IBT (extended mode only; 0 is (11)
+    /// with its tie-break; default [`DEFAULT_SMOOTHING`]).
+    pub smoothing: f64,
 }
 
 impl Default for Settings {
@@ -100,6 +131,8 @@ impl Default for Settings {
         Settings {
             policy: AlphaPolicy::NearestInner,
             rate: 2.0,
+            mode: Mode::Standard,
+            smoothing: DEFAULT_SMOOTHING,
         }
     }
 }
@@ -159,11 +192,13 @@ pub struct Step<'a> {
     pub xt_next: &'a [f64],
 }
 
-/// The deployed standard-IBT controller over a loaded table.
+/// The deployed IBT controller over a loaded table.
 #[derive(Debug, Clone)]
 pub struct Controller<'t> {
     table: &'t Table,
     settings: Settings,
+    /// The extended governor's workspace (extended mode only).
+    extended: Option<ExtendedGovernor>,
     qp: QpWorkspace,
     hess: Vec<f64>,
     lin: Vec<f64>,
@@ -174,6 +209,8 @@ pub struct Controller<'t> {
     xt: Vec<f64>,
     xt_used: Vec<f64>,
     ut: Vec<f64>,
+    /// This step's ũ, kept apart until the step succeeds.
+    ut_new: Vec<f64>,
     has_prev: bool,
     u: Vec<f64>,
     kappa: Vec<f64>,
@@ -201,6 +238,9 @@ impl<'t> Controller<'t> {
         if !(settings.rate.is_finite() && settings.rate >= 0.0) {
             return Err(StepError::NonFinite("rate weight"));
         }
+        if !(settings.smoothing.is_finite() && settings.smoothing >= 0.0) {
+            return Err(StepError::NonFinite("smoothing weight"));
+        }
         let dims = problem::governor_reduced_dims(d);
         let mut rate_hess = vec![0.0; m * m];
         for i in 0..m {
@@ -214,6 +254,7 @@ impl<'t> Controller<'t> {
         Ok(Controller {
             table,
             settings,
+            extended: (settings.mode == Mode::Extended).then(|| ExtendedGovernor::new(d)),
             qp: QpWorkspace::new(dims.vars, dims.rows),
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
@@ -223,6 +264,7 @@ impl<'t> Controller<'t> {
             xt: xt0.to_vec(),
             xt_used: vec![0.0; n],
             ut: vec![0.0; m],
+            ut_new: vec![0.0; m],
             has_prev: false,
             u: vec![0.0; m],
             kappa: vec![0.0; m],
@@ -270,26 +312,52 @@ impl<'t> Controller<'t> {
                 return Err(StepError::NonFinite(what));
             }
         }
-        // 1. α_lo and (7c)–(7d).
-        for i in 0..n {
-            self.theta[i] = x[i] - self.xt[i];
-        }
-        let lo = d.outer.gauge(&self.theta);
-        let xt_gauge = d.outer.gauge(&self.xt);
-        let total = lo + xt_gauge;
-        if total.is_nan() || total > 1.0 + RESTORE_TOL {
-            return Err(StepError::OutsideOuter { gauge: total });
-        }
-        // 2. The governor QP in ũ (its rate term reads the previous ũ,
-        // which is replaced only once the step has succeeded).
-        self.governor(lo.min(1.0), xref_next)?;
+        // 1–2. The governor: x̃ (standard: the current one) and ũ.
+        let (lo, xt_gauge) = match self.extended.as_mut() {
+            None => {
+                // α_lo and (7c)–(7d).
+                for i in 0..n {
+                    self.theta[i] = x[i] - self.xt[i];
+                }
+                let lo = d.outer.gauge(&self.theta);
+                let xt_gauge = d.outer.gauge(&self.xt);
+                let total = lo + xt_gauge;
+                if total.is_nan() || total > 1.0 + RESTORE_TOL {
+                    return Err(StepError::OutsideOuter { gauge: total });
+                }
+                // The QP in ũ (its rate term reads the previous ũ, which
+                // is replaced only once the step has succeeded).
+                self.governor(lo.min(1.0), xref_next)?;
+                self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
+                self.xt_used.copy_from_slice(&self.xt);
+                (lo, xt_gauge)
+            }
+            Some(ext) => {
+                let prev = (self.has_prev && self.settings.rate > 0.0).then_some(&self.ut[..]);
+                ext.solve(
+                    d,
+                    x,
+                    &self.xt,
+                    xref_next,
+                    prev,
+                    self.settings.rate,
+                    self.settings.smoothing,
+                )?;
+                self.ut_new.copy_from_slice(ext.virtual_input());
+                self.xt_used.copy_from_slice(ext.virtual_state());
+                for i in 0..n {
+                    self.theta[i] = x[i] - self.xt_used[i];
+                }
+                (d.outer.gauge(&self.theta), d.outer.gauge(&self.xt_used))
+            }
+        };
         // 3. α.
         let (alpha_lo, alpha_hi) = problem::alpha_interval_from(
             d,
             lo,
             xt_gauge,
-            &self.xt,
-            &self.qp.solution()[..m],
+            &self.xt_used,
+            &self.ut_new,
             &mut self.scratch[..n],
         );
         // θ still holds x − x̃.
@@ -312,11 +380,10 @@ impl<'t> Controller<'t> {
             (c, Some(k))
         };
         // 5. u and the new virtual state.
-        self.ut.copy_from_slice(&self.qp.solution()[..m]);
+        self.ut.copy_from_slice(&self.ut_new);
         for j in 0..m {
             self.u[j] = self.ut[j] + alpha * self.kappa[j];
         }
-        self.xt_used.copy_from_slice(&self.xt);
         for i in 0..n {
             self.xt[i] = dot(d.a.row(i), &self.xt_used) + dot(d.b.row(i), &self.ut);
         }
@@ -334,7 +401,7 @@ impl<'t> Controller<'t> {
 
     /// (7) at `α`: the reduced QP with the rate term, every row relaxed by
     /// [`EXACT_ROOM`]; if round-off leaves no common point, relaxed by the
-    /// shortfall too, up to [`RESTORE_TOL`].
+    /// least shortfall too, up to [`RESTORE_TOL`] ([`solve_relaxed`]).
     fn governor(&mut self, alpha: f64, r: &[f64]) -> Result<(), StepError> {
         let table = self.table;
         let d = &table.data;
@@ -362,20 +429,11 @@ impl<'t> Controller<'t> {
         }
         self.h.iter_mut().for_each(|h| *h += EXACT_ROOM);
         let mut relaxed = EXACT_ROOM;
-        loop {
-            match self.qp.solve(&self.hess, &self.lin, &self.g, &self.h) {
-                Ok(_) => return Ok(()),
-                Err(QpError::Infeasible { excess, .. }) if excess > 0.0 => {
-                    let more = excess + EXACT_ROOM;
-                    relaxed += more;
-                    if relaxed > RESTORE_TOL {
-                        return Err(StepError::GovernorInfeasible);
-                    }
-                    self.h.iter_mut().for_each(|h| *h += more);
-                }
-                Err(QpError::Infeasible { .. }) => return Err(StepError::GovernorInfeasible),
-                Err(e) => return Err(StepError::Solver(e)),
-            }
-        }
+        solve_relaxed(
+            &mut self.qp,
+            (&self.hess, &self.lin, &self.g),
+            &mut self.h,
+            &mut relaxed,
+        )
     }
 }

@@ -11,6 +11,7 @@
 //! - [`table`]: the table file, loading and the stored law;
 //! - [`locate`]: the point-location tree;
 //! - [`qp`]: the dense QP solver of the governor;
+//! - [`governor`]: the extended governor's lexicographic stages;
 //! - [`control`]: the control step.
 #![no_std]
 
@@ -18,6 +19,7 @@ extern crate alloc;
 
 pub mod control;
 pub mod controller;
+pub mod governor;
 pub mod locate;
 pub mod matrix;
 pub mod polytope;

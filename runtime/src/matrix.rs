@@ -68,3 +68,35 @@ pub fn sqrt(x: f64) -> f64 {
     }
     y
 }
+
+/// A root of the symmetric positive semi-definite `a` (n × n, row-major):
+/// the rows of `out` (rank × n, row-major) satisfy `R'R = a` up to the
+/// pivots dropped, those below `tol` times the largest diagonal entry.
+/// Cholesky with diagonal pivoting, in outer-product form; `work` holds
+/// n² values. Returns the rank.
+pub fn psd_root(a: &[f64], n: usize, tol: f64, out: &mut [f64], work: &mut [f64]) -> usize {
+    let work = &mut work[..n * n];
+    work.copy_from_slice(&a[..n * n]);
+    let top = (0..n).map(|i| work[i * n + i]).fold(0.0, f64::max);
+    let mut rank = 0;
+    while rank < n {
+        let (p, pivot) = (0..n)
+            .map(|i| (i, work[i * n + i]))
+            .fold((0, f64::MIN), |b, c| if c.1 > b.1 { c } else { b });
+        if !(pivot > tol * top && pivot > 0.0) {
+            break;
+        }
+        let s = sqrt(pivot);
+        for j in 0..n {
+            out[rank * n + j] = work[p * n + j] / s;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                work[i * n + j] -= out[rank * n + i] * out[rank * n + j];
+            }
+        }
+        work[p * n + p] = 0.0;
+        rank += 1;
+    }
+    rank
+}

@@ -14,8 +14,9 @@
 //!
 //! The whole state is one [`QpWorkspace`], allocated once for the largest
 //! problem; [`QpWorkspace::solve`] allocates nothing. The active set's
-//! projections are recomputed from `L⁻¹G_A'` at each iteration instead of
-//! being updated by rotations: with at most `vars` active rows of a few
+//! projections are recomputed from `L⁻¹G_A'` (a QR factorization by
+//! reorthogonalized Gram–Schmidt) at each iteration instead of being
+//! updated by rotations: with at most `vars` active rows of a few
 //! variables that costs little and cannot drift.
 
 // Index loops mirror the formulas (rows i, columns j).
@@ -26,8 +27,10 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 /// A row holds at the solution when its excess is at most this, relative
-/// to the row's scale `‖g_i‖₁·max(1, ‖z‖∞) + |h_i|`: the round-off of
-/// evaluating it.
+/// to the row's scale `Σ_j |g_ij z_j| + |h_i|`: the round-off of evaluating
+/// it. Term by term, not `‖g_i‖₁·‖z‖∞`: with the states in thousandths
+/// and the inputs in thousands, an input row's coefficients (1e3) times
+/// the states' size (1e3) made 1e-6 of excess look like round-off.
 pub const QP_FEASIBILITY_TOL: f64 = 1e-12;
 /// A row is linearly dependent on the active rows when what is left of it
 /// after projection is below this, relative to its norm in the metric of
@@ -84,8 +87,9 @@ pub struct QpWorkspace {
     dual: Vec<f64>,
     /// `L⁻¹ G_A'`, column k for active row k (vars × vars, column-major).
     proj: Vec<f64>,
-    /// `M'M` and its Cholesky factor (vars × vars).
+    /// The QR factors of `M`: `Q` (columns) and `R` (vars × vars each).
     gram: Vec<f64>,
+    tri: Vec<f64>,
     /// Per-variable scratch.
     w: Vec<f64>,
     dz: Vec<f64>,
@@ -109,6 +113,7 @@ impl QpWorkspace {
             dual: Vec::with_capacity(vars),
             proj: vec![0.0; vars * vars],
             gram: vec![0.0; vars * vars],
+            tri: vec![0.0; vars * vars],
             w: vec![0.0; vars],
             dz: vec![0.0; vars],
             dl: vec![0.0; vars],
@@ -272,14 +277,18 @@ impl QpWorkspace {
     /// The row, not active, that the current point violates most relative
     /// to its scale; `None` when every row holds.
     fn most_violated(&self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
-        let zmax = self.z[..v].iter().fold(1.0f64, |a, x| a.max(x.abs()));
         let mut best: Option<(usize, f64)> = None;
         for i in 0..h.len() {
             if self.active.contains(&i) {
                 continue;
             }
             let row = &g[i * v..(i + 1) * v];
-            let scale = row.iter().map(|x| x.abs()).sum::<f64>() * zmax + h[i].abs();
+            let scale = row
+                .iter()
+                .zip(&self.z[..v])
+                .map(|(a, z)| (a * z).abs())
+                .sum::<f64>()
+                + h[i].abs();
             let excess = (dot(row, &self.z[..v]) - h[i]) / scale.max(f64::MIN_POSITIVE);
             if excess > QP_FEASIBILITY_TOL && !matches!(best, Some((_, e)) if e >= excess) {
                 best = Some((i, excess));
@@ -304,19 +313,9 @@ impl QpWorkspace {
             self.forward(v);
             let norm_w2 = self.w[..v].iter().map(|x| x * x).sum::<f64>();
             self.project(g, v, q);
-            // dλ_A = −(M'M)⁻¹ M'w, and what is left of w: w + M dλ_A.
-            for k in 0..q {
-                let col = &self.proj[k * v..(k + 1) * v];
-                self.dl[k] = -dot(col, &self.w[..v]);
-            }
-            self.gram_solve(q, v);
-            for i in 0..v {
-                let mut s = self.w[i];
-                for k in 0..q {
-                    s += self.proj[k * v + i] * self.dl[k];
-                }
-                self.t[i] = s;
-            }
+            // dλ_A = −(M'M)⁻¹ M'w = −R⁻¹Q'w, and what is left of w:
+            // w + M dλ_A = (I − QQ')w.
+            self.split(q, v);
             let left2 = self.t[..v].iter().map(|x| x * x).sum::<f64>();
             // With `vars` rows active they span everything: any other row
             // depends on them (and the workspace holds no more).
@@ -371,8 +370,12 @@ impl QpWorkspace {
         }
     }
 
-    /// `proj` ← `M = L⁻¹ G_A'` for the `q` active rows, and `gram` ← the
-    /// Cholesky factor of `M'M`.
+    /// `proj` ← `M = L⁻¹ G_A'` for the `q` active rows, and its QR
+    /// factorization `M = QR`: `gram` ← `Q` (columns), `tri` ← `R` (upper,
+    /// stride `v`), by Gram–Schmidt with reorthogonalization. A QR rather
+    /// than a Cholesky factor of `M'M`: the proximal stages of the extended
+    /// governor give `H` a condition number of 1e6, `M'M` would square it
+    /// and the dependence test would read round-off as a direction.
     fn project(&mut self, g: &[f64], v: usize, q: usize) {
         for k in 0..q {
             let a = self.active[k];
@@ -384,48 +387,58 @@ impl QpWorkspace {
                 self.proj[k * v + i] = s / self.chol[i * v + i];
             }
         }
-        for a in 0..q {
-            for b in 0..=a {
-                let s = dot(
-                    &self.proj[a * v..(a + 1) * v],
-                    &self.proj[b * v..(b + 1) * v],
-                );
-                self.gram[a * v + b] = s;
+        for k in 0..q {
+            self.gram[k * v..(k + 1) * v].copy_from_slice(&self.proj[k * v..(k + 1) * v]);
+            for j in 0..q {
+                self.tri[j * v + k] = 0.0;
             }
-        }
-        // In-place Cholesky of the (positive definite: active rows are
-        // independent) Gram matrix, lower triangle.
-        for a in 0..q {
-            for b in 0..=a {
-                let mut s = self.gram[a * v + b];
-                for k in 0..b {
-                    s -= self.gram[a * v + k] * self.gram[b * v + k];
+            for _ in 0..2 {
+                for j in 0..k {
+                    let c = dot(
+                        &self.gram[j * v..(j + 1) * v],
+                        &self.gram[k * v..(k + 1) * v],
+                    );
+                    self.tri[j * v + k] += c;
+                    for i in 0..v {
+                        self.gram[k * v + i] -= c * self.gram[j * v + i];
+                    }
                 }
-                if a == b {
-                    self.gram[a * v + a] = sqrt(s.max(f64::MIN_POSITIVE));
-                } else {
-                    self.gram[a * v + b] = s / self.gram[b * v + b];
-                }
+            }
+            let norm = sqrt(dot(
+                &self.gram[k * v..(k + 1) * v],
+                &self.gram[k * v..(k + 1) * v],
+            ))
+            .max(f64::MIN_POSITIVE);
+            self.tri[k * v + k] = norm;
+            for i in 0..v {
+                self.gram[k * v + i] /= norm;
             }
         }
     }
 
-    /// `dl ← (M'M)⁻¹ dl` with the Gram matrix factored by
-    /// [`QpWorkspace::project`] (stride `v`).
-    fn gram_solve(&mut self, q: usize, v: usize) {
-        for a in 0..q {
-            let mut s = self.dl[a];
-            for k in 0..a {
-                s -= self.gram[a * v + k] * self.dl[k];
+    /// With `w` = `L⁻¹ g_p`: `t ← (I − QQ')w` (twice, for orthogonality to
+    /// round-off) and `dl ← −R⁻¹Q'w`.
+    fn split(&mut self, q: usize, v: usize) {
+        self.t[..v].copy_from_slice(&self.w[..v]);
+        self.dl[..q].fill(0.0);
+        for _ in 0..2 {
+            for k in 0..q {
+                let c = dot(&self.gram[k * v..(k + 1) * v], &self.t[..v]);
+                self.dl[k] += c;
+                for i in 0..v {
+                    self.t[i] -= c * self.gram[k * v + i];
+                }
             }
-            self.dl[a] = s / self.gram[a * v + a];
         }
         for a in (0..q).rev() {
             let mut s = self.dl[a];
             for k in a + 1..q {
-                s -= self.gram[k * v + a] * self.dl[k];
+                s -= self.tri[a * v + k] * self.dl[k];
             }
-            self.dl[a] = s / self.gram[a * v + a];
+            self.dl[a] = s / self.tri[a * v + a];
+        }
+        for a in 0..q {
+            self.dl[a] = -self.dl[a];
         }
     }
 }

@@ -272,9 +272,10 @@ pub fn random_scenario(rng: &mut Rng, d: &Design, run: usize, steps: usize) -> S
     }
 }
 
-/// [`closed_loop`] with the runtime's control step on `table` (standard
-/// IBT), the same scenarios, policies and rate terms, and the same checks
-/// at every step. Returns the worst violation and error excess.
+/// [`closed_loop`] with the runtime's control step on `table`, the same
+/// scenarios, policies and rate terms, each governor (standard, extended,
+/// smoothed extended) in turn, and the same checks at every step. Returns
+/// the worst violation and error excess.
 pub fn runtime_closed_loop(
     name: &str,
     sys: &System,
@@ -292,6 +293,16 @@ pub fn runtime_closed_loop(
             policy: AlphaPolicy::ALL[run % 3],
             rate: if (run / 4) % 2 == 1 {
                 ibt::online::DEFAULT_RATE
+            } else {
+                0.0
+            },
+            mode: if (run / 8) % 3 == 0 {
+                Mode::Standard
+            } else {
+                Mode::Extended
+            },
+            smoothing: if (run / 8) % 3 == 2 {
+                ibt::online::DEFAULT_SMOOTHING
             } else {
                 0.0
             },

@@ -76,11 +76,24 @@ fn the_explicit_law_allocates_nothing() {
 
 #[test]
 fn the_control_step_allocates_nothing() {
-    use ibt_runtime::control::{Controller, Settings};
-    for name in ["double_integrator", "two_input", "triple_integrator"] {
+    use ibt_runtime::control::{Controller, Mode, Settings};
+    let governors = [
+        (Mode::Standard, 0.0),
+        (Mode::Extended, 0.0),
+        (Mode::Extended, 1.0),
+    ];
+    for (name, (mode, smoothing)) in ["double_integrator", "two_input", "triple_integrator"]
+        .into_iter()
+        .flat_map(|n| governors.map(|g| (n, g)))
+    {
         let (_, d, t) = shipped_table(name);
         let (n, m) = (t.n(), t.m());
-        let mut ctl = Controller::new(&t, Settings::default(), &vec![0.0; n]).expect("controller");
+        let settings = Settings {
+            mode,
+            smoothing,
+            ..Settings::default()
+        };
+        let mut ctl = Controller::new(&t, settings, &vec![0.0; n]).expect("controller");
         // From near a vertex of Ωv toward a reference outside X and back.
         let mut x: Vec<f64> = d.outer_vertices.vertices[0]
             .iter()
@@ -115,7 +128,10 @@ fn the_control_step_allocates_nothing() {
             }
         });
         assert_eq!(steps, references.len());
-        assert!(regulated > 0, "{name}: the law was used");
-        assert_eq!(count, 0, "{name}: {count} allocations in {steps} steps");
+        assert!(regulated > 0, "{name} {mode:?}: the law was used");
+        assert_eq!(
+            count, 0,
+            "{name} {mode:?}: {count} allocations in {steps} steps"
+        );
     }
 }

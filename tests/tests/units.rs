@@ -92,19 +92,20 @@ fn trajectories_do_not_depend_on_units() {
         same(&standard, &run(&e, &other, &sc_other), "standard");
         let uscale = standard.iter().map(|r| r.u.amax()).fold(1e-300, f64::max);
         // The runtime's step on each unit's own table: the whole loop too.
-        let runtime = |d: &Design, s: &System, sc: &Scenario| {
-            let (_, _, t) = loaded_table(s, d);
+        let (ta, tb) = (loaded_table(&sys, &d).2, loaded_table(&other, &e).2);
+        let runtime = |t: &ibt_runtime::Table, s: &System, sc: &Scenario| {
             let settings = ibt_runtime::control::Settings {
                 policy: AlphaPolicy::NearestInner,
                 rate: 0.0,
+                ..Default::default()
             };
-            simulate_runtime(&t, settings, &s.state, &s.input, sc)
+            simulate_runtime(t, settings, &s.state, &s.input, sc)
                 .unwrap_or_else(|err| panic!("{name} runtime: {err}"))
                 .0
         };
         same(
-            &runtime(&d, &sys, &sc),
-            &runtime(&e, &other, &sc_other),
+            &runtime(&ta, &sys, &sc),
+            &runtime(&tb, &other, &sc_other),
             "runtime step",
         );
         // Extended IBT, plain and smoothed: every step of the trajectory,
@@ -128,7 +129,16 @@ fn trajectories_do_not_depend_on_units() {
                 ibt::sim::scenario::Virtual0::Origin => DVector::zeros(n),
                 ibt::sim::scenario::Virtual0::State => sc.x0.clone(),
             };
-            let mut gaps = Vec::with_capacity(rows.len());
+            // The runtime's extended step, each unit on its own table.
+            let settings = ibt_runtime::control::Settings {
+                policy: AlphaPolicy::NearestInner,
+                rate: 0.0,
+                mode: Mode::Extended,
+                smoothing: mu,
+            };
+            let runtime = |t| ibt_runtime::control::Controller::new(t, settings, &vec![0.0; n]);
+            let (mut ra, mut rb) = (runtime(&ta).unwrap(), runtime(&tb).unwrap());
+            let (mut gaps, mut runtime_gaps) = (Vec::new(), Vec::new());
             for row in &rows {
                 let r = &sc.reference[row.k + 1];
                 let sa = ca.step(&row.x, &pred, r).unwrap();
@@ -136,20 +146,50 @@ fn trajectories_do_not_depend_on_units() {
                     .step(&(&dxi * &row.x), &(&dxi * &pred), &(&dxi * r))
                     .unwrap();
                 let scale_x = 1.0 + row.x.amax() + pred.amax();
-                let gt = (&sa.xt - &dx * &sb.xt).amax() / scale_x;
-                let gu = (&sa.u - &du * &sb.u).amax() / uscale.max(1e-300);
-                let ga = (sa.alpha - sb.alpha).abs();
-                gaps.push((gt.max(gu).max(ga), row.k));
+                let gap = |xa: &[f64], xb: &[f64], ua: &[f64], ub: &[f64], aa: f64, ab: f64| {
+                    let xb = &dx * DVector::from_column_slice(xb);
+                    let ub = &du * DVector::from_column_slice(ub);
+                    let gt = (DVector::from_column_slice(xa) - xb).amax() / scale_x;
+                    let gu = (DVector::from_column_slice(ua) - ub).amax() / uscale.max(1e-300);
+                    gt.max(gu).max((aa - ab).abs())
+                };
+                let g = gap(
+                    sa.xt.as_slice(),
+                    sb.xt.as_slice(),
+                    sa.u.as_slice(),
+                    sb.u.as_slice(),
+                    sa.alpha,
+                    sb.alpha,
+                );
+                gaps.push((g, row.k));
+                ra.set_virtual_state(pred.as_slice(), None).unwrap();
+                rb.set_virtual_state((&dxi * &pred).as_slice(), None)
+                    .unwrap();
+                let k = row.k;
+                let qa = ra
+                    .step(row.x.as_slice(), r.as_slice())
+                    .unwrap_or_else(|err| {
+                        panic!("{name} runtime extended μ = {mu}, k = {k}: {err}")
+                    });
+                let qb = rb
+                    .step((&dxi * &row.x).as_slice(), (&dxi * r).as_slice())
+                    .unwrap_or_else(|err| {
+                        panic!("{name} runtime extended μ = {mu}, other units, k = {k}: {err}")
+                    });
+                let g = gap(qa.xt, qb.xt, qa.u, qb.u, qa.alpha, qb.alpha);
+                runtime_gaps.push((g, row.k));
                 pred = sa.xt_next;
             }
-            gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let typical = gaps[gaps.len() * 9 / 10].0;
-            let (worst, at) = *gaps.last().expect("steps");
-            println!("{name} extended μ = {mu}: 90th percentile {typical:.1e}, worst {worst:.1e} at k = {at}");
-            assert!(
-                typical <= EXTENDED_TYPICAL && worst <= EXTENDED_WORST,
-                "{name} extended μ = {mu}: 90th percentile {typical:.2e}, worst {worst:.2e} at k = {at} (relative)"
-            );
+            for (gaps, who) in [(&mut gaps, "online"), (&mut runtime_gaps, "runtime")] {
+                gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let typical = gaps[gaps.len() * 9 / 10].0;
+                let (worst, at) = *gaps.last().expect("steps");
+                println!("{name} extended μ = {mu}, {who}: 90th percentile {typical:.1e}, worst {worst:.1e} at k = {at}");
+                assert!(
+                    typical <= EXTENDED_TYPICAL && worst <= EXTENDED_WORST,
+                    "{name} extended μ = {mu}, {who}: 90th percentile {typical:.2e}, worst {worst:.2e} at k = {at} (relative)"
+                );
+            }
         }
     }
 }

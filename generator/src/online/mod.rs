@@ -42,17 +42,16 @@ pub const LEX_TOL: f64 = 0.0;
 /// answers are verified to 1e-9 relative, and are exact to ~1e-15 in
 /// practice), so nothing that is not an endpoint is taken for one.
 pub const C_END_TOL: f64 = 1e-12;
+/// The extended governor's stage constants — the slab that fixes a
+/// stage's optimal image, the rank of a stage's new directions, the rank
+/// of `Qg` — and the default smoothing: the runtime's, so that both
+/// controllers select alike (`ibt_runtime::governor` says why each).
+pub use ibt_runtime::control::DEFAULT_SMOOTHING;
 /// `α` below this is zero, every relaxation gets `EXACT_ROOM`, and
 /// restoration stops at `RESTORE_TOL`: the runtime's constants, so that
 /// both controllers decide alike (`ibt_runtime::control` says why each).
 pub use ibt_runtime::control::{ALPHA_ZERO, EXACT_ROOM, RESTORE_TOL};
-/// Half-width of the slab that fixes a stage's optimal image for the next
-/// stage of the extended governor, relative to `1 + |value|` in the
-/// dimensionless variables: a hundred times the round-off of evaluating
-/// the image. The next stage moves along the optimal face within the slab,
-/// amplified by the face's conditioning (1e4 seen on the triple
-/// integrator), so EXACT_ROOM (3e-13) there cost 5e-9 in `x̃`.
-pub const FIX_ROOM: f64 = 1e-14;
+pub use ibt_runtime::governor::{FIX_ROOM, QG_RANK_TOL, STAGE_RANK_TOL};
 /// A feasible set narrower than this (relative to `1 + ‖z‖∞`) in every
 /// variable an objective sees is a point: the room added to thin sets
 /// (EXACT_ROOM) leaves widths of ~1e-12 behind, and a second stage on it
@@ -65,43 +64,17 @@ pub const THIN_SET: f64 = 1e-9;
 /// that could not be polished and is still used: its accuracy at its own
 /// tolerance (REFERENCE_TOL), no more.
 pub const UNPOLISHED_TOL: f64 = 1e-10;
-/// A direction of a lexicographic stage's objective counts as new (not
-/// already fixed by an earlier stage) above this singular value, relative
-/// to the largest, in the dimensionless variables of
-/// [`OnlineController::var_scale`]: round-off of a projection is ~1e-15.
-pub const STAGE_RANK_TOL: f64 = 1e-10;
-/// `μ` of smoothed extended IBT when neither the system file nor the
-/// command line gives one: chosen from the sweep in the README.
-pub const DEFAULT_SMOOTHING: f64 = 1.0;
 /// `ν` of the governor's rate term when neither the system file nor the
 /// command line gives one: from the sweep in the README (it removes the
 /// period-2 chattering of `paper.toml` in extended mode, cuts its size
 /// six-fold in standard mode, and lowers the tracking cost on most
 /// shipped scenarios).
 pub const DEFAULT_RATE: f64 = 2.0;
-/// Eigenvalues of `Qg` below this, relative to the largest, are zero: the
-/// weight is then semi-definite and a third stage breaks the tie left.
-pub const QG_RANK_TOL: f64 = 1e-12;
-
 /// The α policies, the same type the runtime uses.
 pub use ibt_runtime::control::AlphaPolicy;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    /// IBT (7): `x̃+ = A x̃ + B ũ`.
-    Standard,
-    /// Extended IBT (11): `x̃` re-optimized at every step.
-    Extended,
-}
-
-impl Mode {
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Standard => "standard",
-            Mode::Extended => "extended",
-        }
-    }
-}
+/// The governor modes, the same type the runtime uses.
+pub use ibt_runtime::control::Mode;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum StepError {
@@ -258,6 +231,23 @@ impl Assembled {
             match exact() {
                 Ok(e) => return e,
                 Err(x) => guesses.push(x),
+            }
+        }
+        // The exact method again, from the feasible point nearest
+        // clarabel's unpolished one along the segment from the known
+        // feasible point: away from the degenerate vertex the restoration
+        // starts at (hundreds of rows through one point on the triple
+        // integrator, where the method cycled to its iteration cap).
+        if let (RefStatus::Optimal, Some(z)) = (s.status, &self.start) {
+            let d = &s.x - z;
+            let (gz, gd) = (&g * z, &g * &d);
+            let t = (0..gz.len())
+                .filter(|&i| gd[i] > 0.0)
+                .map(|i| ((h[i] - gz[i]) / gd[i]).max(0.0))
+                .fold(1.0f64, f64::min);
+            let (status, x) = crate::lp::qp::solve_from(p, lin, &g, &h, z + d * t);
+            if status == crate::lp::qp::QpStatus::Optimal {
+                return solution(x);
             }
         }
         // The KKT conditions on an active set guessed from clarabel's point
@@ -934,16 +924,34 @@ impl OnlineController {
         cap[k] = 1.0;
         a.push_row(&cap, first[k] + LEX_TOL);
         let residual = (a.g_matrix() * first - a.h_vector()).max();
-        a.relax(residual)?;
-        a.thin = true;
-        a.start = Some(first.clone());
+        if residual > RESTORE_TOL {
+            return Err(StepError::GovernorInfeasible);
+        }
         let mut hess = DMatrix::zeros(k + 1, k + 1);
         hess.view_mut((0, 0), (k, k)).copy_from(weight);
-        let s = ok(a.solve_with(Some(&hess), &DVector::zeros(k + 1)), what)?;
-        if !s.polished {
-            return Err(StepError::Fallback(what));
+        // First on the face itself, relaxed only by `first`'s own residual
+        // (it stays feasible): EXACT_ROOM on every row widens the face by
+        // EXACT_ROOM/|coefficient| along a row nearly parallel to it — at
+        // the start vertex of `paper.toml` a facet of Ωv with |Fv B| =
+        // 2.6e-3 turned w = −5 into −4.999999999884, and the closed loop,
+        // which nothing contracts on the constraint, carried that 1.2e-10
+        // to 2.1e-5 in x against the explicit law's exact −5. Only if no
+        // solver finishes there, with EXACT_ROOM as before.
+        let h0 = a.h.clone();
+        for room in [0.0, EXACT_ROOM] {
+            a.h.copy_from_slice(&h0);
+            a.h.iter_mut().for_each(|h| *h += residual.max(0.0) + room);
+            a.thin = true;
+            a.start = Some(first.clone());
+            let s = a.solve_with(Some(&hess), &DVector::zeros(k + 1));
+            if s.status == RefStatus::Optimal && s.polished {
+                return Ok(s.x.rows(0, k).into_owned());
+            }
+            if room > 0.0 {
+                ok(s, what)?;
+            }
         }
-        Ok(s.x.rows(0, k).into_owned())
+        Err(StepError::Fallback(what))
     }
 
     /// `κ(θ) = c·w(ρ/c) − K(θ − ρ)` (eq. 9), evaluated as the convex

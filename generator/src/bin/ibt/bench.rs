@@ -101,6 +101,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let settings = ibt_runtime::control::Settings {
         policy: online.policy,
         rate: nu,
+        ..Default::default()
     };
     let mut explicit =
         ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])

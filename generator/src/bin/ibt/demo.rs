@@ -100,7 +100,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     );
     let mut trajectories = Vec::new();
     println!(
-        "{:<10} {:>14} {:>14} {:>10} {:>14} {:>12} {:>12} {:>12}",
+        "{:<18} {:>14} {:>14} {:>10} {:>14} {:>12} {:>12} {:>12}",
         "run",
         "tracking cost",
         "virtual cost",
@@ -126,35 +126,51 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
             .map_err(|e| crate::simulate::failure(e, &scenario))?;
         summary_row(name, &s);
-        trajectories.push((name, rows, s));
+        trajectories.push((name.to_string(), rows, s));
     }
-    // The deployed controller: the runtime's step on the table, standard
-    // IBT, against the online standard run.
-    let settings = ibt_runtime::control::Settings {
-        policy: crate::simulate::policy(args.alpha_policy),
-        rate: nu,
-    };
-    let (rows, s) =
-        ibt::sim::simulate::simulate_runtime(&table, settings, &sys.state, &sys.input, &sc)
-            .map_err(|e| crate::simulate::failure(e, &scenario))?;
-    summary_row("explicit", &s);
-    let (_, online_rows, online) = &trajectories[0];
+    // The deployed controller: the runtime's step on the table, each
+    // governor, against the online run of the same governor.
+    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
     let gu = sys.input.g().amax();
-    let (dx, du) = rows
-        .iter()
-        .zip(online_rows)
-        .fold((0.0f64, 0.0f64), |(dx, du), (a, b)| {
-            (
-                dx.max((&a.x - &b.x).amax()),
-                du.max((&a.u - &b.u).amax() / gu),
-            )
-        });
-    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X;");
+    let mut explicit = Vec::new();
+    for (i, (name, mode, mu)) in runs.into_iter().enumerate() {
+        let settings = ibt_runtime::control::Settings {
+            policy: crate::simulate::policy(args.alpha_policy),
+            rate: nu,
+            mode,
+            smoothing: mu,
+        };
+        let (rows, s) =
+            ibt::sim::simulate::simulate_runtime(&table, settings, &sys.state, &sys.input, &sc)
+                .map_err(|e| crate::simulate::failure(e, &scenario))?;
+        let (_, online_rows, online) = &trajectories[i];
+        let (dx, du) = rows
+            .iter()
+            .zip(online_rows)
+            .fold((0.0f64, 0.0f64), |(dx, du), (a, b)| {
+                (
+                    dx.max((&a.x - &b.x).amax()),
+                    du.max((&a.u - &b.u).amax() / gu),
+                )
+            });
+        let ratio = online.time_per_step.as_secs_f64() / s.time_per_step.as_secs_f64();
+        explicit.push((name, rows, s, dx, du, ratio));
+    }
     println!(
-        " explicit: the runtime's step on the table, standard IBT — against the online standard run: largest |Δx| {dx:.1e}, |Δu|/max|gu| {du:.1e}, {:.1}× faster per step)",
-        online.time_per_step.as_secs_f64() / s.time_per_step.as_secs_f64()
+        "explicit: the runtime's step on the table, against the online run of the same governor:"
     );
-    trajectories.push(("explicit", rows, s));
+    for (name, _, s, dx, du, ratio) in &explicit {
+        summary_row(&format!("explicit {name}"), s);
+        println!("    largest |Δx| {dx:.1e}, |Δu|/max|gu| {du:.1e}, {ratio:.1}× faster per step");
+    }
+    for (name, rows, s, ..) in explicit {
+        let label = if name == "standard" {
+            "explicit".to_string()
+        } else {
+            format!("explicit-{name}")
+        };
+        trajectories.push((label, rows, s));
+    }
     // Files only once both runs have succeeded: a failed demo leaves no
     // CSV behind (each is written to a temporary name and renamed).
     for (name, rows, s) in &trajectories {
@@ -179,7 +195,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     // three online runs.
     let runs: Vec<Run> = trajectories
         .iter()
-        .filter(|(label, _, _)| *label != "explicit")
+        .filter(|(label, _, _)| !label.starts_with("explicit"))
         .map(|(label, rows, _)| Run { label, rows })
         .collect();
     let paths = plot::all(
@@ -193,7 +209,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     )
     .map_err(Failure::Internal)?;
     println!(
-        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv, {0}/explicit.csv, {1} and",
+        "wrote {0}/standard.csv, {0}/extended.csv, {0}/smoothed.csv, {0}/explicit.csv, \
+         {0}/explicit-extended.csv, {0}/explicit-smoothed.csv, {1} and",
         args.output.display(),
         table_path.display()
     );
@@ -212,7 +229,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
 /// One line of the demo's table of runs.
 fn summary_row(name: &str, s: &ibt::sim::simulate::Summary) {
     println!(
-        "{:<10} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.4} {:>12} {:>12.1}",
+        "{:<18} {:>14.4} {:>14.4} {:>10.4} {:>14.2e} {:>12.4} {:>12} {:>12.1}",
         name,
         s.cost,
         s.virtual_cost,

@@ -21,10 +21,9 @@ pub enum SolverArg {
     /// Every problem solved at every step (our verified simplex and exact
     /// QP, clarabel where the feasible set has an interior).
     Online,
-    /// The explicit table (--table). Standard mode: the runtime's whole
-    /// control step (its own governor QP, the table's tree and law), as
-    /// deployed. Extended mode: c and κ from the table, the extended
-    /// governor still solved online (the runtime's is not built yet).
+    /// The explicit table (--table): the runtime's whole control step (its
+    /// own governor QP — standard, extended or smoothed — the table's tree
+    /// and law), as deployed.
     Explicit,
 }
 
@@ -119,7 +118,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     }
     let mu = smoothing(args.smoothing, &sys)?;
     let nu = rate(args.rate, &sys)?;
-    let mut ctl = OnlineController::new(
+    let ctl = OnlineController::new(
         design.controller_data(&sys),
         mode,
         policy(args.alpha_policy),
@@ -128,27 +127,22 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     .with_rate(nu)
     .with_fallback(args.allow_fallback);
     let law = table.map(|path| law_for(path, &ctl.data)).transpose()?;
-    // Who decides each step: the runtime's whole step (standard IBT), the
-    // online governor with the table's law (extended: the runtime's
-    // extended governor is not built yet), or everything online.
-    let (solver, stepper) = match (&law, mode) {
-        (Some(_), Mode::Standard) => ("explicit", "runtime"),
-        (Some(_), Mode::Extended) => ("explicit", "online governor, table law"),
-        (None, _) => ("online", "online"),
+    // Who decides each step: the runtime's whole step, or everything online.
+    let (solver, stepper) = match &law {
+        Some(_) => ("explicit", "runtime"),
+        None => ("online", "online"),
     };
-    let run = match (law, mode) {
-        (Some(t), Mode::Standard) => {
+    let run = match law {
+        Some(t) => {
             let settings = ibt_runtime::control::Settings {
                 policy: ctl.policy,
                 rate: nu,
+                mode,
+                smoothing: ctl.smoothing,
             };
             ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
         }
-        (Some(t), Mode::Extended) => {
-            ctl = ctl.with_law(t);
-            simulate(&ctl, &sys.state, &sys.input, &sc)
-        }
-        (None, _) => simulate(&ctl, &sys.state, &sys.input, &sc),
+        None => simulate(&ctl, &sys.state, &sys.input, &sc),
     };
     let (rows, s) = run.map_err(|e| failure(e, &args.scenario))?;
     if let Some(out) = &args.output {

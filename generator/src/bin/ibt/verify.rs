@@ -5,16 +5,19 @@
 //!    `Ωo`): the table's `c`, `κ` (tree location, stored law) against the
 //!    online LPs (10), (17) and their second stages;
 //! 2. the control step along scenarios: from the same state at every step,
-//!    the runtime's step (its own governor QP, standard IBT) against the
-//!    online step: `u`, `ũ`, `α`, `c`.
+//!    the runtime's step (its own governor QP) against the online step, for
+//!    each governor — standard IBT, extended IBT (11) with its tie-break,
+//!    and smoothed extended IBT at the system's `μ`: `u`, `ũ`, `x̃`, `α`,
+//!    `αc` (not `c` alone: where `α` is at round-off, `θ = ε/α` is noise
+//!    and so is `c`, but the input sees only `αc`).
 //!
 //! The bars are DESIGN.md §4's: `|Δc| ≤ 1e-7`, `‖Δκ‖∞ ≤ 1e-6·max|gu|`, and
-//! the same for `u`, `ũ` and `α`. A difference above them, a point the
+//! the same for `u`, `ũ`, `α` and `αc` (`x̃` relative to `1 + ‖x̃‖∞`). A difference above them, a point the
 //! table cannot locate, or a step either controller refuses is a failure
 //! (exit 1): a check that cannot complete does not pass.
 
 use crate::bench::{amax_diff, law_difference, sample};
-use crate::simulate::{law_for, policy, rate, PolicyArg};
+use crate::simulate::{law_for, policy, rate, smoothing, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
 use ibt::sim::scenario::{Scenario, Virtual0};
@@ -45,8 +48,8 @@ pub struct Args {
     #[arg(long)]
     scenario: Vec<PathBuf>,
     /// Print one JSON object: points, steps, the largest differences
-    /// (law_c, law_kappa, step_u, step_ut, step_alpha, step_c), the bars,
-    /// and ok.
+    /// (law_c, law_kappa, step_u, step_ut, step_xt, step_alpha,
+    /// step_alpha_c), the governors compared, the bars, and ok.
     #[arg(long)]
     json: bool,
 }
@@ -57,8 +60,9 @@ struct Worst {
     law_kappa: f64,
     step_u: f64,
     step_ut: f64,
+    step_xt: f64,
     step_alpha: f64,
-    step_c: f64,
+    step_alpha_c: f64,
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
@@ -66,6 +70,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
+    let mu = smoothing(None, &sys)?;
     let online = OnlineController::new(
         design.controller_data(&sys),
         Mode::Standard,
@@ -118,13 +123,21 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     // x̃ = x keeps the error, and so the law, at zero in standard IBT).
     let near_vertex = design.outer_vertices.vertices.first().map(|v| v * 0.9);
     let mut steps = 0;
-    let runs = scenarios.iter().flat_map(|path| {
-        [false, true]
-            .into_iter()
-            .filter(|&v| !v || near_vertex.is_some())
-            .map(move |v| (path, v))
+    let governors = [
+        (Mode::Standard, 0.0),
+        (Mode::Extended, 0.0),
+        (Mode::Extended, mu),
+    ];
+    let has_vertex = near_vertex.is_some();
+    let runs = governors.iter().flat_map(|&g| {
+        scenarios.iter().flat_map(move |path| {
+            [false, true]
+                .into_iter()
+                .filter(move |&v| !v || has_vertex)
+                .map(move |v| (g, path, v))
+        })
     });
-    for (path, from_vertex) in runs {
+    for ((mode, mu), path, from_vertex) in runs {
         let mut sc = Scenario::from_file(path, &sys.a, &sys.b)
             .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
         if let (true, Some(v)) = (from_vertex, &near_vertex) {
@@ -135,9 +148,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             Virtual0::Origin => DVector::zeros(n),
             Virtual0::State => sc.x0.clone(),
         };
+        let online = OnlineController::new(online.data.clone(), mode, online.policy)
+            .with_rate(nu)
+            .with_smoothing(mu);
         let settings = Settings {
             policy: online.policy,
             rate: nu,
+            mode,
+            smoothing: mu,
         };
         let mut runtime = Controller::new(&table, settings, xt0.as_slice())
             .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
@@ -145,7 +163,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         for k in 0..sc.steps {
             let r = &sc.reference[k + 1];
             let at = |e: &dyn std::fmt::Display| {
-                Failure::Internal(format!("{} step {k}: {e}", path.display()))
+                Failure::Internal(format!(
+                    "{} ({} μ = {mu}) step {k}: {e}",
+                    path.display(),
+                    mode.name()
+                ))
             };
             let so = online
                 .step_after(&x, &xt, r, prev.as_ref())
@@ -156,10 +178,16 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             let sr = runtime
                 .step(x.as_slice(), r.as_slice())
                 .map_err(|e| at(&e))?;
+            let xt_scale = 1.0 + so.xt.amax();
             worst.step_u = worst.step_u.max(amax_diff(so.u.as_slice(), sr.u) / gu);
             worst.step_ut = worst.step_ut.max(amax_diff(so.ut.as_slice(), sr.ut) / gu);
+            worst.step_xt = worst
+                .step_xt
+                .max(amax_diff(so.xt.as_slice(), sr.xt) / xt_scale);
             worst.step_alpha = worst.step_alpha.max((so.alpha - sr.alpha).abs());
-            worst.step_c = worst.step_c.max((so.c - sr.c).abs());
+            worst.step_alpha_c = worst
+                .step_alpha_c
+                .max((so.alpha * so.c - sr.alpha * sr.c).abs());
             x = &sys.a * &x + &sys.b * &so.u;
             xt = so.xt_next;
             prev = Some(so.ut);
@@ -171,8 +199,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ("law: ‖Δκ‖∞/max|gu|", worst.law_kappa, KAPPA_BAR),
         ("step: ‖Δu‖∞/max|gu|", worst.step_u, KAPPA_BAR),
         ("step: ‖Δũ‖∞/max|gu|", worst.step_ut, KAPPA_BAR),
+        ("step: ‖Δx̃‖∞/(1+‖x̃‖∞)", worst.step_xt, KAPPA_BAR),
         ("step: |Δα|", worst.step_alpha, KAPPA_BAR),
-        ("step: |Δc|", worst.step_c, C_BAR),
+        ("step: |Δ(αc)|", worst.step_alpha_c, KAPPA_BAR),
     ];
     let ok = checks.iter().all(|(_, v, bar)| v <= bar);
     if args.json {
@@ -181,7 +210,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "scenarios": scenarios.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
             "law_c": worst.law_c, "law_kappa": worst.law_kappa,
             "step_u": worst.step_u, "step_ut": worst.step_ut,
-            "step_alpha": worst.step_alpha, "step_c": worst.step_c,
+            "step_xt": worst.step_xt, "step_alpha": worst.step_alpha,
+            "step_alpha_c": worst.step_alpha_c,
+            "governors": ["standard", "extended", format!("smoothed extended (μ = {mu})")],
             "c_bar": C_BAR, "kappa_bar": KAPPA_BAR, "ok": ok,
         });
         println!(
@@ -190,13 +221,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "{}: {count} points of Ωv, {steps} steps of {} scenario(s), each as written and from near a vertex of Ωv",
+            "{}: {count} points of Ωv; {steps} steps of {} scenario(s), each as written and from near a vertex of Ωv, \
+             with each governor (standard, extended, smoothed extended μ = {mu})",
             sys.name,
             scenarios.len()
         );
         for (name, v, bar) in checks {
             println!(
-                "  {:4} {name:<22} {v:.2e}  (bar {bar:.0e})",
+                "  {:4} {name:<24} {v:.2e}  (bar {bar:.0e})",
                 if v <= bar { "ok" } else { "FAIL" }
             );
         }

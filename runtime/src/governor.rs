@@ -1,0 +1,505 @@
+//! The extended reference governor (11) and smoothed extended IBT
+//! (DESIGN.md §3) for the control step, exactly as the online controller
+//! selects (`ibt::online::OnlineController::governor_extended`):
+//! lexicographic least-squares stages over the feasible set of (11) in
+//! `z = (x̃, ũ, α)`,
+//!
+//! 1. `‖L(A x̃ + B ũ − r)‖²` (+ `ν‖LB(ũ − ũ_prev)‖²`, + `μ‖L(x̃ − x̃_pred)‖²`
+//!    when smoothed), `L'L = Qg`;
+//! 2. when `μ = 0`, `‖L(x̃ − x̃_pred)‖²`: the `x̃` nearest the previous
+//!    prediction;
+//! 3. only when `Qg` is singular, `‖Fv(x̃ − x̃_pred)‖²`.
+//!
+//! Each stage's optimal image `M z*` is unique and is fixed (a slab of
+//! half-width [`FIX_ROOM`] per new direction) before the next stage.
+//!
+//! Every stage's objective is singular (it never sees `α`, and the first
+//! sees only `A x̃ + B ũ`), and the runtime's dual active-set method needs
+//! a positive definite Hessian. So each stage is solved by the proximal
+//! point method, as DAQP does for semi-definite problems: minimize the
+//! stage objective plus `(ε/2)‖ẑ − ẑ_c‖²` in dimensionless variables `ẑ`,
+//! move the centre `ẑ_c` to the answer, repeat until it stops moving. At
+//! that fixed point the proximal term's gradient vanishes and the answer
+//! satisfies the stage's own optimality conditions (to `ε` times the last
+//! move); each iteration is a strictly convex QP.
+//!
+//! Everything is allocated by [`ExtendedGovernor::new`]; solving allocates
+//! nothing.
+
+// Index loops mirror the formulas (rows i, columns j).
+#![allow(clippy::needless_range_loop)]
+
+use crate::control::{StepError, EXACT_ROOM, RESTORE_TOL};
+use crate::controller::ControllerData;
+use crate::matrix::{dot, psd_root, sqrt};
+use crate::problem::{self, QpBuffers};
+use crate::qp::{QpError, QpWorkspace};
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Half-width of the slab that fixes a stage's optimal image, relative to
+/// `1 + |value|` in the dimensionless variables: a hundred times the
+/// round-off of evaluating the image. Shared with the online controller.
+pub const FIX_ROOM: f64 = 1e-14;
+/// A direction of a stage's objective is new (not fixed by an earlier
+/// stage) above this norm after projection, relative to the largest row,
+/// in the dimensionless variables: round-off of a projection is ~1e-15.
+/// Shared with the online controller.
+pub const STAGE_RANK_TOL: f64 = 1e-10;
+/// Eigenvalues (here: pivots of `Qg`'s Cholesky factor) below this,
+/// relative to the largest, are zero: `Qg` is then semi-definite and the
+/// third stage breaks the tie left. Shared with the online controller.
+pub const QG_RANK_TOL: f64 = 1e-12;
+/// The proximal weight `ε`, relative to the largest curvature of the
+/// stage in the dimensionless variables. Smaller converges in fewer
+/// iterations (the error in a direction of curvature `λ` shrinks by
+/// `ε/(ε + λ)` per iteration) but conditions the QP worse (`1/ε`); 1e-6
+/// keeps both at a few iterations and a Cholesky factor accurate to 1e-10.
+pub const PROX_WEIGHT: f64 = 1e-6;
+/// The proximal iteration has converged when its centre moves by less than
+/// this, relative to `1 + ‖ẑ‖∞`: the stage's optimality conditions then
+/// hold to `ε` times that, far below the round-off of the QP.
+pub const PROX_TOL: f64 = 1e-13;
+/// Below this (relative to `1 + ‖ẑ‖∞`) an iteration that moved no less
+/// than the one before has stalled on the QP's round-off, and the
+/// iteration stops: a thousand times the QP's feasibility tolerance,
+/// which the stage's conditioning amplifies.
+pub const PROX_STALL: f64 = 1e-9;
+/// Proximal iterations per stage before the governor gives up (an error,
+/// never a silent answer); the shipped systems need 2–10.
+pub const PROX_MAX_ITER: usize = 200;
+
+/// The workspace of the extended governor.
+#[derive(Debug, Clone)]
+pub struct ExtendedGovernor {
+    n: usize,
+    m: usize,
+    vars: usize,
+    /// Rows of (11); the slabs of fixed images follow them.
+    base: usize,
+    rows: usize,
+    g: Vec<f64>,
+    h: Vec<f64>,
+    /// Total relaxation of the rows so far (bounded by RESTORE_TOL).
+    relaxed: f64,
+    qp: QpWorkspace,
+    /// The stage objective `½z'Hz + q'z` and the same with the proximal term.
+    hess: Vec<f64>,
+    lin: Vec<f64>,
+    hess_prox: Vec<f64>,
+    lin_prox: Vec<f64>,
+    /// Dimensionless variables `ẑ = z / scale`: `x̃_j` in units of
+    /// `1/‖Fv e_j‖`, `ũ_j` of `1/‖(Fu/gu) e_j‖`, `α` as it is.
+    scale: Vec<f64>,
+    /// `L` (rank × n) with `L'L = Qg`.
+    qg_root: Vec<f64>,
+    qg_rank: usize,
+    /// The stage's least-squares rows `M` (stage_rows × vars) and target `t`.
+    stage: Vec<f64>,
+    target: Vec<f64>,
+    stage_rows: usize,
+    /// Orthonormal directions fixed so far (dimensionless), vars × vars.
+    fixed: Vec<f64>,
+    nfixed: usize,
+    work: Vec<f64>,
+    z: Vec<f64>,
+    centre: Vec<f64>,
+}
+
+impl ExtendedGovernor {
+    pub fn new(d: &ControllerData) -> ExtendedGovernor {
+        let (n, m) = (d.n(), d.m());
+        let dims = problem::governor_extended_dims(d);
+        let vars = dims.vars;
+        let rows = dims.rows + 2 * vars;
+        let pv = d.outer.facets();
+        let column_norm = |j: usize, of: &dyn Fn(usize, usize) -> f64, count: usize| {
+            sqrt((0..count).map(|i| of(i, j) * of(i, j)).sum::<f64>())
+        };
+        let mut scale = vec![1.0; vars];
+        for j in 0..n {
+            let norm = column_norm(j, &|i, j| d.outer.f().get(i, j), pv);
+            scale[j] = 1.0 / norm.max(f64::MIN_POSITIVE);
+        }
+        for j in 0..m {
+            let norm = column_norm(j, &|i, j| d.fu.get(i, j) / d.gu[i], d.gu.len());
+            scale[n + j] = 1.0 / norm.max(f64::MIN_POSITIVE);
+        }
+        let mut qg_root = vec![0.0; n * n];
+        let mut work = vec![0.0; (n * n).max(vars)];
+        let qg_rank = psd_root(d.qg.data(), n, QG_RANK_TOL, &mut qg_root, &mut work);
+        let stage_rows = (3 * n).max(pv);
+        ExtendedGovernor {
+            n,
+            m,
+            vars,
+            base: dims.rows,
+            rows: dims.rows,
+            g: vec![0.0; rows * vars],
+            h: vec![0.0; rows],
+            relaxed: 0.0,
+            qp: QpWorkspace::new(vars, rows),
+            hess: vec![0.0; vars * vars],
+            lin: vec![0.0; vars],
+            hess_prox: vec![0.0; vars * vars],
+            lin_prox: vec![0.0; vars],
+            scale,
+            qg_root,
+            qg_rank,
+            stage: vec![0.0; stage_rows * vars],
+            target: vec![0.0; stage_rows],
+            stage_rows: 0,
+            fixed: vec![0.0; vars * vars],
+            nfixed: 0,
+            work,
+            z: vec![0.0; vars],
+            centre: vec![0.0; vars],
+        }
+    }
+
+    /// The selected virtual state `x̃` of the last solve.
+    pub fn virtual_state(&self) -> &[f64] {
+        &self.z[..self.n]
+    }
+
+    /// The selected virtual input `ũ` of the last solve.
+    pub fn virtual_input(&self) -> &[f64] {
+        &self.z[self.n..self.n + self.m]
+    }
+
+    /// (11) at state `x`, previous prediction `xt_pred`, reference `r`,
+    /// with the rate term `rate·‖LB(ũ − prev)‖²` when `prev` is given and
+    /// smoothing `mu`. The rows get [`EXACT_ROOM`], more (up to
+    /// [`RESTORE_TOL`] in all) only if round-off left them empty.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve(
+        &mut self,
+        d: &ControllerData,
+        x: &[f64],
+        xt_pred: &[f64],
+        r: &[f64],
+        prev: Option<&[f64]>,
+        rate: f64,
+        mu: f64,
+    ) -> Result<(), StepError> {
+        let (n, m, v, base) = (self.n, self.m, self.vars, self.base);
+        problem::governor_extended(
+            d,
+            x,
+            r,
+            &mut QpBuffers {
+                hess: &mut self.hess,
+                lin: &mut self.lin,
+                g: &mut self.g[..base * v],
+                h: &mut self.h[..base],
+            },
+        );
+        self.rows = base;
+        self.nfixed = 0;
+        self.h[..base].iter_mut().for_each(|h| *h += EXACT_ROOM);
+        self.relaxed = EXACT_ROOM;
+        // The first centre: the previous prediction and input, α = ½ (any
+        // point would do; a near one saves iterations).
+        self.centre[..n].copy_from_slice(xt_pred);
+        match prev {
+            Some(p) => self.centre[n..n + m].copy_from_slice(p),
+            None => self.centre[n..n + m].fill(0.0),
+        }
+        self.centre[n + m] = 0.5;
+        let smoothed = mu > 0.0;
+        let stages = 1 + usize::from(!smoothed) + usize::from(self.qg_rank < n);
+        for k in 0..stages {
+            match k {
+                0 => {
+                    self.stage_rows = 0;
+                    self.push_tracking(d, r, prev.filter(|_| rate > 0.0), rate);
+                    if smoothed {
+                        self.push_nearest(xt_pred, mu);
+                    }
+                }
+                1 if !smoothed => {
+                    self.stage_rows = 0;
+                    self.push_nearest(xt_pred, 1.0);
+                }
+                _ => {
+                    self.stage_rows = 0;
+                    self.push_outer_norm(d, xt_pred);
+                }
+            }
+            self.stage_objective();
+            self.prox_solve()?;
+            if k + 1 < stages {
+                self.fix_image()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Stage rows `L(A x̃ + B ũ) ≈ L r`, then `√ν LB ũ ≈ √ν LB ũ_prev`.
+    fn push_tracking(&mut self, d: &ControllerData, r: &[f64], prev: Option<&[f64]>, rate: f64) {
+        let (n, m, v) = (self.n, self.m, self.vars);
+        let (l, stage, target) = (&self.qg_root, &mut self.stage, &mut self.target);
+        let mut k = self.stage_rows;
+        for i in 0..self.qg_rank {
+            let li = &l[i * n..(i + 1) * n];
+            let row = &mut stage[k * v..(k + 1) * v];
+            row.fill(0.0);
+            for j in 0..n {
+                row[j] = (0..n).map(|q| li[q] * d.a.get(q, j)).sum();
+            }
+            for j in 0..m {
+                row[n + j] = (0..n).map(|q| li[q] * d.b.get(q, j)).sum();
+            }
+            target[k] = dot(li, r);
+            k += 1;
+        }
+        if let Some(prev) = prev {
+            let s = sqrt(rate);
+            for i in 0..self.qg_rank {
+                let li = &l[i * n..(i + 1) * n];
+                let row = &mut stage[k * v..(k + 1) * v];
+                row.fill(0.0);
+                for j in 0..m {
+                    row[n + j] = s * (0..n).map(|q| li[q] * d.b.get(q, j)).sum::<f64>();
+                }
+                target[k] = dot(&row[n..n + m], prev);
+                k += 1;
+            }
+        }
+        self.stage_rows = k;
+    }
+
+    /// Stage rows `√w L x̃ ≈ √w L x̃_pred`.
+    fn push_nearest(&mut self, xt_pred: &[f64], weight: f64) {
+        let (n, v) = (self.n, self.vars);
+        let s = sqrt(weight);
+        let mut k = self.stage_rows;
+        for i in 0..self.qg_rank {
+            let li = &self.qg_root[i * n..(i + 1) * n];
+            let row = &mut self.stage[k * v..(k + 1) * v];
+            row.fill(0.0);
+            for j in 0..n {
+                row[j] = s * li[j];
+            }
+            self.target[k] = dot(&row[..n], xt_pred);
+            k += 1;
+        }
+        self.stage_rows = k;
+    }
+
+    /// Stage rows `Fv x̃ ≈ Fv x̃_pred` (a norm no change of coordinates
+    /// alters, for a semi-definite `Qg`).
+    fn push_outer_norm(&mut self, d: &ControllerData, xt_pred: &[f64]) {
+        let (n, v) = (self.n, self.vars);
+        let mut k = self.stage_rows;
+        for i in 0..d.outer.facets() {
+            let row = &mut self.stage[k * v..(k + 1) * v];
+            row.fill(0.0);
+            row[..n].copy_from_slice(d.outer.f().row(i));
+            self.target[k] = dot(&row[..n], xt_pred);
+            k += 1;
+        }
+        self.stage_rows = k;
+    }
+
+    /// `H = 2M'M`, `q = −2M't` of the stage's rows.
+    fn stage_objective(&mut self) {
+        let v = self.vars;
+        self.hess.fill(0.0);
+        self.lin.fill(0.0);
+        for k in 0..self.stage_rows {
+            let row = &self.stage[k * v..(k + 1) * v];
+            for i in 0..v {
+                if row[i] == 0.0 {
+                    continue;
+                }
+                for j in 0..v {
+                    self.hess[i * v + j] += 2.0 * row[i] * row[j];
+                }
+                self.lin[i] -= 2.0 * row[i] * self.target[k];
+            }
+        }
+    }
+
+    /// The stage by proximal point iterations from the current centre; the
+    /// answer is left in `z` and `centre`.
+    fn prox_solve(&mut self) -> Result<(), StepError> {
+        let v = self.vars;
+        let top = (0..v)
+            .map(|j| self.hess[j * v + j] * self.scale[j] * self.scale[j])
+            .fold(0.0, f64::max);
+        let eps = if top > 0.0 { PROX_WEIGHT * top } else { 1.0 };
+        let mut last = f64::INFINITY;
+        for _ in 0..PROX_MAX_ITER {
+            self.hess_prox.copy_from_slice(&self.hess);
+            for j in 0..v {
+                let w = eps / (self.scale[j] * self.scale[j]);
+                self.hess_prox[j * v + j] += w;
+                self.lin_prox[j] = self.lin[j] - w * self.centre[j];
+            }
+            self.solve_relaxed()?;
+            let (mut step, mut size) = (0.0f64, 0.0f64);
+            for j in 0..v {
+                step = step.max(((self.z[j] - self.centre[j]) / self.scale[j]).abs());
+                size = size.max((self.z[j] / self.scale[j]).abs());
+            }
+            self.centre.copy_from_slice(&self.z);
+            // Converged, or stalled on the QP's own round-off: in exact
+            // arithmetic the proximal steps never grow (the proximal map
+            // is firmly non-expansive), but the QP's rows hold only to
+            // QP_FEASIBILITY_TOL, wider than a fixed image's slab, and the
+            // answer wanders by that much between iterations.
+            let tol = 1.0 + size;
+            if step <= PROX_TOL * tol || (step <= PROX_STALL * tol && step >= last) {
+                return Ok(());
+            }
+            last = step;
+        }
+        Err(StepError::Solver(QpError::IterationLimit))
+    }
+
+    /// One strictly convex QP on the current rows (see [`solve_relaxed`]).
+    fn solve_relaxed(&mut self) -> Result<(), StepError> {
+        let (v, rows) = (self.vars, self.rows);
+        solve_relaxed(
+            &mut self.qp,
+            (&self.hess_prox, &self.lin_prox, &self.g[..rows * v]),
+            &mut self.h[..rows],
+            &mut self.relaxed,
+        )?;
+        self.z.copy_from_slice(self.qp.solution());
+        Ok(())
+    }
+
+    /// Ends a stage: the directions of its rows not yet fixed (orthonormal
+    /// in the dimensionless variables, by Gram–Schmidt against those fixed
+    /// before) are fixed at their values at the stage's optimizer, each by
+    /// a slab of half-width FIX_ROOM. The rows so far are relaxed only by
+    /// the optimizer's own residual (none, for an exact one), as online.
+    fn fix_image(&mut self) -> Result<(), StepError> {
+        let v = self.vars;
+        let mut residual = 0.0f64;
+        for i in 0..self.rows {
+            residual = residual.max(dot(&self.g[i * v..(i + 1) * v], &self.z) - self.h[i]);
+        }
+        if residual > RESTORE_TOL {
+            return Err(StepError::GovernorInfeasible);
+        }
+        if residual > 0.0 {
+            self.h[..self.rows].iter_mut().for_each(|h| *h += residual);
+        }
+        let mut top = 0.0f64;
+        for k in 0..self.stage_rows {
+            let norm2: f64 = (0..v)
+                .map(|j| self.stage[k * v + j] * self.scale[j])
+                .map(|e| e * e)
+                .sum();
+            top = top.max(sqrt(norm2));
+        }
+        for k in 0..self.stage_rows {
+            if self.nfixed == v {
+                break;
+            }
+            let e = &mut self.work[..v];
+            for j in 0..v {
+                e[j] = self.stage[k * v + j] * self.scale[j];
+            }
+            // Twice, for orthogonality to round-off.
+            for _ in 0..2 {
+                for f in 0..self.nfixed {
+                    let fixed = &self.fixed[f * v..(f + 1) * v];
+                    let p = dot(fixed, e);
+                    for j in 0..v {
+                        e[j] -= p * fixed[j];
+                    }
+                }
+            }
+            let norm = sqrt(dot(e, e));
+            if norm <= STAGE_RANK_TOL * top {
+                continue;
+            }
+            let mut value = 0.0;
+            for j in 0..v {
+                e[j] /= norm;
+                value += e[j] * self.z[j] / self.scale[j];
+            }
+            self.fixed[self.nfixed * v..(self.nfixed + 1) * v].copy_from_slice(e);
+            self.nfixed += 1;
+            let room = FIX_ROOM * (1.0 + value.abs());
+            let (up, down) = (self.rows, self.rows + 1);
+            for j in 0..v {
+                let c = self.work[j] / self.scale[j];
+                self.g[up * v + j] = c;
+                self.g[down * v + j] = -c;
+            }
+            self.h[up] = value + room;
+            self.h[down] = -value + room;
+            self.rows += 2;
+        }
+        Ok(())
+    }
+}
+
+/// Solves the QP `(hess, lin, g)` on the rows' right-hand side `h`. If
+/// round-off left the rows without a common point, every row is relaxed by
+/// the least amount `s*` that gives them one — the online restoration's
+/// value — plus [`EXACT_ROOM`], `relaxed` accumulating the total up to
+/// [`RESTORE_TOL`] (beyond it the governor is infeasible). With one
+/// variable the solver's excess is `s*` itself; with more it is only the
+/// excess of the row that blocked, which can exceed `s*` many times (the
+/// steps then drift from the online ones, and the constraints are met only
+/// to the larger relaxation), so `s*` is found by bisection on
+/// feasibility, to EXACT_ROOM: at most ~15 more solves, on the rare steps
+/// that need them.
+pub(crate) fn solve_relaxed(
+    qp: &mut QpWorkspace,
+    (hess, lin, g): (&[f64], &[f64], &[f64]),
+    h: &mut [f64],
+    relaxed: &mut f64,
+) -> Result<(), StepError> {
+    let first = match qp.solve(hess, lin, g, h) {
+        Ok(_) => return Ok(()),
+        Err(QpError::Infeasible { excess, .. }) => excess,
+        Err(e) => return Err(StepError::Solver(e)),
+    };
+    let budget = RESTORE_TOL - *relaxed;
+    // Whether the rows relaxed by `s` (beyond what `h` held on entry) have
+    // a common point; `applied` is the relaxation `h` holds now.
+    let mut applied = 0.0;
+    let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
+        h.iter_mut().for_each(|h| *h += s - applied);
+        applied = s;
+        match qp.solve(hess, lin, g, h) {
+            Ok(_) => Ok(true),
+            Err(QpError::Infeasible { .. }) => Ok(false),
+            Err(e) => Err(StepError::Solver(e)),
+        }
+    };
+    let mut least = first.max(0.0);
+    if lin.len() > 1 {
+        let mut hi = least.max(EXACT_ROOM);
+        while !feasible(hi, h, qp)? {
+            hi *= 2.0;
+            if hi > budget {
+                feasible(0.0, h, qp)?;
+                return Err(StepError::GovernorInfeasible);
+            }
+        }
+        let mut lo = 0.0;
+        while hi - lo > EXACT_ROOM {
+            let mid = 0.5 * (lo + hi);
+            if feasible(mid, h, qp)? {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        least = hi;
+    }
+    let total = least + EXACT_ROOM;
+    if total > budget || !feasible(total, h, qp)? {
+        return Err(StepError::GovernorInfeasible);
+    }
+    *relaxed += total;
+    Ok(())
+}
