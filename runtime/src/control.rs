@@ -399,9 +399,8 @@ impl<'t> Controller<'t> {
         })
     }
 
-    /// (7) at `α`: the reduced QP with the rate term, every row relaxed by
-    /// [`EXACT_ROOM`]; if round-off leaves no common point, relaxed by the
-    /// least shortfall too, up to [`RESTORE_TOL`] ([`solve_relaxed`]).
+    /// (7) at `α`: the reduced QP with the rate term, the rows relaxed as
+    /// the online restoration relaxes them ([`solve_relaxed`]).
     fn governor(&mut self, alpha: f64, r: &[f64]) -> Result<(), StepError> {
         let table = self.table;
         let d = &table.data;
@@ -427,13 +426,12 @@ impl<'t> Controller<'t> {
                 self.lin[i] -= dot(&self.rate_hess[i * m..(i + 1) * m], &self.ut);
             }
         }
-        self.h.iter_mut().for_each(|h| *h += EXACT_ROOM);
-        let mut relaxed = EXACT_ROOM;
         solve_relaxed(
             &mut self.qp,
             (&self.hess, &self.lin, &self.g),
             &mut self.h,
-            &mut relaxed,
+            &mut 0.0,
+            EXACT_ROOM,
         )
     }
 }

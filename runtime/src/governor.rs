@@ -50,6 +50,10 @@ pub const STAGE_RANK_TOL: f64 = 1e-10;
 /// relative to the largest, are zero: `Qg` is then semi-definite and the
 /// third stage breaks the tie left. Shared with the online controller.
 pub const QG_RANK_TOL: f64 = 1e-12;
+/// The bisection for the least relaxation `s*` stops within this of it: a
+/// hundredth of EXACT_ROOM, so that the relaxation is the online one to
+/// round-off.
+pub const BISECTION_TOL: f64 = 3e-15;
 /// The proximal weight `ε`, relative to the largest curvature of the
 /// stage in the dimensionless variables. Smaller converges in fewer
 /// iterations (the error in a direction of curvature `λ` shrinks by
@@ -80,8 +84,10 @@ pub struct ExtendedGovernor {
     rows: usize,
     g: Vec<f64>,
     h: Vec<f64>,
-    /// Total relaxation of the rows so far (bounded by RESTORE_TOL).
+    /// Total relaxation of the rows so far (bounded by RESTORE_TOL), and
+    /// whether this step's first solve (the restoration) is done.
     relaxed: f64,
+    restored: bool,
     qp: QpWorkspace,
     /// The stage objective `½z'Hz + q'z` and the same with the proximal term.
     hess: Vec<f64>,
@@ -138,6 +144,7 @@ impl ExtendedGovernor {
             g: vec![0.0; rows * vars],
             h: vec![0.0; rows],
             relaxed: 0.0,
+            restored: false,
             qp: QpWorkspace::new(vars, rows),
             hess: vec![0.0; vars * vars],
             lin: vec![0.0; vars],
@@ -169,8 +176,7 @@ impl ExtendedGovernor {
 
     /// (11) at state `x`, previous prediction `xt_pred`, reference `r`,
     /// with the rate term `rate·‖LB(ũ − prev)‖²` when `prev` is given and
-    /// smoothing `mu`. The rows get [`EXACT_ROOM`], more (up to
-    /// [`RESTORE_TOL`] in all) only if round-off left them empty.
+    /// smoothing `mu`. The rows are relaxed as online ([`solve_relaxed`]).
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
@@ -196,8 +202,8 @@ impl ExtendedGovernor {
         );
         self.rows = base;
         self.nfixed = 0;
-        self.h[..base].iter_mut().for_each(|h| *h += EXACT_ROOM);
-        self.relaxed = EXACT_ROOM;
+        self.relaxed = 0.0;
+        self.restored = false;
         // The first centre: the previous prediction and input, α = ½ (any
         // point would do; a near one saves iterations).
         self.centre[..n].copy_from_slice(xt_pred);
@@ -361,12 +367,15 @@ impl ExtendedGovernor {
     /// One strictly convex QP on the current rows (see [`solve_relaxed`]).
     fn solve_relaxed(&mut self) -> Result<(), StepError> {
         let (v, rows) = (self.vars, self.rows);
+        let room = if self.restored { 0.0 } else { EXACT_ROOM };
         solve_relaxed(
             &mut self.qp,
             (&self.hess_prox, &self.lin_prox, &self.g[..rows * v]),
             &mut self.h[..rows],
             &mut self.relaxed,
+            room,
         )?;
+        self.restored = true;
         self.z.copy_from_slice(self.qp.solution());
         Ok(())
     }
@@ -440,25 +449,40 @@ impl ExtendedGovernor {
     }
 }
 
-/// Solves the QP `(hess, lin, g)` on the rows' right-hand side `h`. If
-/// round-off left the rows without a common point, every row is relaxed by
-/// the least amount `s*` that gives them one — the online restoration's
-/// value — plus [`EXACT_ROOM`], `relaxed` accumulating the total up to
-/// [`RESTORE_TOL`] (beyond it the governor is infeasible). With one
+/// Solves the QP `(hess, lin, g)` on the rows' right-hand side `h`,
+/// relaxed as the online restoration relaxes them: by `max(0, s*) + room`,
+/// `s*` the least uniform relaxation that leaves the rows a common point
+/// (`room` = [`EXACT_ROOM`] at a step's first solve; 0 later, and then only
+/// an empty set is relaxed, by `s* + EXACT_ROOM`). `relaxed` accumulates
+/// the total up to [`RESTORE_TOL`] (beyond it the governor is infeasible).
+/// Adding `room` only to what is already feasible, not `EXACT_ROOM` on top
+/// of an `s*` the runtime never computed, matters: along a row nearly
+/// parallel to `ũ` (|Fv B| = 1e-3 on the double integrator) 3e-13 of
+/// relaxation moves `ũ` by 5e-10, and the closed loop carries that. With one
 /// variable the solver's excess is `s*` itself; with more it is only the
 /// excess of the row that blocked, which can exceed `s*` many times (the
 /// steps then drift from the online ones, and the constraints are met only
 /// to the larger relaxation), so `s*` is found by bisection on
-/// feasibility, to EXACT_ROOM: at most ~15 more solves, on the rare steps
-/// that need them.
+/// feasibility, to BISECTION_TOL: at most ~25 more solves, on the rare
+/// steps that need them.
 pub(crate) fn solve_relaxed(
     qp: &mut QpWorkspace,
     (hess, lin, g): (&[f64], &[f64], &[f64]),
     h: &mut [f64],
     relaxed: &mut f64,
+    room: f64,
 ) -> Result<(), StepError> {
     let first = match qp.solve(hess, lin, g, h) {
-        Ok(_) => return Ok(()),
+        Ok(_) if room == 0.0 => return Ok(()),
+        Ok(_) => {
+            h.iter_mut().for_each(|h| *h += room);
+            *relaxed += room;
+            return match qp.solve(hess, lin, g, h) {
+                Ok(_) => Ok(()),
+                Err(QpError::Infeasible { .. }) => Err(StepError::GovernorInfeasible),
+                Err(e) => Err(StepError::Solver(e)),
+            };
+        }
         Err(QpError::Infeasible { excess, .. }) => excess,
         Err(e) => return Err(StepError::Solver(e)),
     };
@@ -486,7 +510,7 @@ pub(crate) fn solve_relaxed(
             }
         }
         let mut lo = 0.0;
-        while hi - lo > EXACT_ROOM {
+        while hi - lo > BISECTION_TOL {
             let mid = 0.5 * (lo + hi);
             if feasible(mid, h, qp)? {
                 hi = mid;
@@ -496,7 +520,7 @@ pub(crate) fn solve_relaxed(
         }
         least = hi;
     }
-    let total = least + EXACT_ROOM;
+    let total = least + room.max(EXACT_ROOM);
     if total > budget || !feasible(total, h, qp)? {
         return Err(StepError::GovernorInfeasible);
     }

@@ -27,11 +27,14 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 /// A row holds at the solution when its excess is at most this, relative
-/// to the row's scale `Σ_j |g_ij z_j| + |h_i|`: the round-off of evaluating
-/// it. Term by term, not `‖g_i‖₁·‖z‖∞`: with the states in thousandths
+/// to the row's scale `Σ_j |g_ij z_j| + |h_i|`: a hundred times the
+/// round-off of evaluating it. Not more: the governor's rows are relaxed
+/// by EXACT_ROOM (3e-13), and a tolerance above that let rows be crossed
+/// by more than the relaxation the online controller allows (a 3e-13
+/// difference that moved ũ by 5e-10 along a row nearly parallel to it). Term by term, not `‖g_i‖₁·‖z‖∞`: with the states in thousandths
 /// and the inputs in thousands, an input row's coefficients (1e3) times
 /// the states' size (1e3) made 1e-6 of excess look like round-off.
-pub const QP_FEASIBILITY_TOL: f64 = 1e-12;
+pub const QP_FEASIBILITY_TOL: f64 = 1e-14;
 /// A row is linearly dependent on the active rows when what is left of it
 /// after projection is below this, relative to its norm in the metric of
 /// `H` (the same scale Goldfarb–Idnani's step uses).

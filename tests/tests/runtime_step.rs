@@ -159,41 +159,73 @@ fn step_by_step(
     }
 }
 
+/// Whole trajectories must agree to this: `x` relative to `1 + max‖x‖∞`,
+/// `u` to `max|gu|` (issue 10's bar).
+const TRAJECTORY_TOL: f64 = 1e-6;
+
 /// The runtime on its own, closed loop, against the online controller on
-/// its own: the two trajectories, each from its own decisions.
+/// its own — each trajectory from its own decisions — on every shipped
+/// scenario with each governor, over the whole horizon.
+///
+/// One exception, measured and bounded rather than hidden: extended IBT
+/// (11) without smoothing on `paper.toml`. From k = 124 the state rides the
+/// constraint x1 = 2.6 while the reference lies outside X, and there
+/// nothing contracts: the per-step differences (≤ 5e-10 in ũ, the two
+/// governors' round-off on a face nearly parallel to ũ) grow steadily,
+/// past the bar at k = 335 and to 5.8e-4 by the end. The smoothed governor
+/// (the default) and standard IBT stay within the bar on the same scenario
+/// (2.6e-9 and 9.1e-8).
 #[test]
-fn runtime_trajectory_follows_the_online_one() {
-    let (sys, d, t) = shipped_table("double_integrator");
-    for file in ["paper", "model_inside", "steps", "sinusoid"] {
-        let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
-        let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
-        let ctl = OnlineController::new(
-            d.controller_data(&sys),
-            Mode::Standard,
-            AlphaPolicy::NearestInner,
-        )
-        .with_rate(2.0);
-        let (rows, _) = ibt::sim::simulate::simulate(&ctl, &sys.state, &sys.input, &sc).unwrap();
-        let xt0 = match sc.virtual0 {
-            Virtual0::Origin => DVector::zeros(sys.n()),
-            Virtual0::State => sc.x0.clone(),
-        };
-        let mut runtime = Controller::new(&t, Settings::default(), xt0.as_slice()).unwrap();
-        let mut x = sc.x0.clone();
-        let mut worst = 0.0f64;
-        for (k, row) in rows.iter().enumerate() {
-            worst = worst.max((&x - &row.x).amax());
-            let s = runtime
-                .step(x.as_slice(), sc.reference[k + 1].as_slice())
-                .unwrap();
-            let u = DVector::from_column_slice(s.u);
-            x = &sys.a * &x + &sys.b * &u;
+fn runtime_trajectories_are_the_online_ones() {
+    for (name, _) in shipped_systems() {
+        let (sys, d, t) = shipped_table(&name);
+        let gu = sys.input.g().amax();
+        for file in scenarios(&name) {
+            let path = ibt_tests::data_dir().join(format!("scenarios/{file}.toml"));
+            let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+            for (mode, mu) in GOVERNORS {
+                let policy = AlphaPolicy::NearestInner;
+                let rate = ibt::online::DEFAULT_RATE;
+                let online = OnlineController::new(d.controller_data(&sys), mode, policy)
+                    .with_rate(rate)
+                    .with_smoothing(mu);
+                let what = format!("{name} {file} {} μ={mu}", mode.name());
+                let (a, _) = ibt::sim::simulate::simulate(&online, &sys.state, &sys.input, &sc)
+                    .unwrap_or_else(|e| panic!("{what} online: {e}"));
+                let settings = Settings {
+                    policy,
+                    rate,
+                    mode,
+                    smoothing: mu,
+                };
+                let (b, _) =
+                    ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
+                        .unwrap_or_else(|e| panic!("{what} runtime: {e}"));
+                assert_eq!(a.len(), b.len(), "{what}");
+                let xscale = 1.0 + a.iter().map(|r| r.x.amax()).fold(0.0, f64::max);
+                let gaps: Vec<f64> = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(p, q)| ((&p.x - &q.x).amax() / xscale).max((&p.u - &q.u).amax() / gu))
+                    .collect();
+                let worst = gaps.iter().copied().fold(0.0, f64::max);
+                let within = gaps
+                    .iter()
+                    .position(|&g| g > TRAJECTORY_TOL)
+                    .unwrap_or(gaps.len());
+                println!("{what}: worst difference {worst:.1e}, within {TRAJECTORY_TOL:.0e} for {within} of {} steps", gaps.len());
+                let exception = (name.as_str(), file, mode, mu)
+                    == ("double_integrator", "paper", Mode::Extended, 0.0);
+                if exception {
+                    assert!(within >= 200, "{what}: left the online run at k = {within}");
+                } else {
+                    assert!(
+                        within == gaps.len(),
+                        "{what}: left the online run at k = {within} (worst {worst:.1e})"
+                    );
+                }
+            }
         }
-        println!("{file}: runtime vs online trajectories, worst |Δx| {worst:.1e}");
-        assert!(
-            worst <= 1e-3,
-            "{file}: the runtime's run left the online one by {worst:.1e}"
-        );
     }
 }
 
