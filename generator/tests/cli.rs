@@ -591,6 +591,7 @@ fn verify_passes_the_table_and_catches_a_wrong_law() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
     assert_eq!(v["ok"], true);
     assert_eq!(v["scenarios"].as_array().unwrap().len(), 4);
+    assert_eq!(v["governors"].as_array().unwrap().len(), 3);
     assert!(v["steps"].as_u64().unwrap() > 1000);
     // A wrong law for the same system.
     let sys = ibt::system::System::from_file(&system).unwrap();
@@ -718,6 +719,22 @@ fn bench_times_both_side_by_side() {
     }
     assert!(b["ratio_median"].as_f64().is_some_and(|r| r > 0.0));
     assert_eq!(b["points"], 20);
+    // Each governor timed, the runtime's step agreeing with the online one.
+    let governors = b["governors"].as_array().expect("governors");
+    let names: Vec<&str> = governors
+        .iter()
+        .map(|g| g["governor"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["standard", "extended", "smoothed"]);
+    for g in governors {
+        assert!(g["explicit_step_ns"]["median"]
+            .as_f64()
+            .is_some_and(|m| m > 0.0));
+        assert!(
+            g["max_u_difference"].as_f64().is_some_and(|d| d <= 1e-6),
+            "{g}"
+        );
+    }
     assert!(b["max_u_difference"].as_f64().unwrap() <= 1e-6);
     assert!(b["max_kappa_difference"].as_f64().unwrap() <= 1e-6);
     let other = dir.join("unstable.ibt");
@@ -843,12 +860,25 @@ fn simulate_with_the_table() {
         "--table".as_ref(),
         di.as_os_str(),
     ]));
-    // Standard IBT with a table is the runtime's whole step.
+    // With a table it is the runtime's whole step, in either mode, and the
+    // same trajectory (README: within 1e-7 on this scenario).
     assert_eq!(
         (s_on.as_str(), s_ex.as_str()),
         ("online (online)", "explicit (runtime)")
     );
-    assert!((c_on - c_ex).abs() <= 1e-4 * c_on, "{c_on} vs {c_ex}");
+    assert!((c_on - c_ex).abs() <= 1e-6 * c_on, "{c_on} vs {c_ex}");
+    let extended = ["--mode".as_ref(), "extended".as_ref()];
+    let (_, e_on) = cost(&simulate(&extended));
+    let (s_ex, e_ex) = cost(&simulate(&[
+        extended[0],
+        extended[1],
+        "--solver".as_ref(),
+        "explicit".as_ref(),
+        "--table".as_ref(),
+        di.as_os_str(),
+    ]));
+    assert_eq!(s_ex, "explicit (runtime)");
+    assert!((e_on - e_ex).abs() <= 1e-6 * e_on, "{e_on} vs {e_ex}");
     for extra in [
         vec![
             "--solver".as_ref(),

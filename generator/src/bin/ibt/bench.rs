@@ -1,9 +1,10 @@
 //! `ibt bench SYSTEM TABLE [--json]`: explicit and online, side by side in
-//! one run, on the same sampled points: the control step (the runtime's,
-//! standard IBT, against the fully online one), the law alone (`c`, `κ` at
-//! `θ`), and point location (tree and sequential).
+//! one run, on the same sampled points: the control step (the runtime's
+//! against the fully online one, for standard, extended and smoothed
+//! extended IBT), the law alone (`c`, `κ` at `θ`), and point location
+//! (tree and sequential).
 
-use crate::simulate::{law_for, policy, rate, PolicyArg};
+use crate::simulate::{law_for, policy, rate, smoothing, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
 use ibt::system::System;
@@ -23,7 +24,9 @@ pub struct Args {
     #[arg(long, default_value_t = 500)]
     points: usize,
     /// Print one JSON object: explicit_step_ns, online_step_ns (each
-    /// {median, p99}), ratio_median, and law_*, locate_* alike.
+    /// {median, p99}, standard IBT), ratio_median, the same for the
+    /// extended and smoothed governors under "governors", and law_*,
+    /// locate_* alike.
     #[arg(long)]
     json: bool,
 }
@@ -88,56 +91,80 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
-    let controller = || {
+    let mu = smoothing(None, &sys)?;
+    let controller = |mode, mu| {
         OnlineController::new(
             design.controller_data(&sys),
-            Mode::Standard,
+            mode,
             policy(PolicyArg::NearestInner),
         )
         .with_rate(nu)
+        .with_smoothing(mu)
     };
-    let online = controller();
+    let online = controller(Mode::Standard, 0.0);
     let table = law_for(&args.table, &online.data)?;
-    let settings = ibt_runtime::control::Settings {
-        policy: online.policy,
-        rate: nu,
-        ..Default::default()
-    };
-    let mut explicit =
-        ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])
-            .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
+    // Each governor: the online controller and the runtime's, side by side.
+    let mut governors = Vec::new();
+    for (name, mode, mu) in [
+        ("standard", Mode::Standard, 0.0),
+        ("extended", Mode::Extended, 0.0),
+        ("smoothed", Mode::Extended, mu),
+    ] {
+        let settings = ibt_runtime::control::Settings {
+            policy: online.policy,
+            rate: nu,
+            mode,
+            smoothing: mu,
+        };
+        let runtime =
+            ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])
+                .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
+        governors.push(Governor {
+            name,
+            online: controller(mode, mu),
+            runtime,
+            explicit_ns: Vec::new(),
+            online_ns: Vec::new(),
+            worst_u: 0.0,
+        });
+    }
     let points = sample(&table, &design.outer_vertices.vertices, args.points);
     let (n, m) = (table.n(), table.m());
     let (mut kappa, mut scratch) = (vec![0.0; m], vec![0.0; 2 * n]);
     let gu = table.data.gu.iter().fold(0.0f64, |a, &g| a.max(g.abs()));
     let zero = DVector::zeros(n);
     let mut t = Timings::default();
-    let (mut worst_u, mut worst_kappa) = (0.0f64, 0.0f64);
+    let mut worst_kappa = 0.0f64;
+    let origin = vec![0.0; n];
     for p in &points {
         let theta = DVector::from_column_slice(p);
-        // The step at x = θ with x̃ = 0 and a reference at the origin: the
-        // governor is feasible with α = 1 there, whatever the point.
-        let on = online
-            .step(&theta, &zero, &zero)
-            .map_err(|e| Failure::Internal(format!("online step at {theta:?}: {e}")))?;
-        let origin = vec![0.0; n];
-        let fresh = |c: &mut ibt_runtime::control::Controller<'_>| {
+        for g in governors.iter_mut() {
+            // The step at x = θ with x̃ (or its prediction) = 0 and a
+            // reference at the origin: the governor is feasible with α = 1
+            // there, whatever the point.
+            let on = g.online.step(&theta, &zero, &zero).map_err(|e| {
+                Failure::Internal(format!("online {} step at {theta:?}: {e}", g.name))
+            })?;
             // The virtual state back at the origin, no previous input: the
             // same step every time.
-            c.set_virtual_state(&origin, None).map(|_| ())
-        };
-        fresh(&mut explicit).map_err(|e| Failure::Internal(e.to_string()))?;
-        let ex = explicit
-            .step(p, &origin)
-            .map_err(|e| Failure::Internal(format!("runtime step at {theta:?}: {e}")))?;
-        worst_u = worst_u.max(amax_diff(on.u.as_slice(), ex.u) / gu);
-        t.online_step.push(time(1, || {
-            black_box(online.step(&theta, &zero, &zero).ok());
-        }));
-        t.explicit_step.push(time(REPEATS, || {
-            let _ = fresh(&mut explicit);
-            black_box(explicit.step(black_box(p), &origin).ok());
-        }));
+            let fresh = |c: &mut ibt_runtime::control::Controller<'_>| {
+                c.set_virtual_state(&origin, None).map(|_| ())
+            };
+            fresh(&mut g.runtime).map_err(|e| Failure::Internal(e.to_string()))?;
+            let ex = g.runtime.step(p, &origin).map_err(|e| {
+                Failure::Internal(format!("runtime {} step at {theta:?}: {e}", g.name))
+            })?;
+            g.worst_u = g.worst_u.max(amax_diff(on.u.as_slice(), ex.u) / gu);
+            let online = &g.online;
+            g.online_ns.push(time(1, || {
+                black_box(online.step(&theta, &zero, &zero).ok());
+            }));
+            let runtime = &mut g.runtime;
+            g.explicit_ns.push(time(REPEATS, || {
+                let _ = fresh(runtime);
+                black_box(runtime.step(black_box(p), &origin).ok());
+            }));
+        }
         // The law alone at θ: two LPs and their second stages online, point
         // location and two affine maps explicit.
         let (_, dk) = law_difference(&online, &table, p, &mut kappa, &mut scratch)?;
@@ -163,7 +190,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let (median, p99) = quantiles(v);
         json!({"median": median, "p99": p99})
     };
-    let step = (q(&mut t.explicit_step), q(&mut t.online_step));
+    let steps: Vec<(&str, (serde_json::Value, serde_json::Value), f64)> = governors
+        .iter_mut()
+        .map(|g| {
+            (
+                g.name,
+                (q(&mut g.explicit_ns), q(&mut g.online_ns)),
+                g.worst_u,
+            )
+        })
+        .collect();
+    let step = steps[0].1.clone();
+    let worst_u = steps.iter().map(|s| s.2).fold(0.0, f64::max);
     let law = (q(&mut t.explicit_law), q(&mut t.online_law));
     let locate = (q(&mut t.locate_tree), q(&mut t.locate_sequential));
     let ratio = |p: &(serde_json::Value, serde_json::Value)| {
@@ -180,6 +218,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "tree_depth": table.tree.depth, "tree_widest_leaf": table.tree.widest_leaf,
             "max_u_difference": worst_u, "max_kappa_difference": worst_kappa,
             "explicit_step": "the runtime's control step: its own governor QP, the tree, the stored law",
+            "governors": steps.iter().map(|(name, (e, o), du)| json!({
+                "governor": name, "explicit_step_ns": e, "online_step_ns": o,
+                "ratio_median": ratio(&(e.clone(), o.clone())), "max_u_difference": du,
+            })).collect::<Vec<_>>(),
+            "smoothing": mu,
         });
         println!(
             "{}",
@@ -196,11 +239,16 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             table.tree.widest_leaf
         );
         println!("                      explicit median / p99      online median / p99    online/explicit");
-        for (what, (e, o), r) in [
-            ("control step", &step, step_ratio),
-            ("law c, κ at θ", &law, law_ratio),
-            ("point location", &locate, locate_ratio),
-        ] {
+        let labels = ["step: standard", "step: extended", "step: smoothed"];
+        let rows = steps
+            .iter()
+            .zip(labels)
+            .map(|((_, p, _), label)| (label, p, ratio(p)))
+            .chain([
+                ("law c, κ at θ", &law, law_ratio),
+                ("point location", &locate, locate_ratio),
+            ]);
+        for (what, (e, o), r) in rows {
             println!(
                 "  {what:<22} {:>10.0} / {:>8.0} ns  {:>10.0} / {:>8.0} ns  {r:>8.1}×",
                 ns(e, "median"),
@@ -209,7 +257,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 ns(o, "p99"),
             );
         }
-        println!("  (point location: online = sequential search over all regions)");
+        println!(
+            "  (smoothed: μ = {mu}; point location: online = sequential search over all regions)"
+        );
         println!(
             "  largest differences: u {worst_u:.1e}, κ {worst_kappa:.1e} (relative to max|gu|)"
         );
@@ -249,10 +299,18 @@ pub fn amax_diff(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
 }
 
+/// One governor's two controllers and their timings.
+struct Governor<'t> {
+    name: &'static str,
+    online: OnlineController,
+    runtime: ibt_runtime::control::Controller<'t>,
+    explicit_ns: Vec<f64>,
+    online_ns: Vec<f64>,
+    worst_u: f64,
+}
+
 #[derive(Default)]
 struct Timings {
-    explicit_step: Vec<f64>,
-    online_step: Vec<f64>,
     explicit_law: Vec<f64>,
     online_law: Vec<f64>,
     locate_tree: Vec<f64>,
