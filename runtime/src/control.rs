@@ -150,6 +150,9 @@ pub enum StepError {
     GovernorInfeasible,
     /// The QP solver stopped (iteration cap, non-convex data).
     Solver(QpError),
+    /// The extended governor's proximal iterations reached their cap
+    /// ([`crate::governor::PROX_MAX_ITER`]) before they converged.
+    ProxLimit,
     /// `θ` lies in no region of the table (a hole: never a guess).
     NotInTable,
 }
@@ -165,6 +168,10 @@ impl core::fmt::Display for StepError {
             ),
             StepError::GovernorInfeasible => write!(f, "the reference governor is infeasible"),
             StepError::Solver(e) => write!(f, "governor: {e}"),
+            StepError::ProxLimit => write!(
+                f,
+                "extended governor: the proximal iterations did not converge"
+            ),
             StepError::NotInTable => {
                 write!(f, "the normalized error lies in no region of the table")
             }

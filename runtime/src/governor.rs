@@ -32,7 +32,7 @@
 use crate::control::{StepError, EXACT_ROOM, RESTORE_TOL};
 use crate::controller::ControllerData;
 use crate::matrix::{dot, psd_root, sqrt};
-use crate::problem::{self, QpBuffers};
+use crate::problem;
 use crate::qp::{QpError, QpWorkspace};
 use alloc::vec;
 use alloc::vec::Vec;
@@ -135,13 +135,15 @@ impl ExtendedGovernor {
         let mut work = vec![0.0; (n * n).max(vars)];
         let qg_rank = psd_root(d.qg.data(), n, QG_RANK_TOL, &mut qg_root, &mut work);
         let stage_rows = (3 * n).max(pv);
+        let mut g = vec![0.0; rows * vars];
+        problem::governor_extended_rows(d, &mut g);
         ExtendedGovernor {
             n,
             m,
             vars,
             base: dims.rows,
             rows: dims.rows,
-            g: vec![0.0; rows * vars],
+            g,
             h: vec![0.0; rows],
             relaxed: 0.0,
             restored: false,
@@ -188,18 +190,10 @@ impl ExtendedGovernor {
         rate: f64,
         mu: f64,
     ) -> Result<(), StepError> {
-        let (n, m, v, base) = (self.n, self.m, self.vars, self.base);
-        problem::governor_extended(
-            d,
-            x,
-            r,
-            &mut QpBuffers {
-                hess: &mut self.hess,
-                lin: &mut self.lin,
-                g: &mut self.g[..base * v],
-                h: &mut self.h[..base],
-            },
-        );
+        let (n, m, base) = (self.n, self.m, self.base);
+        // The rows of (11) were written once (new); only h moves. The
+        // objective is each stage's own.
+        problem::governor_extended_rhs(d, x, &mut self.h[..base]);
         self.rows = base;
         self.nfixed = 0;
         self.relaxed = 0.0;
@@ -361,11 +355,12 @@ impl ExtendedGovernor {
             }
             last = step;
         }
-        Err(StepError::Solver(QpError::IterationLimit))
+        Err(StepError::ProxLimit)
     }
 
     /// One strictly convex QP on the current rows (see [`solve_relaxed`]).
     fn solve_relaxed(&mut self) -> Result<(), StepError> {
+        CNT.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
         let (v, rows) = (self.vars, self.rows);
         let room = if self.restored { 0.0 } else { EXACT_ROOM };
         solve_relaxed(
@@ -472,6 +467,7 @@ pub(crate) fn solve_relaxed(
     relaxed: &mut f64,
     room: f64,
 ) -> Result<(), StepError> {
+    GI.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
     let first = match qp.solve(hess, lin, g, h) {
         Ok(_) if room == 0.0 => return Ok(()),
         Ok(_) => {
@@ -493,6 +489,8 @@ pub(crate) fn solve_relaxed(
     let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
         h.iter_mut().for_each(|h| *h += s - applied);
         applied = s;
+        GI.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+        ITS.fetch_add(qp.iterations, core::sync::atomic::Ordering::Relaxed);
         match qp.solve(hess, lin, g, h) {
             Ok(_) => Ok(true),
             Err(QpError::Infeasible { .. }) => Ok(false),
@@ -527,3 +525,7 @@ pub(crate) fn solve_relaxed(
     *relaxed += total;
     Ok(())
 }
+
+pub static CNT: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);
+pub static GI: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);
+pub static ITS: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);

@@ -51,10 +51,14 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// `√x` for `x ≥ 0` without `std` (0 for `x ≤ 0`, and for NaN): Newton's
-/// iteration from an exponent-halving first guess, within a factor of
-/// √2 of the root, so that six steps reach full precision (each doubles
-/// the correct digits); a last step pins the rounding.
+/// `√x` for `x ≥ 0` without `std` (0 for `x ≤ 0`, and for NaN). On
+/// x86-64 the SSE2 instruction (part of the architecture's baseline, so
+/// always there), correctly rounded; elsewhere Newton's iteration from an
+/// exponent-halving first guess, within a factor of √2 of the root, so
+/// that six steps reach full precision (each doubles the correct digits)
+/// and a seventh pins the rounding. The Cholesky and QR factors of the
+/// governor QP take several roots per solve: Newton's seven divisions had
+/// made a 4×4 factorization cost 200 ns.
 pub fn sqrt(x: f64) -> f64 {
     if x.is_nan() || x <= 0.0 {
         return 0.0;
@@ -62,11 +66,20 @@ pub fn sqrt(x: f64) -> f64 {
     if x == f64::INFINITY {
         return x;
     }
-    let mut y = f64::from_bits((x.to_bits() >> 1) + (1023u64 << 51));
-    for _ in 0..7 {
-        y = 0.5 * (y + x / y);
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::{_mm_cvtsd_f64, _mm_set_sd, _mm_sqrt_pd};
+        // SAFETY: SSE2 is part of every x86-64 target's baseline.
+        unsafe { _mm_cvtsd_f64(_mm_sqrt_pd(_mm_set_sd(x))) }
     }
-    y
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut y = f64::from_bits((x.to_bits() >> 1) + (1023u64 << 51));
+        for _ in 0..7 {
+            y = 0.5 * (y + x / y);
+        }
+        y
+    }
 }
 
 /// A root of the symmetric positive semi-definite `a` (n × n, row-major):

@@ -246,7 +246,6 @@ pub fn governor_extended_dims(d: &ControllerData) -> Dims {
 pub fn governor_extended(d: &ControllerData, x: &[f64], r: &[f64], b: &mut QpBuffers<'_>) {
     let (n, m) = (d.n(), d.m());
     let vars = n + m + 1;
-    let al = n + m;
     b.clear();
     // Objective in z = (x̃, ũ): ‖r − M z‖²_Qg with M = [A B].
     let mcol = |k: usize, j: usize| {
@@ -274,46 +273,83 @@ pub fn governor_extended(d: &ControllerData, x: &[f64], r: &[f64], b: &mut QpBuf
         }
         b.lin[i] = -2.0 * s;
     }
+    governor_extended_rows(d, b.g);
+    governor_extended_rhs(d, x, b.h);
+}
+
+/// The rows `G` of [`governor_extended`] (rows × vars, row-major): the
+/// same at every step, so the runtime writes them once. Every entry of
+/// `g` is written.
+pub fn governor_extended_rows(d: &ControllerData, g: &mut [f64]) {
+    let (n, m) = (d.n(), d.m());
+    let vars = n + m + 1;
+    let al = n + m;
+    let rows = governor_extended_dims(d).rows;
+    g[..rows * vars].fill(0.0);
     let pv = d.outer.facets();
     let mut row = 0;
     // (11c) −Fv x̃ − α ≤ −Fv x.
     for i in 0..pv {
         let fv = d.outer.f().row(i);
         for k in 0..n {
-            b.g[row * vars + k] = -fv[k];
+            g[row * vars + k] = -fv[k];
         }
-        b.g[row * vars + al] = -1.0;
-        b.h[row] = -dot(fv, &x[..n]);
+        g[row * vars + al] = -1.0;
         row += 1;
     }
     // (11d) Fv x̃ + α ≤ 1.
     for i in 0..pv {
-        let fv = d.outer.f().row(i);
-        b.g[row * vars..row * vars + n].copy_from_slice(fv);
-        b.g[row * vars + al] = 1.0;
-        b.h[row] = 1.0;
+        g[row * vars..row * vars + n].copy_from_slice(d.outer.f().row(i));
+        g[row * vars + al] = 1.0;
         row += 1;
     }
     // (11e) Fu ũ + α gu ≤ gu.
     for i in 0..d.gu.len() {
-        b.g[row * vars + n..row * vars + n + m].copy_from_slice(d.fu.row(i));
-        b.g[row * vars + al] = d.gu[i];
-        b.h[row] = d.gu[i];
+        g[row * vars + n..row * vars + n + m].copy_from_slice(d.fu.row(i));
+        g[row * vars + al] = d.gu[i];
         row += 1;
     }
     // (11f) Fv (A x̃ + B ũ) + α ≤ 1.
     for i in 0..pv {
         let fv = d.outer.f().row(i);
-        for j in 0..n + m {
-            b.g[row * vars + j] = (0..n).map(|k| fv[k] * mcol(k, j)).sum();
+        for j in 0..n {
+            g[row * vars + j] = (0..n).map(|k| fv[k] * d.a.get(k, j)).sum();
         }
-        b.g[row * vars + al] = 1.0;
-        b.h[row] = 1.0;
+        for j in 0..m {
+            g[row * vars + n + j] = (0..n).map(|k| fv[k] * d.b.get(k, j)).sum();
+        }
+        g[row * vars + al] = 1.0;
         row += 1;
     }
-    b.g[row * vars + al] = -1.0;
-    b.g[(row + 1) * vars + al] = 1.0;
-    b.h[row + 1] = 1.0;
+    // 0 ≤ α ≤ 1.
+    g[row * vars + al] = -1.0;
+    g[(row + 1) * vars + al] = 1.0;
+}
+
+/// The right-hand side `h` of [`governor_extended`] at state `x`: what
+/// moves from step to step. Every entry of `h` is written.
+pub fn governor_extended_rhs(d: &ControllerData, x: &[f64], h: &mut [f64]) {
+    let n = d.n();
+    let pv = d.outer.facets();
+    let mut row = 0;
+    for i in 0..pv {
+        h[row] = -dot(d.outer.f().row(i), &x[..n]);
+        row += 1;
+    }
+    for _ in 0..pv {
+        h[row] = 1.0;
+        row += 1;
+    }
+    for i in 0..d.gu.len() {
+        h[row] = d.gu[i];
+        row += 1;
+    }
+    for _ in 0..pv {
+        h[row] = 1.0;
+        row += 1;
+    }
+    h[row] = 0.0;
+    h[row + 1] = 1.0;
 }
 
 pub fn ibc_dims(d: &ControllerData) -> Dims {

@@ -13,7 +13,11 @@
 //! block, the rows are infeasible (Goldfarb–Idnani's certificate).
 //!
 //! The whole state is one [`QpWorkspace`], allocated once for the largest
-//! problem; [`QpWorkspace::solve`] allocates nothing. The active set's
+//! problem; [`QpWorkspace::solve`] allocates nothing. It warm-starts: the
+//! rows active at the previous solution (the previous step's, or the
+//! previous proximal iteration's) are added first where the new point
+//! violates them, and the Hessian's factor is kept while the Hessian does
+//! not change. The active set's
 //! projections are recomputed from `L⁻¹G_A'` (a QR factorization by
 //! reorthogonalized Gram–Schmidt) at each iteration instead of being
 //! updated by rotations: with at most `vars` active rows of a few
@@ -93,6 +97,11 @@ pub struct QpWorkspace {
     /// The QR factors of `M`: `Q` (columns) and `R` (vars × vars each).
     gram: Vec<f64>,
     tri: Vec<f64>,
+    /// The Hessian `chol` factors (`factored_vars` = 0: none yet).
+    factored: Vec<f64>,
+    factored_vars: usize,
+    /// The previous solution's active rows, the next solve's first guess.
+    warm: Vec<usize>,
     /// Per-variable scratch.
     w: Vec<f64>,
     dz: Vec<f64>,
@@ -117,6 +126,9 @@ impl QpWorkspace {
             proj: vec![0.0; vars * vars],
             gram: vec![0.0; vars * vars],
             tri: vec![0.0; vars * vars],
+            factored: vec![0.0; vars * vars],
+            factored_vars: 0,
+            warm: Vec::with_capacity(vars),
             w: vec![0.0; vars],
             dz: vec![0.0; vars],
             dl: vec![0.0; vars],
@@ -158,16 +170,34 @@ impl QpWorkspace {
         if v == 1 {
             return self.solve_scalar(hess[0], q[0], g, h);
         }
-        self.factor(hess, v)?;
+        // The factor of the last Hessian is kept: the proximal iterations
+        // of the extended governor solve one Hessian with many `q`.
+        if !(self.factored_vars == v && self.factored[..v * v] == *hess) {
+            self.factored_vars = 0;
+            self.factor(hess, v)?;
+            self.factored[..v * v].copy_from_slice(hess);
+            self.factored_vars = v;
+        }
         // The unconstrained minimizer z = −H⁻¹q.
         for i in 0..v {
             self.w[i] = -q[i];
         }
         self.solve_h(v);
         self.z[..v].copy_from_slice(&self.w[..v]);
+        // Warm start: the rows active at the last solution are added
+        // first, those the new point violates (Goldfarb–Idnani may add any
+        // violated row; the order only saves scans over all rows).
+        self.warm.clear();
+        self.warm.extend_from_slice(&self.active);
         self.active.clear();
         self.dual.clear();
         self.iterations = 0;
+        for k in 0..self.warm.len() {
+            let p = self.warm[k];
+            if p < r && !self.active.contains(&p) && self.excess(g, h, v, p).is_some() {
+                self.add(p, g, h, v)?;
+            }
+        }
         loop {
             let Some(p) = self.most_violated(g, h, v) else {
                 return Ok(&self.z[..v]);
@@ -282,22 +312,30 @@ impl QpWorkspace {
     fn most_violated(&self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
         let mut best: Option<(usize, f64)> = None;
         for i in 0..h.len() {
-            if self.active.contains(&i) {
+            let Some(excess) = self.excess(g, h, v, i) else {
                 continue;
-            }
-            let row = &g[i * v..(i + 1) * v];
-            let scale = row
-                .iter()
-                .zip(&self.z[..v])
-                .map(|(a, z)| (a * z).abs())
-                .sum::<f64>()
-                + h[i].abs();
-            let excess = (dot(row, &self.z[..v]) - h[i]) / scale.max(f64::MIN_POSITIVE);
-            if excess > QP_FEASIBILITY_TOL && !matches!(best, Some((_, e)) if e >= excess) {
+            };
+            if !self.active.contains(&i) && !matches!(best, Some((_, e)) if e >= excess) {
                 best = Some((i, excess));
             }
         }
         best.map(|(i, _)| i)
+    }
+
+    /// Row `i`'s excess at the current point relative to its scale, when
+    /// it is violated beyond QP_FEASIBILITY_TOL. `g_i'z` and the scale
+    /// `Σ|g_ij z_j| + |h_i|` in one pass, a division only for a violated
+    /// row: the scan runs over every row at every iteration.
+    fn excess(&self, g: &[f64], h: &[f64], v: usize, i: usize) -> Option<f64> {
+        let row = &g[i * v..(i + 1) * v];
+        let (mut value, mut scale) = (0.0, h[i].abs());
+        for j in 0..v {
+            let t = row[j] * self.z[j];
+            value += t;
+            scale += t.abs();
+        }
+        let raw = value - h[i];
+        (raw > QP_FEASIBILITY_TOL * scale).then(|| raw / scale.max(f64::MIN_POSITIVE))
     }
 
     /// Adds row `p` to the active set (Goldfarb–Idnani's step 2), dropping

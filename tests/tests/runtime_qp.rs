@@ -137,3 +137,28 @@ fn dense_qp_refuses_what_it_cannot_solve() {
         Err(QpError::Infeasible { .. })
     ));
 }
+
+/// The runtime's `no_std` square root against std's, correctly rounded:
+/// bit for bit on x86-64 (the SSE2 instruction), within one unit in the
+/// last place elsewhere (Newton's iteration), over 40 decades and at the
+/// edges.
+#[test]
+fn the_runtime_square_root_is_std_s() {
+    let mut rng = ibt_tests::Rng::new(7);
+    let mut worst_ulps = 0u64;
+    for k in 0..200_000 {
+        let x = 10f64.powf(40.0 * rng.uniform() - 20.0) * (1.0 + k as f64 * 1e-9);
+        let (ours, std) = (ibt_runtime::matrix::sqrt(x), x.sqrt());
+        worst_ulps = worst_ulps.max(ours.to_bits().abs_diff(std.to_bits()));
+    }
+    let bar = if cfg!(target_arch = "x86_64") { 0 } else { 1 };
+    assert!(worst_ulps <= bar, "{worst_ulps} ulps");
+    for (x, root) in [(0.0, 0.0), (-1.0, 0.0), (f64::NAN, 0.0), (4.0, 2.0)] {
+        assert_eq!(ibt_runtime::matrix::sqrt(x), root, "√{x}");
+    }
+    assert_eq!(ibt_runtime::matrix::sqrt(f64::INFINITY), f64::INFINITY);
+    assert_eq!(
+        ibt_runtime::matrix::sqrt(f64::MIN_POSITIVE),
+        f64::MIN_POSITIVE.sqrt()
+    );
+}
