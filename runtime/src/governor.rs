@@ -191,6 +191,23 @@ impl ExtendedGovernor {
         mu: f64,
     ) -> Result<(), StepError> {
         let (n, m, base) = (self.n, self.m, self.base);
+        // Data of another shape than the workspace's, or inputs of the
+        // wrong length, are refused, never indexed out of bounds.
+        if d.n() != n || d.m() != m || problem::governor_extended_dims(d).rows != base {
+            return Err(StepError::Length("controller data"));
+        }
+        for (v, len, what) in [
+            (x, n, "state"),
+            (xt_pred, n, "virtual state"),
+            (r, n, "reference"),
+        ] {
+            if v.len() != len {
+                return Err(StepError::Length(what));
+            }
+        }
+        if prev.is_some_and(|p| p.len() != m) {
+            return Err(StepError::Length("previous virtual input"));
+        }
         // The rows of (11) were written once (new); only h moves. The
         // objective is each stage's own.
         problem::governor_extended_rhs(d, x, &mut self.h[..base]);

@@ -253,6 +253,42 @@ fn runtime_closed_loop_properties_on_random_scenarios() {
     }
 }
 
+/// The extended governor refuses inputs of the wrong length and data of
+/// another shape than its workspace's, with an error; the extended
+/// controller refuses non-finite input as the standard one does.
+#[test]
+fn extended_governor_refuses_bad_input() {
+    use ibt_runtime::governor::ExtendedGovernor;
+    let (_, _, t) = shipped_table("double_integrator");
+    let (_, _, other) = shipped_table("four_state");
+    let d = &t.data;
+    let mut gov = ExtendedGovernor::new(d);
+    let z = [0.0, 0.0];
+    assert_eq!(
+        gov.solve(d, &[0.0], &z, &z, None, 0.0, 0.0),
+        Err(StepError::Length("state"))
+    );
+    assert_eq!(
+        gov.solve(d, &z, &z, &z, Some(&[0.0, 0.0]), 1.0, 0.0),
+        Err(StepError::Length("previous virtual input"))
+    );
+    assert_eq!(
+        gov.solve(&other.data, &z, &z, &z, None, 0.0, 0.0),
+        Err(StepError::Length("controller data"))
+    );
+    assert!(gov.solve(d, &z, &z, &z, None, 0.0, 0.0).is_ok());
+    let settings = Settings {
+        mode: Mode::Extended,
+        ..Settings::default()
+    };
+    let mut c = Controller::new(&t, settings, &z).unwrap();
+    assert_eq!(
+        c.step(&[f64::NAN, 0.0], &z).unwrap_err(),
+        StepError::NonFinite("state")
+    );
+    assert!(c.step(&[1.0, 0.0], &z).is_ok());
+}
+
 #[test]
 fn runtime_step_refuses_bad_input() {
     let (_, _, t) = shipped_table("double_integrator");
