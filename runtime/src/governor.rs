@@ -377,7 +377,6 @@ impl ExtendedGovernor {
 
     /// One strictly convex QP on the current rows (see [`solve_relaxed`]).
     fn solve_relaxed(&mut self) -> Result<(), StepError> {
-        CNT.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
         let (v, rows) = (self.vars, self.rows);
         let room = if self.restored { 0.0 } else { EXACT_ROOM };
         solve_relaxed(
@@ -484,7 +483,6 @@ pub(crate) fn solve_relaxed(
     relaxed: &mut f64,
     room: f64,
 ) -> Result<(), StepError> {
-    GI.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
     let first = match qp.solve(hess, lin, g, h) {
         Ok(_) if room == 0.0 => return Ok(()),
         Ok(_) => {
@@ -506,8 +504,6 @@ pub(crate) fn solve_relaxed(
     let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
         h.iter_mut().for_each(|h| *h += s - applied);
         applied = s;
-        GI.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
-        ITS.fetch_add(qp.iterations, core::sync::atomic::Ordering::Relaxed);
         match qp.solve(hess, lin, g, h) {
             Ok(_) => Ok(true),
             Err(QpError::Infeasible { .. }) => Ok(false),
@@ -542,7 +538,3 @@ pub(crate) fn solve_relaxed(
     *relaxed += total;
     Ok(())
 }
-
-pub static CNT: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);
-pub static GI: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);
-pub static ITS: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(0);

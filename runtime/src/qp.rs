@@ -17,11 +17,10 @@
 //! rows active at the previous solution (the previous step's, or the
 //! previous proximal iteration's) are added first where the new point
 //! violates them, and the Hessian's factor is kept while the Hessian does
-//! not change. The active set's
-//! projections are recomputed from `L⁻¹G_A'` (a QR factorization by
-//! reorthogonalized Gram–Schmidt) at each iteration instead of being
-//! updated by rotations: with at most `vars` active rows of a few
-//! variables that costs little and cannot drift.
+//! not change. The active set's projections are recomputed from
+//! `L⁻¹G_A'` (a QR factorization by reorthogonalized Gram–Schmidt) at each
+//! iteration instead of being updated by rotations: with at most `vars`
+//! active rows of a few variables that costs little and cannot drift.
 
 // Index loops mirror the formulas (rows i, columns j).
 #![allow(clippy::needless_range_loop)]
@@ -35,9 +34,10 @@ use alloc::vec::Vec;
 /// round-off of evaluating it. Not more: the governor's rows are relaxed
 /// by EXACT_ROOM (3e-13), and a tolerance above that let rows be crossed
 /// by more than the relaxation the online controller allows (a 3e-13
-/// difference that moved ũ by 5e-10 along a row nearly parallel to it). Term by term, not `‖g_i‖₁·‖z‖∞`: with the states in thousandths
-/// and the inputs in thousands, an input row's coefficients (1e3) times
-/// the states' size (1e3) made 1e-6 of excess look like round-off.
+/// difference that moved ũ by 5e-10 along a row nearly parallel to it).
+/// Term by term, not `‖g_i‖₁·‖z‖∞`: with the states in thousandths and
+/// the inputs in thousands, an input row's coefficients (1e3) times the
+/// states' size (1e3) made 1e-6 of excess look like round-off.
 pub const QP_FEASIBILITY_TOL: f64 = 1e-14;
 /// A row is linearly dependent on the active rows when what is left of it
 /// after projection is below this, relative to its norm in the metric of
