@@ -159,6 +159,40 @@ fn step_by_step(
     }
 }
 
+/// A semi-definite governor weight (`Qg = e1 e1'` on four_state, the
+/// README's set-point advice): the extended governor's third stage, the
+/// `‖Fv(x̃ − x̃_pred)‖` norm, runs in both controllers, and the runtime's
+/// step is the online one from the same states, with each governor.
+#[test]
+fn runtime_step_with_a_semidefinite_governor_weight() {
+    let (mut sys, _) = ibt_tests::shipped("four_state");
+    let mut q = nalgebra::DMatrix::zeros(4, 4);
+    q[(0, 0)] = 1.0;
+    sys.q_gov = q;
+    let d = ibt::sets::design::Design::compute(&sys).unwrap();
+    let (_, _, t) = ibt_tests::loaded_table(&sys, &d);
+    let path = ibt_tests::data_dir().join("scenarios/four_state.toml");
+    let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+    let vertex = &d.outer_vertices.vertices[0] * 0.9;
+    for (mode, mu) in GOVERNORS {
+        for start in [
+            (sc.x0.clone(), sc.virtual0),
+            (vertex.clone(), Virtual0::Origin),
+        ] {
+            step_by_step(
+                "four_state Qg = e1e1'",
+                "four_state",
+                &sys,
+                &d,
+                &t,
+                &sc,
+                (mode, mu, AlphaPolicy::NearestInner),
+                start,
+            );
+        }
+    }
+}
+
 /// Whole trajectories must agree to this: `x` relative to `1 + max‖x‖∞`,
 /// `u` to `max|gu|` (issue 10's bar).
 const TRAJECTORY_TOL: f64 = 1e-6;
