@@ -172,6 +172,21 @@ pub fn closed_loop(
     })
 }
 
+/// Propositions III.1–III.4 on a run's summary: no constraint violated and
+/// the error never outside `αΩv`, each beyond `tol`.
+fn assert_within(what: &str, s: &ibt::sim::simulate::Summary, tol: f64) {
+    assert!(
+        s.max_violation <= tol,
+        "{what}: violation {}",
+        s.max_violation
+    );
+    assert!(
+        s.max_error_excess <= tol,
+        "{what}: error excess {}",
+        s.max_error_excess
+    );
+}
+
 /// Scenario `run` of [`closed_loop`]: `(max violation, max error excess)`.
 fn closed_loop_run(
     name: &str,
@@ -206,16 +221,7 @@ fn closed_loop_run(
     // Without allow_fallback a fallback is an error above; the counter
     // says the same.
     assert_eq!(s.fallback_steps, 0, "{name} {mode:?} run {run}");
-    assert!(
-        s.max_violation <= tol,
-        "{name} {mode:?} run {run}: violation {}",
-        s.max_violation
-    );
-    assert!(
-        s.max_error_excess <= tol,
-        "{name} {mode:?} run {run}: error excess {}",
-        s.max_error_excess
-    );
+    assert_within(&format!("{name} {mode:?} run {run}"), &s, tol);
     (s.max_violation, s.max_error_excess)
 }
 
@@ -311,16 +317,7 @@ pub fn runtime_closed_loop(
         let (_, s) =
             ibt::sim::simulate::simulate_runtime(table, settings, &sys.state, &sys.input, &sc)
                 .unwrap_or_else(|e| panic!("{name} runtime run {run} ({settings:?}): {e}"));
-        assert!(
-            s.max_violation <= tol,
-            "{name} runtime run {run}: violation {}",
-            s.max_violation
-        );
-        assert!(
-            s.max_error_excess <= tol,
-            "{name} runtime run {run}: error excess {}",
-            s.max_error_excess
-        );
+        assert_within(&format!("{name} runtime run {run}"), &s, tol);
         viol = viol.max(s.max_violation);
         excess = excess.max(s.max_error_excess);
     }

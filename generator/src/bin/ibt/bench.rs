@@ -105,11 +105,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let table = law_for(&args.table, &online.data)?;
     // Each governor: the online controller and the runtime's, side by side.
     let mut governors = Vec::new();
-    for (name, mode, mu) in [
-        ("standard", Mode::Standard, 0.0),
-        ("extended", Mode::Extended, 0.0),
-        ("smoothed", Mode::Extended, mu),
-    ] {
+    for (name, mode, mu) in crate::simulate::governors(mu) {
         let settings = ibt_runtime::control::Settings {
             policy: online.policy,
             rate: nu,

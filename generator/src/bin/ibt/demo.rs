@@ -3,7 +3,7 @@
 //! and the pictures (the partition among them).
 
 use crate::Failure;
-use ibt::online::{Mode, OnlineController};
+use ibt::online::OnlineController;
 use ibt::sim::plot::{self, Run};
 use ibt::sim::scenario::Scenario;
 use ibt::sim::simulate::{simulate, write_csv};
@@ -110,11 +110,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         "alternation",
         "µs / step"
     );
-    let runs = [
-        ("standard", Mode::Standard, 0.0),
-        ("extended", Mode::Extended, 0.0),
-        ("smoothed", Mode::Extended, mu),
-    ];
+    let runs = crate::simulate::governors(mu);
     for (name, mode, mu) in runs {
         let ctl = OnlineController::new(
             d.controller_data(&sys),

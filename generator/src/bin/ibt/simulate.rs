@@ -204,6 +204,17 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The three governors that demo, bench and verify run side by side:
+/// standard IBT, extended IBT (11) with its tie-break, and smoothed
+/// extended IBT at `mu` — each with its name.
+pub fn governors(mu: f64) -> [(&'static str, Mode, f64); 3] {
+    [
+        ("standard", Mode::Standard, 0.0),
+        ("extended", Mode::Extended, 0.0),
+        ("smoothed", Mode::Extended, mu),
+    ]
+}
+
 /// The smoothing `μ`: the flag, else the system file's, else the default;
 /// refused unless finite and ≥ 0.
 pub fn smoothing(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {

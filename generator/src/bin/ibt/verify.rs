@@ -123,13 +123,10 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     // x̃ = x keeps the error, and so the law, at zero in standard IBT).
     let near_vertex = design.outer_vertices.vertices.first().map(|v| v * 0.9);
     let mut steps = 0;
-    let governors = [
-        (Mode::Standard, 0.0),
-        (Mode::Extended, 0.0),
-        (Mode::Extended, mu),
-    ];
+    let governors = crate::simulate::governors(mu);
     let has_vertex = near_vertex.is_some();
-    let runs = governors.iter().flat_map(|&g| {
+    let runs = governors.iter().flat_map(|&(_, mode, mu)| {
+        let g = (mode, mu);
         scenarios.iter().flat_map(move |path| {
             [false, true]
                 .into_iter()
