@@ -22,6 +22,21 @@ impl NormalizedPolytope {
     pub fn facets(&self) -> usize {
         self.f.rows()
     }
+    /// `maxᵢ |Fᵢ (a − b)|`, the larger of `γ(a − b)` and `γ(b − a)`: how far
+    /// apart two points are in units of the set, a distance no change of
+    /// coordinates alters (the set's rows change with them). The size of a
+    /// difference in the state, where `‖a − b‖∞` would be in the user's
+    /// units.
+    pub fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
+        let mut d = 0.0f64;
+        for row in self.f.data().chunks_exact(self.f.cols().max(1)) {
+            let v = (dot(row, a) - dot(row, b)).abs();
+            if v > d {
+                d = v;
+            }
+        }
+        d
+    }
     /// The gauge `γ(x) = max(0, maxᵢ Fᵢ x)`: the smallest `α ≥ 0` with
     /// `x ∈ αΩ`.
     pub fn gauge(&self, x: &[f64]) -> f64 {

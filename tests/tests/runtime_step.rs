@@ -137,9 +137,12 @@ fn step_by_step(
         // Both from the same state: the runtime's virtual states (the one
         // used, chosen by the extended governor, and the next) must be the
         // online ones.
-        let scale = STEP_TOL * (1.0 + so.xt_next.amax().max(so.xt.amax()));
-        let dxt = amax(&so.xt, sr.xt).max(amax(&so.xt_next, sr.xt_next));
-        assert!(dxt <= scale, "{what} step {k}: x̃ {dxt:.1e}");
+        // In units of Ωv (max|Fv Δx̃|), the same in any coordinates.
+        let outer = &t.data.outer;
+        let dxt = outer
+            .distance(so.xt.as_slice(), sr.xt)
+            .max(outer.distance(so.xt_next.as_slice(), sr.xt_next));
+        assert!(dxt <= STEP_TOL, "{what} step {k}: x̃ {dxt:.1e}");
         x = &sys.a * &x + &sys.b * &so.u;
         xt = so.xt_next;
         prev = Some(so.ut);
@@ -193,8 +196,9 @@ fn runtime_step_with_a_semidefinite_governor_weight() {
     }
 }
 
-/// Whole trajectories must agree to this: `x` relative to `1 + max‖x‖∞`,
-/// `u` to `max|gu|` (issue 10's bar).
+/// Whole trajectories must agree to this: `x` in units of `Ωv`
+/// (`max|Fv Δx|`, the same in any coordinates), `u` relative to `max|gu|`
+/// (issue 10's bar).
 const TRAJECTORY_TOL: f64 = 1e-6;
 
 /// The runtime on its own, closed loop, against the online controller on
@@ -236,11 +240,14 @@ fn runtime_trajectories_are_the_online_ones() {
                     ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
                         .unwrap_or_else(|e| panic!("{what} runtime: {e}"));
                 assert_eq!(a.len(), b.len(), "{what}");
-                let xscale = 1.0 + a.iter().map(|r| r.x.amax()).fold(0.0, f64::max);
+                let outer = &t.data.outer;
                 let gaps: Vec<f64> = a
                     .iter()
                     .zip(&b)
-                    .map(|(p, q)| ((&p.x - &q.x).amax() / xscale).max((&p.u - &q.u).amax() / gu))
+                    .map(|(p, q)| {
+                        let dx = outer.distance(p.x.as_slice(), q.x.as_slice());
+                        dx.max((&p.u - &q.u).amax() / gu)
+                    })
                     .collect();
                 let worst = gaps.iter().copied().fold(0.0, f64::max);
                 let within = gaps

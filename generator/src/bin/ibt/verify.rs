@@ -7,12 +7,13 @@
 //! 2. the control step along scenarios: from the same state at every step,
 //!    the runtime's step (its own governor QP) against the online step, for
 //!    each governor — standard IBT, extended IBT (11) with its tie-break,
-//!    and smoothed extended IBT at the system's `μ`: `u`, `ũ`, `x̃`, `α`,
+//!    and smoothed extended IBT at the system's `μ`: `u`, `ũ`, `x̃` (in
+//!    units of `Ωv`: `maxᵢ |Fv,ᵢ Δx̃|`, the same in any units), `α`,
 //!    `αc` (not `c` alone: where `α` is at round-off, `θ = ε/α` is noise
 //!    and so is `c`, but the input sees only `αc`).
 //!
 //! The bars are DESIGN.md §4's: `|Δc| ≤ 1e-7`, `‖Δκ‖∞ ≤ 1e-6·max|gu|`, and
-//! the same for `u`, `ũ`, `α` and `αc` (`x̃` relative to `1 + ‖x̃‖∞`). A difference above them, a point the
+//! the same for `u`, `ũ`, `α`, `αc` and `x̃`. A difference above them, a point the
 //! table cannot locate, or a step either controller refuses is a failure
 //! (exit 1): a check that cannot complete does not pass.
 
@@ -175,12 +176,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             let sr = runtime
                 .step(x.as_slice(), r.as_slice())
                 .map_err(|e| at(&e))?;
-            let xt_scale = 1.0 + so.xt.amax();
+
             worst.step_u = worst.step_u.max(amax_diff(so.u.as_slice(), sr.u) / gu);
             worst.step_ut = worst.step_ut.max(amax_diff(so.ut.as_slice(), sr.ut) / gu);
             worst.step_xt = worst
                 .step_xt
-                .max(amax_diff(so.xt.as_slice(), sr.xt) / xt_scale);
+                .max(table.data.outer.distance(so.xt.as_slice(), sr.xt));
             worst.step_alpha = worst.step_alpha.max((so.alpha - sr.alpha).abs());
             worst.step_alpha_c = worst
                 .step_alpha_c
@@ -196,7 +197,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ("law: ‖Δκ‖∞/max|gu|", worst.law_kappa, KAPPA_BAR),
         ("step: ‖Δu‖∞/max|gu|", worst.step_u, KAPPA_BAR),
         ("step: ‖Δũ‖∞/max|gu|", worst.step_ut, KAPPA_BAR),
-        ("step: ‖Δx̃‖∞/(1+‖x̃‖∞)", worst.step_xt, KAPPA_BAR),
+        ("step: max|Fv Δx̃|", worst.step_xt, KAPPA_BAR),
         ("step: |Δα|", worst.step_alpha, KAPPA_BAR),
         ("step: |Δ(αc)|", worst.step_alpha_c, KAPPA_BAR),
     ];
