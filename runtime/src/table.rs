@@ -14,8 +14,8 @@
 //! ```
 //!
 //! The body holds the controller data (A, B, K, Fv, Fo, Fu, gu, Qg), the
-//! regions `{θ : H θ ≤ h}` with their affine laws (`c`, `ρ`, `w` on the
-//! face of `Ωv`, and `κ`), the point-location tree ([`crate::locate`]) and
+//! regions `{θ : H θ ≤ h}` with their affine laws (`c` and `ρ`, centred at
+//! a point of the region, and `w` on the face of `Ωv`), the point-location tree ([`crate::locate`]) and
 //! what the generator measured. Loading checks
 //! the header, the checksum, then every dimension, index and number: a
 //! truncated, corrupted, foreign or wrong-version file is an error, never a
@@ -30,8 +30,10 @@ use alloc::vec::Vec;
 use serde::{Deserialize, Serialize};
 
 pub const MAGIC: [u8; 8] = *b"IBTTABLE";
-/// Version 2 added the point-location tree.
-pub const FORMAT_VERSION: u32 = 2;
+/// Version 2 added the point-location tree; version 3 centres the laws in
+/// `θ` (a `centre` per region) and drops the affine `κ`, which the runtime
+/// never evaluated.
+pub const FORMAT_VERSION: u32 = 3;
 pub const HEADER_LEN: usize = 40;
 /// Loading refuses tables beyond these (a corrupted count must not make
 /// the decoder reserve gigabytes).
@@ -124,14 +126,13 @@ impl WireMatrix {
 pub struct WireRegion {
     pub h: WireMatrix,
     pub g: Vec<f64>,
+    pub centre: Vec<f64>,
     pub c_law: Vec<f64>,
     pub c_offset: f64,
     pub rho_law: WireMatrix,
     pub rho_offset: Vec<f64>,
     pub w_law: WireMatrix,
     pub w_offset: Vec<f64>,
-    pub kappa_law: WireMatrix,
-    pub kappa_offset: Vec<f64>,
 }
 
 /// A check the generator ran, as it reported it.
@@ -163,22 +164,23 @@ pub struct Body {
     pub checks: Vec<WireCheck>,
 }
 
-/// One region `{θ : H θ ≤ h}` (rows of unit norm) with its laws:
-/// `c = c_law'θ + c_offset`, `ρ = rho_law θ + rho_offset`,
-/// `w(y) = w_law y + w_offset` at `y = ρ/c` on the face of `Ωv`, and the
-/// affine `κ = kappa_law θ + kappa_offset`.
+/// One region `{θ : H θ ≤ h}` (rows of unit norm) with its laws in
+/// `δ = θ − centre`: `c = c_law'δ + c_offset`, `ρ = rho_law δ + rho_offset`,
+/// and `w(y) = w_law y + w_offset` at `y = ρ/c` on the face of `Ωv`.
+/// Centred because the laws of thin cells have slopes of 1e6: `law·θ +
+/// offset` loses `1e6·ε·‖θ‖ ≈ 1e-9` to cancellation, `law·δ` only
+/// `1e6·ε·‖δ‖` with `δ` within the region's size.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Region {
     pub h: Matrix,
     pub g: Vec<f64>,
+    pub centre: Vec<f64>,
     pub c_law: Vec<f64>,
     pub c_offset: f64,
     pub rho_law: Matrix,
     pub rho_offset: Vec<f64>,
     pub w_law: Matrix,
     pub w_offset: Vec<f64>,
-    pub kappa_law: Matrix,
-    pub kappa_offset: Vec<f64>,
 }
 
 impl Region {
@@ -189,8 +191,24 @@ impl Region {
             .fold(f64::NEG_INFINITY, f64::max)
     }
     pub fn c(&self, theta: &[f64]) -> f64 {
-        dot(&self.c_law, theta) + self.c_offset
+        centred_dot(&self.c_law, theta, &self.centre) + self.c_offset
     }
+    /// `ρ` at `θ`, into `rho` (length n). No allocation.
+    pub fn rho(&self, theta: &[f64], rho: &mut [f64]) {
+        for (i, out) in rho.iter_mut().enumerate().take(self.rho_offset.len()) {
+            *out = centred_dot(self.rho_law.row(i), theta, &self.centre) + self.rho_offset[i];
+        }
+    }
+}
+
+/// `Σ lᵢ (θᵢ − oᵢ)`, summed in order (as the exported C code sums it, so
+/// that both give the same bits).
+fn centred_dot(law: &[f64], theta: &[f64], centre: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for ((l, t), o) in law.iter().zip(theta).zip(centre) {
+        s += l * (t - o);
+    }
+    s
 }
 
 /// A loaded table.
@@ -308,25 +326,24 @@ impl Table {
         for r in body.regions {
             let rows = r.g.len();
             sized(&r.g, rows, "region h")?;
+            sized(&r.centre, n, "region centre")?;
             sized(&r.c_law, n, "region c law")?;
             finite(&[r.c_offset], "region c offset")?;
             sized(&r.rho_offset, n, "region ρ offset")?;
             sized(&r.w_offset, m, "region w offset")?;
-            sized(&r.kappa_offset, m, "region κ offset")?;
             if rows == 0 {
                 return Err(TableError::Inconsistent("region without rows"));
             }
             regions.push(Region {
                 h: r.h.into_matrix("region H", Some(rows), n)?,
                 g: r.g,
+                centre: r.centre,
                 c_law: r.c_law,
                 c_offset: r.c_offset,
                 rho_law: r.rho_law.into_matrix("region ρ law", Some(n), n)?,
                 rho_offset: r.rho_offset,
                 w_law: r.w_law.into_matrix("region w law", Some(m), n)?,
                 w_offset: r.w_offset,
-                kappa_law: r.kappa_law.into_matrix("region κ law", Some(m), n)?,
-                kappa_offset: r.kappa_offset,
             });
         }
         body.tree
@@ -348,39 +365,64 @@ impl Table {
         self.data.m()
     }
 
-    /// A region holding `θ` (length n) to the tree's tolerance: the first
-    /// of its leaf's regions that does ([`crate::locate`]), in at most
-    /// `tree.depth` hyperplane tests and `tree.widest_leaf` region tests.
-    /// If none of them does (possible only within twice the tree's margin
-    /// of a split nearly tangent to `∂Ωv`), sequential search, so that a
-    /// point of a region is never lost. `None` for a point in no region, or
-    /// of the wrong length. No allocation.
+    /// The region holding `θ` (length n): the first of its leaf's regions
+    /// that holds it exactly, else the one it violates least, within the
+    /// tree's tolerance ([`crate::locate`]) — in at most `tree.depth`
+    /// hyperplane tests and `tree.widest_leaf` region tests. Not merely the
+    /// first within the tolerance: neighbouring laws differ by their slope
+    /// times the distance, and the thin cells' slopes of 1e6 would turn a
+    /// point 1e-9 outside a region into 1e-3 of error in `c`. If none of
+    /// the leaf's regions is within the tolerance (possible only within
+    /// twice the tree's margin of a split nearly tangent to `∂Ωv`),
+    /// sequential search by the same rule, so that a point of a region is
+    /// never lost. `None` for a point in no region, or of the wrong length.
+    /// No allocation.
     pub fn locate(&self, theta: &[f64]) -> Option<usize> {
         self.locate_in_leaf(theta)
             .or_else(|| self.locate_sequential(theta, self.tree.tolerance))
     }
 
-    /// The first region of `θ`'s leaf holding `θ` to the tree's tolerance:
     /// [`Table::locate`] without its sequential fallback.
     pub fn locate_in_leaf(&self, theta: &[f64]) -> Option<usize> {
         if theta.len() != self.n() {
             return None;
         }
-        let tol = self.tree.tolerance;
-        self.tree
-            .leaf(theta)
-            .iter()
-            .map(|&k| k as usize)
-            .find(|&k| self.regions[k].violation(theta) <= tol)
+        self.nearest(
+            self.tree.leaf(theta).iter().map(|&k| k as usize),
+            theta,
+            self.tree.tolerance,
+        )
     }
 
-    /// The first region holding `θ` to `tol` (rows of unit norm), by
-    /// sequential search: the obviously correct point location.
+    /// The region holding `θ` by [`Table::locate`]'s rule, `tol` for the
+    /// tolerance (rows of unit norm), by sequential search: the obviously
+    /// correct point location.
     pub fn locate_sequential(&self, theta: &[f64], tol: f64) -> Option<usize> {
         if theta.len() != self.n() {
             return None;
         }
-        self.regions.iter().position(|r| r.violation(theta) <= tol)
+        self.nearest(0..self.regions.len(), theta, tol)
+    }
+
+    /// Of `candidates`, the first region holding `θ` exactly, else the one
+    /// violated least if within `tol`.
+    fn nearest(
+        &self,
+        candidates: impl Iterator<Item = usize>,
+        theta: &[f64],
+        tol: f64,
+    ) -> Option<usize> {
+        let mut best: Option<(usize, f64)> = None;
+        for k in candidates {
+            let v = self.regions[k].violation(theta);
+            if v <= 0.0 {
+                return Some(k);
+            }
+            if v <= tol && best.is_none_or(|(_, b)| v < b) {
+                best = Some((k, v));
+            }
+        }
+        best.map(|(k, _)| k)
     }
 
     /// `c` and `κ` on region `k` at `θ`, into `kappa` (length m), with
@@ -395,10 +437,7 @@ impl Table {
         let r = &self.regions[k];
         let c = r.c(theta).clamp(0.0, 1.0);
         let (rho, part) = scratch.split_at_mut(n);
-        r.rho_law.mul_vec(theta, rho);
-        for i in 0..n {
-            rho[i] += r.rho_offset[i];
-        }
+        r.rho(theta, rho);
         kappa[..m].fill(0.0);
         if c < 1.0 - C_END {
             for i in 0..n {

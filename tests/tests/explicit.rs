@@ -2,7 +2,7 @@
 //! controller's own LP and least-norm second stage at sample points, the
 //! volume of `Ωv` from its vertex list, and a case solved by hand.
 
-use ibt::explicit::check::{partition_checks, CheckData};
+use ibt::explicit::check::{c_star, partition_checks, CheckData};
 use ibt::explicit::ibc::{ibc_partition, IbcPartition, IbcPiece};
 use ibt::explicit::Explicit;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
@@ -16,6 +16,11 @@ use nalgebra::{DMatrix, DVector};
 /// A point belongs to a piece when it violates no row by more than this
 /// (the rows have unit norm; the systems are O(1) in size).
 const ON_PIECE: f64 = 1e-9;
+/// The deployed `c` against the envelope of the cells' laws (the exact
+/// `c*` from the same cells, evaluated near each point), beyond the
+/// round-off of the point itself times the steepest law there: both are
+/// the cells' laws, so only round-off separates them.
+const ENVELOPE_TOL: f64 = 1e-9;
 /// DESIGN.md §4: `|c_exp − c_onl| ≤ 1e-7`.
 const C_TOL: f64 = 1e-7;
 /// `ρ` relative to the size of `Ωv`: the online end rule (`ρ = θ` at
@@ -260,7 +265,7 @@ fn ibc_partition_on_random_systems() {
                     assert!(c.ok, "{text}\ncheck `{}` failed: {:.2e}", c.name, c.excess);
                 }
                 let points = equivalence_samples(&d, &e, 2000);
-                let (worst_c, worst_k, raw_c, raw_k, refused) =
+                let (worst_c, worst_k, raw_c, raw_k, refused, (deployed_c, deployed_k, envelope_c)) =
                     law_differences(&sys, &d, &e, &points);
                 assert!(
                     refused * 1_000 <= points.len(),
@@ -273,6 +278,10 @@ fn ibc_partition_on_random_systems() {
                 assert!(
                     worst_c <= C_TOL && worst_k <= KAPPA_TOL,
                     "{text}\n|Δc| {worst_c:.2e}, |Δκ| {worst_k:.2e}"
+                );
+                assert!(
+                    deployed_c <= C_TOL && deployed_k <= KAPPA_TOL && envelope_c <= ENVELOPE_TOL,
+                    "{text}\ndeployed |Δc| {deployed_c:.2e}, |Δκ| {deployed_k:.2e}, c − c* {envelope_c:.2e}"
                 );
                 built += 1;
             }
@@ -296,15 +305,24 @@ fn ibc_partition_on_random_systems() {
 /// The worst differences between the explicit law `e` and the online
 /// controller at `points`, from every region holding each point: raw
 /// (`|Δc|`, `‖Δκ‖∞/max|gu|`) and beyond the slope allowance (see
-/// `THETA_ACCURACY`), and how many points the online controller refused.
+/// `THETA_ACCURACY`), how many points the online controller refused, and
+/// the worst differences beyond the allowance as deployed (the runtime's
+/// one region a point).
 /// Spread over the cores, one online controller per worker.
 fn law_differences(
     sys: &System,
     d: &Design,
     e: &Explicit,
     points: &[DVector<f64>],
-) -> (f64, f64, f64, f64, usize) {
+) -> (f64, f64, f64, f64, usize, (f64, f64, f64)) {
     let gu = sys.input.g().amax();
+    // The law as deployed: the table's bytes, loaded by the runtime, which
+    // locates each point in one region and evaluates it there.
+    let table = ibt_runtime::Table::from_bytes(
+        &ibt_runtime::Table::encode(&ibt::explicit::table::body(sys, d, e)).expect("encodes"),
+    )
+    .expect("loads");
+    let table = &table;
     let workers = std::thread::available_parallelism().map_or(1, |p| p.get());
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
@@ -318,6 +336,10 @@ fn law_differences(
                     let (mut worst_c, mut worst_k) = (0.0f64, 0.0f64);
                     let (mut raw_c, mut raw_k) = (0.0f64, 0.0f64);
                     let mut refused = 0usize;
+                    let (mut deployed_c, mut deployed_k) = (0.0f64, 0.0f64);
+                    let mut envelope_c = 0.0f64;
+                    let (mut kappa_rt, mut scratch) =
+                        (vec![0.0; table.m()], vec![0.0; 2 * table.n()]);
                     for theta in points.iter().skip(w).step_by(workers) {
                         let here = e.locate(theta, ON_PIECE);
                         assert!(
@@ -336,6 +358,41 @@ fn law_differences(
                             refused += 1;
                             continue;
                         };
+                        let k = table.locate(theta.as_slice()).expect("located");
+                        let c_rt = table.eval(k, theta.as_slice(), &mut kappa_rt, &mut scratch);
+                        // The online answer's own accuracy times the
+                        // located region's slope (as below, with the point
+                        // inside): on ∂Ωv in the cells of slope 1e6 the
+                        // online c* read 0.9999977 where the envelope of
+                        // the cells' laws — and the table — give 1.
+                        let r = &e.regions[k];
+                        let size = theta.amax().max(1.0);
+                        let c_room = r.c_law.amax() * theta.len() as f64 * THETA_ACCURACY * size;
+                        let k_room = r.kappa_law.amax() * theta.len() as f64 * RHO_ACCURACY * size;
+                        let dk = kappa_rt
+                            .iter()
+                            .zip(kappa.iter())
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0.0, f64::max);
+                        deployed_c = deployed_c.max((c_rt - c).abs() - c_room);
+                        // And against the exact c*, the upper envelope of
+                        // the IBC cells' laws: no point location, no
+                        // composed regions, no allowance.
+                        // Less the round-off of θ itself (ε·|θ|) times
+                        // the steepest law there: on a facet between a cell
+                        // of slope 1e6 and a shallow one, a point 1e-15 off
+                        // the facet has laws 1e-9 apart.
+                        let steepest = e
+                            .ibc
+                            .pieces
+                            .iter()
+                            .filter(|p| p.region.violation(theta) <= ON_PIECE)
+                            .map(|p| p.c_law.amax())
+                            .fold(0.0, f64::max);
+                        let theta_room = steepest * theta.len() as f64 * f64::EPSILON * size;
+                        envelope_c =
+                            envelope_c.max((c_rt - c_star(&e.ibc, theta)).abs() - theta_room);
+                        deployed_k = deployed_k.max((dk - k_room) / gu);
                         for k in here {
                             // The excess over what the point's own
                             // uncertainty allows: its distance outside
@@ -358,12 +415,26 @@ fn law_differences(
                             worst_k = worst_k.max((dk - k_room) / gu);
                         }
                     }
-                    (worst_c, worst_k, raw_c, raw_k, refused)
+                    (
+                        worst_c,
+                        worst_k,
+                        raw_c,
+                        raw_k,
+                        refused,
+                        (deployed_c, deployed_k, envelope_c),
+                    )
                 })
             })
             .collect();
         handles.into_iter().map(|h| h.join().expect("worker")).fold(
-            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize),
+            (
+                0.0f64,
+                0.0f64,
+                0.0f64,
+                0.0f64,
+                0usize,
+                (0.0f64, 0.0f64, 0.0f64),
+            ),
             |a, b| {
                 (
                     a.0.max(b.0),
@@ -371,6 +442,7 @@ fn law_differences(
                     a.2.max(b.2),
                     a.3.max(b.3),
                     a.4 + b.4,
+                    (a.5 .0.max(b.5 .0), a.5 .1.max(b.5 .1), a.5 .2.max(b.5 .2)),
                 )
             },
         )
@@ -413,9 +485,17 @@ fn equivalence_samples(d: &Design, e: &Explicit, count: usize) -> Vec<DVector<f6
     // The interior facets of every region, as vertex lists.
     let mut facets: Vec<Vec<DVector<f64>>> = Vec::new();
     for r in &e.regions {
-        let v = ibt::geometry::hull::vertices(&r.region).expect("region vertices");
-        for on in v.on_rows(r.region.rows()) {
-            let pts: Vec<DVector<f64>> = on.iter().map(|&k| v.vertices[k].clone()).collect();
+        // The region's vertices on each of its rows (they are fitted
+        // through them: `ibt::explicit::check`'s representation check).
+        let size = r.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
+        for i in 0..r.region.rows() {
+            let row = r.region.f().row(i).transpose();
+            let pts: Vec<DVector<f64>> = r
+                .vertices
+                .iter()
+                .filter(|v| (row.dot(v) - r.region.g()[i]).abs() <= 1e-10 * size)
+                .cloned()
+                .collect();
             let mid = pts.iter().fold(DVector::zeros(n), |s, p| s + p) / pts.len().max(1) as f64;
             if pts.len() >= n && (d.outer.f() * &mid).max() < 1.0 - 1e-9 {
                 facets.push(pts);
@@ -472,19 +552,15 @@ fn explicit_law_is_the_online_controller_on_every_shipped_system() {
                 if c.ok { "ok" } else { "FAILED" },
                 c.excess
             );
-            // The triple integrator's Ωo touches ∂Ωv: cells 3e-6 thin where
-            // c goes from 0 to 1, on whose vertices the checks see 1e-8 of
-            // round-off (issue 9 note). Every other system must pass.
-            if name != "triple_integrator" {
-                assert!(
-                    c.ok,
-                    "{name}: check `{}` failed: {:.2e} {:?}",
-                    c.name, c.excess, c.detail
-                );
-            }
+            assert!(
+                c.ok,
+                "{name}: check `{}` failed: {:.2e} {:?}",
+                c.name, c.excess, c.detail
+            );
         }
         let points = equivalence_samples(&d, &e, equivalence_points());
-        let (worst_c, worst_k, raw_c, raw_k, refused) = law_differences(&sys, &d, &e, &points);
+        let (worst_c, worst_k, raw_c, raw_k, refused, (deployed_c, deployed_k, envelope_c)) =
+            law_differences(&sys, &d, &e, &points);
         // The reference must answer almost everywhere (seen: 1 refusal in
         // 100,000 points on the triple integrator).
         assert!(
@@ -493,12 +569,28 @@ fn explicit_law_is_the_online_controller_on_every_shipped_system() {
         );
         println!(
             "{name}: {} regions, {} points ({refused} refused online); worst |Δc| {raw_c:.1e}, \
-             |Δκ|/max|gu| {raw_k:.1e} (beyond the slope allowance: {worst_c:.1e}, {worst_k:.1e})",
+             |Δκ|/max|gu| {raw_k:.1e} (beyond the slope allowance: {worst_c:.1e}, {worst_k:.1e}); \
+             as deployed (the runtime's region, beyond the allowance): {deployed_c:.1e}, {deployed_k:.1e}; \
+             deployed c against the envelope of the cells' laws: {envelope_c:.1e}",
             e.regions.len(),
             points.len()
         );
         assert!(worst_c <= C_TOL, "{name}: |Δc| = {worst_c:.2e}");
         assert!(worst_k <= KAPPA_TOL, "{name}: |Δκ|/max|gu| = {worst_k:.2e}");
+        // What a user gets: the table as the runtime loads, locates and
+        // evaluates it.
+        assert!(
+            deployed_c <= C_TOL,
+            "{name}: deployed |Δc| = {deployed_c:.2e}"
+        );
+        assert!(
+            deployed_k <= KAPPA_TOL,
+            "{name}: deployed |Δκ|/max|gu| = {deployed_k:.2e}"
+        );
+        assert!(
+            envelope_c <= ENVELOPE_TOL,
+            "{name}: deployed c − c* = {envelope_c:.2e}"
+        );
     }
 }
 

@@ -4,7 +4,6 @@
 //! refused at loading.
 
 use ibt::explicit::{table, Explicit};
-use ibt::geometry::hull;
 use ibt::sets::design::Design;
 use ibt::system::System;
 use ibt_runtime::locate::{Node, LOCATE_TOL};
@@ -22,7 +21,7 @@ use nalgebra::DVector;
 fn assert_tree_is_sequential(name: &str, d: &Design, e: &Explicit, t: &Table, rng: &mut Rng) {
     let mut points: Vec<DVector<f64>> = Vec::new();
     for r in &e.regions {
-        let v = hull::vertices(&r.region).expect("vertices").vertices;
+        let v = r.vertices.clone();
         for (i, a) in v.iter().enumerate() {
             points.push(a.clone());
             for b in &v[i + 1..] {

@@ -279,16 +279,8 @@ fn runtime_trajectories_are_the_online_ones() {
 fn runtime_closed_loop_properties_on_random_scenarios() {
     for (name, _) in shipped_systems() {
         let (sys, d, t) = shipped_table(&name);
-        // DESIGN.md's 1e-9, except where the table's law is known to be
-        // off: the triple integrator's table fails its own continuity and
-        // κ ∈ U checks by up to 2e-4 and 1e-8 (issue 9, open), and a run
-        // through such a region leaves X by 1.03e-9 where the online law
-        // stays within 1.1e-12.
-        let tol = if name == "triple_integrator" {
-            1e-8
-        } else {
-            1e-9
-        };
+        // DESIGN.md's 1e-9, on every shipped system.
+        let tol = 1e-9;
         let (viol, excess) = ibt_tests::runtime_closed_loop(&name, &sys, &d, &t, 60, 200, tol);
         println!("{name}: 60 random runs × 200 steps, worst violation {viol:.1e}, error excess {excess:.1e}");
     }

@@ -76,9 +76,7 @@ pub fn ibc_cells(
         .ok_or_else(|| ExplicitError::Geometry("the outer set has no vertices".into()))?
         .len();
     // σ_i: the extent of Ωv along coordinate i.
-    let sigma = DVector::from_fn(n, |i, _| {
-        outer.iter().map(|v| v[i].abs()).fold(0.0, f64::max)
-    });
+    let sigma = hull::extent(outer);
     if sigma.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
         return Err(ExplicitError::Geometry(
             "the outer set's vertices do not span every coordinate".into(),
@@ -113,33 +111,24 @@ pub fn ibc_cells(
         let (inner_on, outer_on): (Vec<usize>, Vec<usize>) =
             on.iter().partition(|&&k| k < inner.len());
         let outer_on: Vec<usize> = outer_on.iter().map(|k| k - inner.len()).collect();
-        let scaled_vertices: Vec<DVector<f64>> = on.iter().map(|&k| points[k].0.clone()).collect();
-        let hull::HRep { f, h, on_row } = hull::facets(&scaled_vertices)?;
-        // Back to user coordinates: θ̂ = θ ⊘ σ.
-        let mut f_user = DMatrix::zeros(f.nrows(), n);
-        let mut h_user = h.clone();
-        for i in 0..f.nrows() {
-            let row = f.row(i).transpose().component_div(&sigma);
-            let norm = row.norm();
-            f_user.row_mut(i).copy_from(&(row / norm).transpose());
-            h_user[i] /= norm;
-        }
+        let cell_vertices: Vec<DVector<f64>> = on
+            .iter()
+            .map(|&k| {
+                if k < inner.len() {
+                    inner[k].clone()
+                } else {
+                    outer[k - inner.len()].clone()
+                }
+            })
+            .collect();
+        let hull::HRep { f, h, on_row } = hull::facets_scaled(&cell_vertices, &sigma)?;
         cells.push(IbcCell {
             inner: inner_on,
             outer: outer_on.clone(),
             g: g_scaled.component_div(&sigma),
             beta,
-            region: Polytope::new(f_user, h_user)?,
-            vertices: on
-                .iter()
-                .map(|&k| {
-                    if k < inner.len() {
-                        inner[k].clone()
-                    } else {
-                        outer[k - inner.len()].clone()
-                    }
-                })
-                .collect(),
+            region: Polytope::new(f, h)?,
+            vertices: cell_vertices,
             on_row,
         });
     }

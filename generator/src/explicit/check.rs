@@ -2,6 +2,9 @@
 //! regions and their affine laws), issue 9 item 6:
 //!
 //! - the regions' volumes add up to `vol(Ωv)`;
+//! - each region's vertices (computed by cutting, [`crate::geometry::clip`])
+//!   agree with its rows, which the runtime uses: the checks below run at
+//!   the vertices;
 //! - `c` and `κ` agree between neighbours at every shared vertex;
 //! - on every region, at its vertices (enough: `κ` is affine there and the
 //!   sets are convex; `c*` is convex): `κ ∈ U`, `Aθ + Bκ ∈ Ωv` and
@@ -14,8 +17,6 @@
 
 use super::ibc::IbcPartition;
 use super::law::{Region, Sets};
-use super::ExplicitError;
-use crate::geometry::hull;
 use crate::sets::certificate::Certificate;
 use crate::sets::design::Design;
 use crate::system::System;
@@ -60,9 +61,28 @@ impl<'a> CheckData<'a> {
     }
 }
 
-/// `c*(θ)` from the IBC pieces' laws.
+/// `c*(θ)` from the IBC pieces' laws: the largest of them (and 0) over
+/// the pieces holding `θ` to [`SHARED_TOL`], or over all pieces if none
+/// does. The other pieces' laws only bound `c*` from below (it is convex),
+/// and evaluated across the whole of `Ωv` a law of slope 1e6 is off by
+/// `1e6·ε·diam Ωv ≈ 1e-9`: enough to fake an increase of `c`. At most 1:
+/// `c = 1` is feasible for (10) at every `θ ∈ Ωv` (the caller's points
+/// are), and on `∂Ωv` a steep law read 1 + 1e-9 from round-off of the
+/// boundary point.
 pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>) -> f64 {
-    ibc.pieces.iter().map(|p| p.c(theta)).fold(0.0, f64::max)
+    let near = ibc
+        .pieces
+        .iter()
+        .filter(|p| p.region.violation(theta) <= SHARED_TOL)
+        .map(|p| p.c(theta))
+        .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))));
+    near.unwrap_or_else(|| {
+        ibc.pieces
+            .iter()
+            .map(|p| p.c(theta))
+            .fold(f64::NEG_INFINITY, f64::max)
+    })
+    .clamp(0.0, 1.0)
 }
 
 /// The checks, each a named certificate (a check that cannot be completed
@@ -83,57 +103,87 @@ pub fn partition_checks(
             data.outer_volume
         )),
     }];
-    match continuity_gap(regions, data) {
-        Ok((c, kappa)) => {
-            out.push(Certificate {
-                name: "c continuous across shared facets",
-                excess: c,
-                ok: c <= CONTINUITY_TOL,
-                detail: None,
-            });
-            out.push(Certificate {
-                name: "κ continuous across shared facets",
-                excess: kappa,
-                ok: kappa <= CONTINUITY_TOL,
-                detail: Some("relative to max|gu|".into()),
-            });
-        }
-        Err(e) => out.push(Certificate {
-            name: "continuity across shared facets",
-            excess: f64::INFINITY,
-            ok: false,
-            detail: Some(format!("could not be completed: {e}")),
-        }),
-    }
-    match closed_loop_excess(ibc, regions, data) {
-        Ok((u, x, c)) => {
-            out.push(Certificate {
-                name: "κ ∈ U at every region vertex",
-                excess: u,
-                ok: u <= VERTEX_EXCESS_TOL,
-                detail: None,
-            });
-            out.push(Certificate {
-                name: "Aθ + Bκ ∈ Ωv at every region vertex",
-                excess: x,
-                ok: x <= VERTEX_EXCESS_TOL,
-                detail: None,
-            });
-            out.push(Certificate {
-                name: "c does not increase (Prop. III.3)",
-                excess: c,
-                ok: c <= VERTEX_EXCESS_TOL,
-                detail: None,
-            });
-        }
-        Err(e) => out.push(Certificate {
-            name: "closed-loop checks at region vertices",
-            excess: f64::INFINITY,
-            ok: false,
-            detail: Some(format!("could not be completed: {e}")),
-        }),
-    }
+    let (excess, loose) = representation_gap(regions);
+    out.push(Certificate {
+        name: "region vertices agree with their rows",
+        excess,
+        ok: excess <= REPRESENTATION_TOL && loose == 0,
+        detail: Some(format!(
+            "relative to the region's size; {loose} vertices or rows tight on fewer than n"
+        )),
+    });
+    let (c, kappa) = continuity_gap(regions, data);
+    out.push(Certificate {
+        name: "c continuous across shared facets",
+        excess: c,
+        ok: c <= CONTINUITY_TOL,
+        detail: None,
+    });
+    out.push(Certificate {
+        name: "κ continuous across shared facets",
+        excess: kappa,
+        ok: kappa <= CONTINUITY_TOL,
+        detail: Some("relative to max|gu|".into()),
+    });
+    let (u, x, c) = closed_loop_excess(ibc, regions, data);
+    out.push(Certificate {
+        name: "κ ∈ U at every region vertex",
+        excess: u,
+        ok: u <= VERTEX_EXCESS_TOL,
+        detail: None,
+    });
+    out.push(Certificate {
+        name: "Aθ + Bκ ∈ Ωv at every region vertex",
+        excess: x,
+        ok: x <= VERTEX_EXCESS_TOL,
+        detail: None,
+    });
+    out.push(Certificate {
+        name: "c does not increase (Prop. III.3)",
+        excess: c,
+        ok: c <= VERTEX_EXCESS_TOL,
+        detail: None,
+    });
     out
+}
+
+/// A region's vertices lie within this of its rows (unit norm), relative
+/// to the region's size, and a row holds a vertex within it: the rows are
+/// fitted through the vertices (residuals ~1e-15).
+pub const REPRESENTATION_TOL: f64 = 1e-10;
+
+/// The checks at vertices stand for the H-representation that the
+/// runtime uses only if the two agree (DESIGN.md §4, "Certificates"): the
+/// largest excess of a row at a vertex, relative to the region's size, and
+/// how many vertices are tight on fewer than `n` rows or rows on fewer than
+/// `n` vertices.
+fn representation_gap(regions: &[Region]) -> (f64, usize) {
+    let (mut excess, mut loose) = (0.0f64, 0);
+    for r in regions {
+        let (f, h, n) = (r.region.f(), r.region.g(), r.region.dim());
+        let size = r
+            .vertices
+            .iter()
+            .map(|v| v.amax())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        let slack = |i: usize, v: &DVector<f64>| (f.row(i).dot(&v.transpose()) - h[i]) / size;
+        let tight = |i: usize, v: &DVector<f64>| slack(i, v).abs() <= REPRESENTATION_TOL;
+        for v in &r.vertices {
+            for i in 0..f.nrows() {
+                excess = excess.max(slack(i, v));
+            }
+            if (0..f.nrows()).filter(|&i| tight(i, v)).count() < n {
+                loose += 1;
+            }
+        }
+        for i in 0..f.nrows() {
+            if r.vertices.iter().filter(|v| tight(i, v)).count() < n {
+                loose += 1;
+            }
+        }
+    }
+    (excess, loose)
 }
 
 /// The largest excesses over all region vertices: of `Fu κ ≤ gu`
@@ -142,46 +192,46 @@ fn closed_loop_excess(
     ibc: &IbcPartition,
     regions: &[Region],
     data: &CheckData<'_>,
-) -> Result<(f64, f64, f64), ExplicitError> {
+) -> (f64, f64, f64) {
     let (mut u_excess, mut x_excess, mut c_increase) =
         (f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
     for r in regions {
-        for v in hull::vertices(&r.region)?.vertices {
-            let kappa = r.kappa(&v, data.sets);
+        for v in &r.vertices {
+            let kappa = r.kappa(v, data.sets);
             let fu = data.fu * &kappa;
             for i in 0..fu.len() {
                 u_excess = u_excess.max((fu[i] - data.gu[i]) / data.gu[i]);
             }
-            let next = data.a * &v + data.b * &kappa;
+            let next = data.a * v + data.b * &kappa;
             x_excess = x_excess.max((data.fv * &next).max() - 1.0);
             // c* of the point pulled back onto Ωv: the excess outside is
             // the check above, and the steep planes of sliver cells (slopes
             // of 1e5) would turn a 1e-8 excess into a false increase of c.
             let gauge = (data.fv * &next).max().max(1.0);
-            c_increase = c_increase.max(c_star(ibc, &(next / gauge)) - r.c(&v));
+            c_increase = c_increase.max(c_star(ibc, &(next / gauge)) - r.c(v));
         }
     }
-    Ok((u_excess, x_excess, c_increase))
+    (u_excess, x_excess, c_increase)
 }
 
 /// The largest differences of `c` and of `κ` (relative to `max|gu|`)
 /// between two regions at a vertex of one that lies in the other: every
 /// vertex of a shared facet is seen from both sides, so a jump across a
 /// facet shows at its vertices (the laws are affine on the facet).
-fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> Result<(f64, f64), ExplicitError> {
+fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> (f64, f64) {
     let gu = data.gu.amax();
     let (mut c_gap, mut k_gap) = (0.0f64, 0.0f64);
     for (a, r) in regions.iter().enumerate() {
-        for v in hull::vertices(&r.region)?.vertices {
-            let (c, kappa) = (r.c(&v), r.kappa(&v, data.sets));
+        for v in &r.vertices {
+            let (c, kappa) = (r.c(v), r.kappa(v, data.sets));
             for (b, q) in regions.iter().enumerate() {
-                if a == b || q.region.violation(&v) > SHARED_TOL {
+                if a == b || q.region.violation(v) > SHARED_TOL {
                     continue;
                 }
-                c_gap = c_gap.max((q.c(&v) - c).abs());
-                k_gap = k_gap.max((q.kappa(&v, data.sets) - &kappa).amax() / gu);
+                c_gap = c_gap.max((q.c(v) - c).abs());
+                k_gap = k_gap.max((q.kappa(v, data.sets) - &kappa).amax() / gu);
             }
         }
     }
-    Ok((c_gap, k_gap))
+    (c_gap, k_gap)
 }

@@ -111,7 +111,12 @@ fn source(t: &Table) -> String {
     ints(&mut s, "row_start", starts.iter().copied());
     doubles(&mut s, "region_h", regions.iter().flat_map(|r| data(&r.h)));
     doubles(&mut s, "region_g", regions.iter().flat_map(|r| r.g.clone()));
-    s.push_str("/* Laws: c = c_law theta + c_offset, rho = rho_law theta + rho_offset,\n   w(y) = w_law y + w_offset on the face of Omega_v. */\n");
+    s.push_str("/* Laws in d = theta - centre: c = c_law d + c_offset, rho = rho_law d + rho_offset,\n   w(y) = w_law y + w_offset on the face of Omega_v. */\n");
+    doubles(
+        &mut s,
+        "centre",
+        regions.iter().flat_map(|r| r.centre.clone()),
+    );
     doubles(
         &mut s,
         "c_law",
@@ -194,41 +199,63 @@ static double gauge(const double *f, int rows, const double *x) {
     return g;
 }
 
-/* Whether theta violates no row of region r by more than the tolerance
-   (every region has a row). */
-static int holds(unsigned long r, const double theta[IBT_N]) {
+/* The largest violation of region r's rows at theta (every region has a
+   row). */
+static double violation(unsigned long r, const double theta[IBT_N]) {
     unsigned long i = row_start[r];
     double worst = dot(region_h + i * IBT_N, theta, IBT_N) - region_g[i];
     for (i = i + 1; i < row_start[r + 1]; i++) {
         double v = dot(region_h + i * IBT_N, theta, IBT_N) - region_g[i];
         if (v > worst) worst = v;
     }
-    return worst <= IBT_LOCATE_TOL;
+    return worst;
+}
+
+/* The first region holding theta exactly, else the one violated least
+   within the tolerance (the laws of thin regions are steep: a neighbour's
+   law 1e-9 outside it can be 1e-3 off), of candidates[first .. first +
+   count), or of regions first .. first + count when list is 0. */
+static int nearest(const unsigned long *list, unsigned long first, unsigned long count,
+                   const double theta[IBT_N]) {
+    unsigned long k;
+    int best = -1;
+    double least = IBT_LOCATE_TOL;
+    for (k = first; k < first + count; k++) {
+        const unsigned long r = list ? list[k] : k;
+        const double v = violation(r, theta);
+        if (v <= 0.0) return (int)r;
+        if (v <= least) {
+            least = v;
+            best = (int)r;
+        }
+    }
+    return best;
 }
 
 int ibt_locate(const double theta[IBT_N]) {
-    unsigned long i = 0, k;
+    unsigned long i = 0;
+    int found;
     while (node_kind[i] == 0) {
         const double *p = planes + node_a[i] * (IBT_N + 1);
         i = dot(p, theta, IBT_N) <= p[IBT_N] ? node_b[i] : node_c[i];
     }
-    for (k = node_a[i]; k < node_a[i] + node_b[i]; k++)
-        if (holds(candidates[k], theta)) return (int)candidates[k];
+    found = nearest(candidates, node_a[i], node_b[i], theta);
+    if (found >= 0) return found;
     /* Round-off left theta in no region of its leaf: sequential search. */
-    for (k = 0; k < IBT_REGIONS; k++)
-        if (holds(k, theta)) return (int)k;
-    return -1;
+    return nearest(0, 0, IBT_REGIONS, theta);
 }
 
 double ibt_eval(int region, const double theta[IBT_N], double kappa[IBT_M]) {
-    double rho[IBT_N], part[IBT_N], c, g;
+    double d[IBT_N], rho[IBT_N], part[IBT_N], c, g;
     int i, j;
     const unsigned long r = (unsigned long)region;
-    c = dot(c_law + r * IBT_N, theta, IBT_N) + c_offset[r];
+    /* Centred: the laws of thin regions are steep (slopes of 1e6). */
+    for (i = 0; i < IBT_N; i++) d[i] = theta[i] - centre[r * IBT_N + i];
+    c = dot(c_law + r * IBT_N, d, IBT_N) + c_offset[r];
     if (c < 0.0) c = 0.0;
     if (c > 1.0) c = 1.0;
     for (i = 0; i < IBT_N; i++)
-        rho[i] = dot(rho_law + (r * IBT_N + i) * IBT_N, theta, IBT_N) + rho_offset[r * IBT_N + i];
+        rho[i] = dot(rho_law + (r * IBT_N + i) * IBT_N, d, IBT_N) + rho_offset[r * IBT_N + i];
     for (j = 0; j < IBT_M; j++) kappa[j] = 0.0;
     if (c < 1.0 - IBT_C_END) {
         /* (1 - c)(-K theta_o), theta_o = (theta - rho)/(1 - c) pulled onto Omega_o. */

@@ -11,6 +11,7 @@
 use super::cayley::{ibc_cells, IbcCell};
 use super::mpqp::LeastNorm;
 use super::{ExplicitError, Progress};
+use crate::geometry::affine::{self, Affine};
 use crate::geometry::lattice::Lattice;
 use crate::geometry::polytope::Polytope;
 use nalgebra::{DMatrix, DVector};
@@ -25,11 +26,9 @@ pub const FACE_TOL: f64 = 1e-9;
 /// the cell's size and to the law's slope: the vertices are exact to
 /// ~1e-12.
 pub const FIT_TOL: f64 = 1e-9;
-/// Singular values of a cell's vertex design matrix below this (relative)
-/// carry no direction: only a degenerate cell has them.
-pub const RANK_TOL: f64 = 1e-13;
 
-/// One piece: `c = c_law'θ + c_offset`, `ρ = rho_law θ + rho_offset`.
+/// One piece: `c = c_law'(θ − centre) + c_offset`,
+/// `ρ = rho_law (θ − centre) + rho_offset` (centred: [`affine::Affine`]).
 #[derive(Debug, Clone)]
 pub struct IbcPiece {
     /// The cell (lower facet of the Cayley polytope) it belongs to.
@@ -37,6 +36,8 @@ pub struct IbcPiece {
     pub region: Polytope,
     /// The region's vertices.
     pub vertices: Vec<DVector<f64>>,
+    /// The mean of the cell's vertices, where the laws are centred.
+    pub centre: DVector<f64>,
     pub c_law: DVector<f64>,
     pub c_offset: f64,
     pub rho_law: DMatrix<f64>,
@@ -46,10 +47,10 @@ pub struct IbcPiece {
 
 impl IbcPiece {
     pub fn c(&self, theta: &DVector<f64>) -> f64 {
-        self.c_law.dot(theta) + self.c_offset
+        self.c_law.dot(&(theta - &self.centre)) + self.c_offset
     }
     pub fn rho(&self, theta: &DVector<f64>) -> DVector<f64> {
-        &self.rho_law * theta + &self.rho_offset
+        &self.rho_law * (theta - &self.centre) + &self.rho_offset
     }
 }
 
@@ -111,11 +112,23 @@ fn cell_pieces(
     cell: &IbcCell,
 ) -> Result<Vec<IbcPiece>, ExplicitError> {
     let volume = Lattice::new(&cell.on_row, cell.region.dim()).volume(&cell.vertices);
-    let (c_law, c_offset) = (cell.g.clone(), -cell.beta);
+    // c* = 0 at the vertices of Ωo, 1 at those of Ωv, affine between.
+    let c_values = DMatrix::from_fn(cell.vertices.len(), 1, |i, _| {
+        if i < cell.inner.len() {
+            0.0
+        } else {
+            1.0
+        }
+    });
+    let c_fit = exact_fit(cell, &c_values, "c*")
+        .map_err(|e| ExplicitError::Numerical(format!("IBC cell {k}: {e}")))?;
+    let centre = c_fit.centre.clone();
+    let (c_law, c_offset) = (c_fit.law.row(0).transpose(), c_fit.at_centre[0]);
     let whole = |rho_law, rho_offset| IbcPiece {
         cell: k,
         region: cell.region.clone(),
         vertices: cell.vertices.clone(),
+        centre: centre.clone(),
         c_law: c_law.clone(),
         c_offset,
         rho_law,
@@ -129,9 +142,9 @@ fn cell_pieces(
     }
     let problem = selection(fo, fv, cell);
     if cell.is_simplex() || problem.is_determined() {
-        let (rho_law, rho_offset) =
+        let rho =
             fitted_rho(cell).map_err(|e| ExplicitError::Numerical(format!("IBC cell {k}: {e}")))?;
-        return Ok(vec![whole(rho_law, rho_offset)]);
+        return Ok(vec![whole(rho.law, rho.at_centre)]);
     }
     let within = problem
         .partition(&cell.region, &cell.vertices, volume)
@@ -148,10 +161,12 @@ fn cell_pieces(
             cell: k,
             region: piece.region,
             vertices: piece.vertices,
+            centre: centre.clone(),
             c_law: c_law.clone(),
             c_offset,
+            // The selection's law is uncentred: its value at the centre.
+            rho_offset: &piece.law * &centre + piece.offset,
             rho_law: piece.law,
-            rho_offset: piece.offset,
             volume: piece.volume,
         })
         .collect())
@@ -164,14 +179,8 @@ fn cell_pieces(
 /// plane, whose slope reaches 1e5 on a sliver cell: `ρ` came out 2e-6 from
 /// `θ` where `c = 1`. Exact data misfit by an affine map is an error (the
 /// optimizer was not unique after all).
-fn fitted_rho(cell: &IbcCell) -> Result<(DMatrix<f64>, DVector<f64>), String> {
-    let n = cell.region.dim();
-    let k = cell.vertices.len();
-    let design = DMatrix::from_fn(
-        k,
-        n + 1,
-        |i, j| if j < n { cell.vertices[i][j] } else { 1.0 },
-    );
+fn fitted_rho(cell: &IbcCell) -> Result<Affine, String> {
+    let (n, k) = (cell.region.dim(), cell.vertices.len());
     let values = DMatrix::from_fn(k, n, |i, j| {
         if i < cell.inner.len() {
             0.0
@@ -179,21 +188,24 @@ fn fitted_rho(cell: &IbcCell) -> Result<(DMatrix<f64>, DVector<f64>), String> {
             cell.vertices[i][j]
         }
     });
-    let svd = design.clone().svd(true, true);
-    let coef = svd
-        .solve(&values, RANK_TOL * svd.singular_values.amax())
-        .map_err(|e| format!("fitting ρ: {e}"))?;
+    exact_fit(cell, &values, "ρ")
+}
+
+/// The affine function through exact `values` at the cell's vertices
+/// ([`affine::fit`]); a misfit beyond the vertices' round-off is an error.
+fn exact_fit(cell: &IbcCell, values: &DMatrix<f64>, what: &str) -> Result<Affine, String> {
+    let (f, residual) = affine::fit(&cell.vertices, values)
+        .ok_or_else(|| format!("fitting {what}: the cell's vertices are not full-dimensional"))?;
     let size = cell.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
-    let residual = (&design * &coef - &values).amax();
     // The vertices' own round-off, multiplied by the law's slope: steep on
     // a cell 3e-6 thin where Ωo touches ∂Ωv (c goes from 0 to 1 across it).
-    let slope = coef.rows(0, n).amax();
+    let slope = f.law.amax();
     if residual > FIT_TOL * size * (1.0 + slope * size) {
         return Err(format!(
-            "ρ is not affine over the cell's vertices (residual {residual:.1e})"
+            "{what} is not affine over the cell's vertices (residual {residual:.1e})"
         ));
     }
-    Ok((coef.rows(0, n).transpose(), coef.row(n).transpose()))
+    Ok(f)
 }
 
 /// The least-`‖Fv ρ‖` selection on a cell, as the parametric QP

@@ -2,7 +2,8 @@
 //! common refinement of the IBC pieces and the vertex-LP pieces (DESIGN.md
 //! §2).
 //!
-//! On an IBC piece `c = γ'θ + γ₀` and `ρ = Rθ + r` are affine and
+//! On an IBC piece `c = γ'δ + γ₀` and `ρ = Rδ + r` are affine in
+//! `δ = θ − θ̄` (centred at the piece's centre `θ̄`, [`crate::geometry::affine`]) and
 //! `ρ/c = y₀ + T s` lies on the cell's face of `Ωv`, `s = S(ρ/c − y₀)`. A
 //! vertex piece `{H s ≤ h}` with `w = W s + w₀` then reads, multiplied by
 //! `c > 0`, `H S(ρ − y₀c) ≤ h·c` — linear in `θ` — and
@@ -12,7 +13,9 @@ use super::ibc::{IbcPartition, IbcPiece};
 use super::mpqp::Piece;
 use super::vertex::{FaceLaw, VertexLp};
 use super::{ExplicitError, Progress};
+use crate::geometry::clip::VertexPolytope;
 use crate::geometry::hull;
+use crate::geometry::lattice::Lattice;
 use crate::geometry::polytope::{from_rows, Polytope};
 use crate::sets::design::Design;
 use nalgebra::{DMatrix, DVector};
@@ -38,9 +41,9 @@ pub const VERTEX_SLACK_TOL: f64 = 1e-10;
 /// continuous).
 pub const REFINE_VOLUME_TOL: f64 = 1e-9;
 
-/// One region of the explicit law: `c = c_law'θ + c_offset`,
-/// `ρ = rho_law θ + rho_offset`, `w(y) = w_law y + w_offset` for
-/// `y = ρ/c` on the face, and `κ = kappa_law θ + kappa_offset` — exact in
+/// One region of the explicit law, in `δ = θ − centre`: `c = c_law'δ + c_offset`,
+/// `ρ = rho_law δ + rho_offset`, `w(y) = w_law y + w_offset` for
+/// `y = ρ/c` on the face, and `κ = kappa_law δ + kappa_offset` — exact in
 /// exact arithmetic, but its coefficients carry the steep slopes of thin
 /// cells (`c` going from 0 to 1 across 3e-6 where `Ωo` touches `∂Ωv`); at
 /// such a vertex it left `U` by 4e-7, so `κ` is evaluated by
@@ -50,6 +53,10 @@ pub struct Region {
     /// The IBC piece it refines.
     pub ibc_piece: usize,
     pub region: Polytope,
+    /// The region's vertices (computed by cutting, never from its rows).
+    pub vertices: Vec<DVector<f64>>,
+    /// Where the laws in `θ` are centred: its IBC piece's centre.
+    pub centre: DVector<f64>,
     pub c_law: DVector<f64>,
     pub c_offset: f64,
     pub rho_law: DMatrix<f64>,
@@ -87,10 +94,10 @@ impl<'a> Sets<'a> {
 
 impl Region {
     pub fn c(&self, theta: &DVector<f64>) -> f64 {
-        self.c_law.dot(theta) + self.c_offset
+        self.c_law.dot(&(theta - &self.centre)) + self.c_offset
     }
     pub fn rho(&self, theta: &DVector<f64>) -> DVector<f64> {
-        &self.rho_law * theta + &self.rho_offset
+        &self.rho_law * (theta - &self.centre) + &self.rho_offset
     }
     /// `κ` as the controller evaluates it, the convex combination
     /// `c·w(θv) + (1 − c)·(−K θo)` with `θv = ρ/c` pulled back onto `Ωv`
@@ -215,6 +222,8 @@ fn piece_regions(
         return Ok(vec![Region {
             ibc_piece: index,
             region: piece.region.clone(),
+            vertices: piece.vertices.clone(),
+            centre: piece.centre.clone(),
             c_law: gamma.clone(),
             c_offset: gamma0,
             rho_law: r_law.clone(),
@@ -222,25 +231,31 @@ fn piece_regions(
             w_law: DMatrix::zeros(k.nrows(), k.ncols()),
             w_offset: DVector::zeros(k.nrows()),
             kappa_law: -k,
-            kappa_offset: DVector::zeros(k.nrows()),
+            kappa_offset: -(k * &piece.centre),
             volume: piece.volume,
         }]);
     }
     let face = &faces[&cell.outer];
     let (y0, coframe) = (&face.origin, &face.coframe);
-    // s·c = S(ρ − y₀c) = P θ + p (S the face's coframe).
+    // s·c = S(ρ − y₀c) = P δ + p (S the face's coframe).
     let sc_law = coframe * (r_law - y0 * gamma.transpose());
     let sc_off = coframe * (r_off - y0 * gamma0);
     let (_, radius) = piece.region.chebyshev_ball()?;
     let mut regions = Vec::new();
-    // κ = W (sc) + w₀ c − K θ + K ρ on the piece of w.
-    let push = |regions: &mut Vec<Region>, region: Polytope, volume: f64, vp: &Piece| {
+    // κ = W (sc) + w₀ c − K (δ + θ̄) + K ρ on the piece of w.
+    let push = |regions: &mut Vec<Region>,
+                region: Polytope,
+                vertices: Vec<DVector<f64>>,
+                volume: f64,
+                vp: &Piece| {
         // w(y) = W S (y − y₀) + w₀.
         let w_law = &vp.law * coframe;
         let w_offset = &vp.offset - &w_law * y0;
         regions.push(Region {
             ibc_piece: index,
             region,
+            vertices,
+            centre: piece.centre.clone(),
             c_law: gamma.clone(),
             c_offset: gamma0,
             rho_law: r_law.clone(),
@@ -248,73 +263,120 @@ fn piece_regions(
             w_law,
             w_offset,
             kappa_law: &vp.law * &sc_law + &vp.offset * gamma.transpose() - k + k * r_law,
-            kappa_offset: &vp.law * &sc_off + &vp.offset * gamma0 + k * r_off,
+            kappa_offset: &vp.law * &sc_off + &vp.offset * gamma0 + k * (r_off - &piece.centre),
             volume,
         })
     };
     let mut covered = 0.0;
     let mut skipped = 0;
+    let n = piece.region.dim();
     let size = piece.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
+    // The piece's vertices lifted to `(θ, c, s·c)`: exact at the cell's own
+    // vertices (c = 0 and ρ = 0 at those of Ωo, c = 1 and ρ = θ at those of
+    // Ωv), from the laws elsewhere. A vertex-LP row `H(sc) ≤ hc` is affine
+    // along every edge in these coordinates, so its slacks at cut vertices
+    // come by interpolation, never through `c`'s slope of 1e6 on a sliver
+    // (the row as a plane in θ misses the cell's face of Ωo by 1e-10 there).
+    let lifted: Vec<DVector<f64>> = piece
+        .vertices
+        .iter()
+        .map(|v| {
+            let (c, rho) = match cell.vertices.iter().position(|u| u == v) {
+                Some(j) if j < cell.inner.len() => (0.0, DVector::zeros(n)),
+                Some(_) => (1.0, v.clone()),
+                None => (piece.c(v), piece.rho(v)),
+            };
+            let sc = coframe * (rho - y0 * c);
+            let mut x = DVector::zeros(n + 1 + sc.len());
+            x.rows_mut(0, n).copy_from(v);
+            x[n] = c;
+            x.rows_mut(n + 1, sc.len()).copy_from(&sc);
+            x
+        })
+        .collect();
+    let sc_size = lifted
+        .iter()
+        .map(|x| x.rows(n + 1, x.len() - n - 1).amax())
+        .fold(0.0, f64::max);
     for vp in &face.pieces {
-        // H (sc) ≤ h c.
-        let hs = vp.region.f();
-        let f_extra = hs * &sc_law - vp.region.g() * gamma.transpose();
-        let g_extra = vp.region.g() * gamma0 - hs * &sc_off;
-        let n = piece.region.dim();
-        let mut rows: Vec<(DVector<f64>, f64)> = (0..piece.region.rows())
-            .map(|i| (piece.region.f().row(i).transpose(), piece.region.g()[i]))
-            .collect();
+        // The slack of row i of H(sc) ≤ hc at a lifted point.
+        let (hs, hh) = (vp.region.f(), vp.region.g());
+        let slack = |i: usize, x: &DVector<f64>| {
+            hh[i] * x[n] - hs.row(i).dot(&x.rows(n + 1, x.len() - n - 1).transpose())
+        };
+        let tol = |i: usize| VERTEX_SLACK_TOL * (hh[i].abs() + hs.row(i).abs().sum() * sc_size);
+        // The row's slack at the piece's vertices decides: held at all of
+        // them, it is redundant (the common case of a face with one
+        // vertex-LP piece); violated at all, the intersection is empty.
+        let mut splits = Vec::new();
         let mut empty = false;
-        let mut split = false;
-        for i in 0..f_extra.nrows() {
-            // The row's slack at the piece's vertices decides: held at
-            // all of them, it is redundant (the common case of a face
-            // with one vertex-LP piece — and an LP on a sliver piece
-            // would only add round-off to its volume); violated at all,
-            // the intersection is empty.
-            let slack = |v: &DVector<f64>| g_extra[i] - f_extra.row(i).dot(&v.transpose());
-            let scale = f_extra.row(i).norm();
-            let slacks: Vec<f64> = piece.vertices.iter().map(slack).collect();
-            let tol = VERTEX_SLACK_TOL * (scale * size + g_extra[i].abs());
-            if slacks.iter().all(|&s| s >= -tol) {
+        for i in 0..hs.nrows() {
+            let slacks: Vec<f64> = lifted.iter().map(|x| slack(i, x)).collect();
+            if slacks.iter().all(|&s| s >= -tol(i)) {
                 continue;
             }
-            if slacks.iter().all(|&s| s <= tol) {
+            if slacks.iter().all(|&s| s <= tol(i)) {
                 empty = true;
                 break;
             }
-            split = true;
-            rows.push((f_extra.row(i).transpose() / scale, g_extra[i] / scale));
+            splits.push(i);
         }
         if empty {
             continue;
         }
-        if !split {
+        if splits.is_empty() {
             covered += piece.volume;
-            push(&mut regions, piece.region.clone(), piece.volume, vp);
+            push(
+                &mut regions,
+                piece.region.clone(),
+                piece.vertices.clone(),
+                piece.volume,
+                vp,
+            );
             continue;
         }
-        let candidate = from_rows(n, &rows);
-        // Thin: a shared boundary, not a region. A Chebyshev LP that fails
-        // decides nothing; the steps below have their own fallbacks.
-        if let Ok((_, r)) = candidate.chebyshev_ball() {
-            if r < REGION_THIN_TOL * radius {
-                continue;
-            }
+        // The region's vertices by cutting the piece's vertex list
+        // ([`crate::geometry::clip`]), its rows through them. Where that
+        // fails (a sliver of a sliver piece), it is left out: the
+        // coverage check below says whether that is more than a sliver.
+        let rows = piece.region.rows();
+        let mut cut = VertexPolytope {
+            vertices: lifted.clone(),
+            rows: piece_incidence(piece, size),
+        };
+        for &i in &splits {
+            let slacks: Vec<f64> = cut.vertices.iter().map(|x| slack(i, x)).collect();
+            cut = cut.cut(&slacks, tol(i), rows + i).merged(CUT_MERGE_TOL);
         }
-        // Where the LPs fail on an intersection (a sliver of a sliver
-        // piece), it is left out: the coverage check below then says
-        // whether what is left out is more than a sliver.
-        let found = candidate
-            .minimal()
-            .and_then(|r| hull::vertices(&r).map(|v| (r, v)));
-        let Ok((region, vrep)) = found else {
+        let vertices: Vec<DVector<f64>> = cut
+            .vertices
+            .iter()
+            .map(|x| x.rows(0, n).into_owned())
+            .collect();
+        let inside = |id: usize| {
+            // The vertex deepest inside row `id`, to orient a fitted row.
+            let i = id - rows;
+            let k = (0..cut.vertices.len())
+                .max_by(|&a, &b| slack(i, &cut.vertices[a]).total_cmp(&slack(i, &cut.vertices[b])))
+                .unwrap_or(0);
+            vertices[k].clone()
+        };
+        let Some((region, on_row)) = facets_through(piece, &vertices, &cut.rows, inside) else {
             skipped += 1;
             continue;
         };
-        let volume = hull::polytope_volume(&region, &vrep);
+        // Thin: a shared boundary, not a region.
+        match region.chebyshev_ball() {
+            Ok((_, r)) if r < REGION_THIN_TOL * radius => continue,
+            Ok(_) => {}
+            Err(_) => {
+                skipped += 1;
+                continue;
+            }
+        }
+        let volume = Lattice::new(&on_row, n).volume(&vertices);
         covered += volume;
-        push(&mut regions, region, volume, vp);
+        push(&mut regions, region, vertices, volume, vp);
     }
     if (covered - piece.volume).abs() > REFINE_VOLUME_TOL * total {
         return Err(ExplicitError::Numerical(format!(
@@ -325,6 +387,91 @@ fn piece_regions(
     }
     Ok(regions)
 }
+
+/// A vertex of an IBC piece lies on one of its rows (unit norm) when
+/// within this of it, relative to the piece's size: the rows are fitted to
+/// the vertices (residuals ~1e-16), and a vertex off a row is at least the
+/// piece's inradius (≥ 1e-7 on the thinnest cells) away.
+pub const INCIDENCE_TOL: f64 = 1e-10;
+
+/// Points of a cut closer than this, relative to the spread of the
+/// vertices in each coordinate, are one vertex ([`VertexPolytope::merged`]):
+/// the vertex-LP pieces' rows are accurate to ~1e-10 on their face.
+pub const CUT_MERGE_TOL: f64 = 1e-9;
+
+/// Per vertex of the piece, the rows of its region it lies on.
+fn piece_incidence(piece: &IbcPiece, size: f64) -> Vec<Vec<usize>> {
+    let (f, g) = (piece.region.f(), piece.region.g());
+    piece
+        .vertices
+        .iter()
+        .map(|v| {
+            (0..f.nrows())
+                .filter(|&i| (g[i] - f.row(i).dot(&v.transpose())).abs() <= INCIDENCE_TOL * size)
+                .collect()
+        })
+        .collect()
+}
+
+/// The facets of a cut piece, from its `vertices` and the rows each lies
+/// on (`incidence`): a row is a facet when its vertices span `n − 1`
+/// dimensions. The piece's own rows are kept as they are (fitted to the
+/// cell's exact vertices); a cut's row is fitted through its vertices,
+/// oriented away from `inside(row)`. With the rows through each facet's
+/// vertices (`on_row`).
+fn facets_through(
+    piece: &IbcPiece,
+    vertices: &[DVector<f64>],
+    incidence: &[Vec<usize>],
+    inside: impl Fn(usize) -> DVector<f64>,
+) -> Option<(Polytope, Vec<Vec<usize>>)> {
+    let n = piece.region.dim();
+    let mut ids: Vec<usize> = incidence.iter().flatten().copied().collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let mut rows = Vec::new();
+    let mut on_row = Vec::new();
+    for id in ids {
+        let on: Vec<usize> = (0..vertices.len())
+            .filter(|&k| incidence[k].contains(&id))
+            .collect();
+        if on.len() < n {
+            continue;
+        }
+        let mean = on.iter().fold(DVector::zeros(n), |s, &k| s + &vertices[k]) / on.len() as f64;
+        let centred = DMatrix::from_fn(on.len(), n, |r, j| vertices[on[r]][j] - mean[j]);
+        let svd = centred.svd(false, true);
+        let v_t = svd.v_t?;
+        let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+        order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+        if n > 1
+            && svd.singular_values[order[n - 2]] <= FACET_RANK_TOL * svd.singular_values[order[0]]
+        {
+            continue; // fewer than n − 1 dimensions: not a facet
+        }
+        let (a, b) = if id < piece.region.rows() {
+            (piece.region.f().row(id).transpose(), piece.region.g()[id])
+        } else {
+            let mut a = v_t.row(*order.last()?).transpose();
+            if a.dot(&(inside(id) - &mean)) > 0.0 {
+                a = -a;
+            }
+            let b = a.dot(&mean);
+            (a, b)
+        };
+        rows.push((a, b));
+        on_row.push(on);
+    }
+    if rows.len() <= n {
+        return None;
+    }
+    Some((from_rows(n, &rows), on_row))
+}
+
+/// The vertices of a facet span `n − 1` dimensions when their `(n−1)`-th
+/// singular value (centred) is above this, relative to the first: the
+/// facets of the thinnest cells are triangles 4e-6 by 3e-3.
+pub const FACET_RANK_TOL: f64 = 1e-10;
 
 /// Two laws are the same when their coefficients agree to this, relative
 /// to the largest coefficient of either.
@@ -355,7 +502,7 @@ pub fn merged_count(regions: &[Region]) -> Result<usize, ExplicitError> {
     // Each group: a representative region, its points and volume.
     let mut groups: Vec<(usize, Vec<DVector<f64>>, f64)> = Vec::new();
     for (k, r) in regions.iter().enumerate() {
-        let points = hull::vertices(&r.region)?.vertices;
+        let points = r.vertices.clone();
         let mut joined = false;
         for (rep, group_points, volume) in groups.iter_mut() {
             if !same(&regions[*rep], r) {

@@ -20,7 +20,6 @@
 
 use super::law::Region;
 use super::ExplicitError;
-use crate::geometry::hull;
 use crate::geometry::polytope::{Polytope, Support};
 use ibt_runtime::locate::{LocateTree, Node, LOCATE_TOL};
 use nalgebra::DMatrix;
@@ -45,10 +44,7 @@ pub const MAX_CANDIDATES: usize = 96;
 
 /// The tree over `regions`, a partition of `Ωv` with vertices `outer`.
 pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, ExplicitError> {
-    let vertices = regions
-        .par_iter()
-        .map(|r| Ok(hull::vertices(&r.region)?.vertices))
-        .collect::<Result<Vec<_>, ExplicitError>>()?;
+    let vertices: Vec<Vec<DVector<f64>>> = regions.iter().map(|r| r.vertices.clone()).collect();
     if vertices.iter().any(|v| v.is_empty()) {
         return Err(ExplicitError::Geometry(
             "a region has no vertices; no point location".into(),

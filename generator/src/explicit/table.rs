@@ -36,14 +36,13 @@ pub fn body(sys: &System, d: &Design, e: &Explicit) -> Body {
             .map(|r| WireRegion {
                 h: wire(r.region.f()),
                 g: vec(r.region.g()),
+                centre: vec(&r.centre),
                 c_law: vec(&r.c_law),
                 c_offset: r.c_offset,
                 rho_law: wire(&r.rho_law),
                 rho_offset: vec(&r.rho_offset),
                 w_law: wire(&r.w_law),
                 w_offset: vec(&r.w_offset),
-                kappa_law: wire(&r.kappa_law),
-                kappa_offset: vec(&r.kappa_offset),
             })
             .collect(),
         tree: e.tree.clone(),

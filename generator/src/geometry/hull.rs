@@ -339,6 +339,35 @@ pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
     })
 }
 
+/// The extent of a point set along each coordinate, `σ_i = max_k |p_k,i|`.
+pub fn extent(points: &[DVector<f64>]) -> DVector<f64> {
+    let n = points.first().map_or(0, |p| p.len());
+    DVector::from_fn(n, |i, _| {
+        points.iter().map(|v| v[i].abs()).fold(0.0, f64::max)
+    })
+}
+
+/// [`facets`] of points in a diagonal change of coordinates `x̂ = x ⊘ σ`
+/// (`σ` the extent of a set the points belong to), rows back in `x` with
+/// unit norm: the polar's tolerances are then relative to that set, and
+/// the facets do not depend on the units of each coordinate.
+pub fn facets_scaled(points: &[DVector<f64>], sigma: &DVector<f64>) -> Result<HRep, PolytopeError> {
+    let scaled: Vec<DVector<f64>> = points.iter().map(|v| v.component_div(sigma)).collect();
+    let HRep { f, mut h, on_row } = facets(&scaled)?;
+    let mut f_user = DMatrix::zeros(f.nrows(), f.ncols());
+    for i in 0..f.nrows() {
+        let row = f.row(i).transpose().component_div(sigma);
+        let norm = row.norm();
+        f_user.row_mut(i).copy_from(&(row / norm).transpose());
+        h[i] /= norm;
+    }
+    Ok(HRep {
+        f: f_user,
+        h,
+        on_row,
+    })
+}
+
 /// Facets `F x ≤ h` of a hull of points, with the points on each row.
 #[derive(Debug, Clone)]
 pub struct HRep {

@@ -1,8 +1,11 @@
 //! Polytopes and their operations: H-polytopes with redundancy removal
-//! ([`polytope`]), vertices and hulls ([`hull`]), the face lattice with the
+//! ([`polytope`]), vertices and hulls ([`hull`]), V-polytopes cut by a
+//! halfspace ([`clip`]), the face lattice with the
 //! completeness check and the volume ([`lattice`]), projections and the
 //! zonotope sums behind `Pre` ([`projection`]). Built on [`crate::lp`].
 
+pub mod affine;
+pub mod clip;
 pub mod hull;
 pub mod lattice;
 pub mod polytope;

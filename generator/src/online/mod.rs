@@ -1002,10 +1002,7 @@ fn explicit_law(
     let c = table.eval(k, theta.as_slice(), kappa.as_mut_slice(), &mut scratch);
     let r = &table.regions[k];
     let mut rho = DVector::zeros(n);
-    r.rho_law.mul_vec(theta.as_slice(), rho.as_mut_slice());
-    for i in 0..n {
-        rho[i] += r.rho_offset[i];
-    }
+    r.rho(theta.as_slice(), rho.as_mut_slice());
     Ok((c, rho, kappa))
 }
 
