@@ -323,6 +323,7 @@ fn law_differences(
     )
     .expect("loads");
     let table = &table;
+    let sigma = &ibt::geometry::hull::extent(&d.outer_vertices.vertices);
     let workers = std::thread::available_parallelism().map_or(1, |p| p.get());
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
@@ -390,8 +391,8 @@ fn law_differences(
                             .map(|p| p.c_law.amax())
                             .fold(0.0, f64::max);
                         let theta_room = steepest * theta.len() as f64 * f64::EPSILON * size;
-                        envelope_c =
-                            envelope_c.max((c_rt - c_star(&e.ibc, theta)).abs() - theta_room);
+                        envelope_c = envelope_c
+                            .max((c_rt - c_star(&e.ibc, theta, sigma)).abs() - theta_room);
                         deployed_k = deployed_k.max((dk - k_room) / gu);
                         for k in here {
                             // The excess over what the point's own

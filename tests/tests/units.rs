@@ -193,3 +193,67 @@ fn trajectories_do_not_depend_on_units() {
         }
     }
 }
+
+/// The explicit law does not depend on units either: every shipped system,
+/// states in thousandths and inputs in thousands (and, separately, each
+/// coordinate in a unit of its own), gives as many regions, passes the
+/// same checks, and its table — loaded, located and evaluated by the
+/// runtime — gives the same `c` and `κ` (transformed) at points all over
+/// `Ωv`, to 1e-9 (`κ` relative to `max|gu|`).
+#[test]
+fn explicit_tables_do_not_depend_on_units() {
+    let mut rng = ibt_tests::Rng::new(909);
+    for (name, sys) in shipped_systems() {
+        let (n, m) = (sys.n(), sys.m());
+        let scalings = [
+            (
+                DVector::from_element(n, 1e-3),
+                DVector::from_element(m, 1e3),
+            ),
+            (
+                DVector::from_fn(n, |i, _| 10f64.powi(i as i32 * 2 - 3)),
+                DVector::from_fn(m, |j, _| 10f64.powi(2 - j as i32 * 3)),
+            ),
+        ];
+        let d = Design::compute(&sys).unwrap();
+        let (ea, _, ta) = loaded_table(&sys, &d);
+        assert!(ea.certified(), "{name}: checks fail in its own units");
+        let gu = sys.input.g().amax();
+        for (sx, su) in &scalings {
+            let other = in_other_units(&sys, sx, su);
+            let e = Design::compute(&other).unwrap();
+            let (eb, _, tb) = loaded_table(&other, &e);
+            assert!(eb.certified(), "{name}: checks fail in other units");
+            assert_eq!(
+                ea.regions.len(),
+                eb.regions.len(),
+                "{name}: region count depends on units"
+            );
+            let (mut ka, mut kb) = (vec![0.0; m], vec![0.0; m]);
+            let mut scratch = vec![0.0; 2 * n];
+            let (mut worst_c, mut worst_k) = (0.0f64, 0.0f64);
+            for k in 0..2000 {
+                // Uniform in gauge, a tenth of them on ∂Ωv.
+                let t = if k % 10 == 0 { 1.0 } else { rng.uniform() };
+                let theta = ibt_tests::point_in_outer(&mut rng, &d, t);
+                let theta_b = theta.component_div(sx);
+                let (Some(ra), Some(rb)) =
+                    (ta.locate(theta.as_slice()), tb.locate(theta_b.as_slice()))
+                else {
+                    panic!("{name}: θ = {theta} not located in both units");
+                };
+                let ca = ta.eval(ra, theta.as_slice(), &mut ka, &mut scratch);
+                let cb = tb.eval(rb, theta_b.as_slice(), &mut kb, &mut scratch);
+                worst_c = worst_c.max((ca - cb).abs());
+                for j in 0..m {
+                    worst_k = worst_k.max((ka[j] - su[j] * kb[j]).abs() / gu);
+                }
+            }
+            println!("{name} in other units: |Δc| {worst_c:.1e}, |Δκ|/max|gu| {worst_k:.1e}");
+            assert!(
+                worst_c <= 1e-9 && worst_k <= 1e-9,
+                "{name}: |Δc| {worst_c:.2e}, |Δκ| {worst_k:.2e} across units"
+            );
+        }
+    }
+}

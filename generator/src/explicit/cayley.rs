@@ -121,7 +121,18 @@ pub fn ibc_cells(
                 }
             })
             .collect();
-        let hull::HRep { f, h, on_row } = hull::facets_scaled(&cell_vertices, &sigma)?;
+        // A facet of C nearly vertical, though above VERTICAL_TOL, projects
+        // onto points that are not full-dimensional to round-off (seen:
+        // four points spanning 6.7e-12 of volume, on a random 3-state
+        // system): their hull has no n + 1 facets, or no polar. It bounds
+        // no cell, like a vertical facet; the volume check of the
+        // partition says whether anything of size was dropped.
+        let Ok(hull::HRep { f, h, on_row }) = hull::facets_scaled(&cell_vertices, &sigma) else {
+            continue;
+        };
+        if f.nrows() <= n {
+            continue;
+        }
         cells.push(IbcCell {
             inner: inner_on,
             outer: outer_on.clone(),

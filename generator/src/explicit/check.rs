@@ -32,7 +32,8 @@ pub const VERTEX_EXCESS_TOL: f64 = 1e-9;
 /// relative to `max|gu|`): the laws are exact to ~1e-12 on fat regions.
 pub const CONTINUITY_TOL: f64 = 1e-9;
 /// A vertex of one region belongs to another when it violates none of its
-/// rows (unit norm) by more than this.
+/// rows by more than this, as a distance in coordinates scaled by `Ωv`'s
+/// extent (where `Ωv` fills `[−1, 1]ⁿ`).
 pub const SHARED_TOL: f64 = 1e-9;
 
 /// The data the closed-loop checks need.
@@ -44,6 +45,11 @@ pub struct CheckData<'a> {
     pub gu: &'a DVector<f64>,
     pub outer_volume: f64,
     pub sets: Sets<'a>,
+    /// The extent of `Ωv` per coordinate: distances are judged in
+    /// coordinates scaled by it
+    /// ([`crate::geometry::polytope::Polytope::scaled_violation`]), so that
+    /// the tolerances do not depend on the units of each coordinate.
+    pub sigma: DVector<f64>,
 }
 
 impl<'a> CheckData<'a> {
@@ -57,33 +63,53 @@ impl<'a> CheckData<'a> {
             gu: sys.input.g(),
             outer_volume: d.outer_volume,
             sets: Sets::of(d),
+            sigma: crate::geometry::hull::extent(&d.outer_vertices.vertices),
         }
     }
 }
 
 /// `c*(θ)` from the IBC pieces' laws: the largest of them (and 0) over
-/// the pieces holding `θ` to [`SHARED_TOL`], or over all pieces if none
+/// the pieces holding `θ` to [`SHARED_TOL`] (in coordinates scaled by `σ`,
+/// the extent of `Ωv`), or over all pieces if none
 /// does. The other pieces' laws only bound `c*` from below (it is convex),
 /// and evaluated across the whole of `Ωv` a law of slope 1e6 is off by
 /// `1e6·ε·diam Ωv ≈ 1e-9`: enough to fake an increase of `c`. At most 1:
 /// `c = 1` is feasible for (10) at every `θ ∈ Ωv` (the caller's points
 /// are), and on `∂Ωv` a steep law read 1 + 1e-9 from round-off of the
 /// boundary point.
-pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>) -> f64 {
-    let near = ibc
+pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) -> f64 {
+    c_star_and_slope(ibc, theta, sigma).0
+}
+
+/// [`c_star`], with the steepest of the laws it took, `max ‖γ ⊙ σ‖₁` (the
+/// change of `c` per unit of `max|Δθ ⊘ σ|`).
+fn c_star_and_slope(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) -> (f64, f64) {
+    let slope = |p: &super::ibc::IbcPiece| p.c_law.component_mul(sigma).abs().sum();
+    let mut near = ibc
         .pieces
         .iter()
-        .filter(|p| p.region.violation(theta) <= SHARED_TOL)
-        .map(|p| p.c(theta))
-        .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))));
-    near.unwrap_or_else(|| {
+        .filter(|p| p.region.scaled_violation(theta, sigma) <= SHARED_TOL)
+        .peekable();
+    let (c, steepest) = if near.peek().is_some() {
+        near.fold((f64::NEG_INFINITY, 0.0f64), |(c, s), p| {
+            (c.max(p.c(theta)), s.max(slope(p)))
+        })
+    } else {
         ibc.pieces
             .iter()
-            .map(|p| p.c(theta))
-            .fold(f64::NEG_INFINITY, f64::max)
-    })
-    .clamp(0.0, 1.0)
+            .fold((f64::NEG_INFINITY, 0.0f64), |(c, s), p| {
+                (c.max(p.c(theta)), s.max(slope(p)))
+            })
+    };
+    (c.clamp(0.0, 1.0), steepest)
 }
+
+/// The relative round-off of a computed next state `Aθ + Bκ` (then pulled
+/// back onto `Ωv`), in coordinates scaled by `Ωv`'s extent: a few `ε`.
+/// Times the steepest law there it is what `c*` at that point cannot be
+/// known better than — 1e-9 at an apex of cells of slope 4e6, where the
+/// next state of a neighbour's vertex lands.
+pub const POINT_ROUNDOFF: f64 = 8.0 * f64::EPSILON;
 
 /// The checks, each a named certificate (a check that cannot be completed
 /// fails).
@@ -103,7 +129,7 @@ pub fn partition_checks(
             data.outer_volume
         )),
     }];
-    let (excess, loose) = representation_gap(regions);
+    let (excess, loose) = representation_gap(regions, &data.sigma);
     out.push(Certificate {
         name: "region vertices agree with their rows",
         excess,
@@ -147,9 +173,10 @@ pub fn partition_checks(
     out
 }
 
-/// A region's vertices lie within this of its rows (unit norm), relative
-/// to the region's size, and a row holds a vertex within it: the rows are
-/// fitted through the vertices (residuals ~1e-15).
+/// A region's vertices lie within this of its rows, relative to the
+/// region's size (both in coordinates scaled by `Ωv`'s extent), and a row
+/// holds a vertex within it: the rows are fitted through the vertices
+/// (residuals ~1e-15).
 pub const REPRESENTATION_TOL: f64 = 1e-10;
 
 /// The checks at vertices stand for the H-representation that the
@@ -157,17 +184,23 @@ pub const REPRESENTATION_TOL: f64 = 1e-10;
 /// largest excess of a row at a vertex, relative to the region's size, and
 /// how many vertices are tight on fewer than `n` rows or rows on fewer than
 /// `n` vertices.
-fn representation_gap(regions: &[Region]) -> (f64, usize) {
+fn representation_gap(regions: &[Region], sigma: &DVector<f64>) -> (f64, usize) {
     let (mut excess, mut loose) = (0.0f64, 0);
     for r in regions {
         let (f, h, n) = (r.region.f(), r.region.g(), r.region.dim());
+        // Distances in coordinates scaled by σ, relative to the region's
+        // size there.
         let size = r
             .vertices
             .iter()
-            .map(|v| v.amax())
+            .map(|v| v.component_div(sigma).amax())
             .fold(0.0, f64::max)
             .max(f64::MIN_POSITIVE);
-        let slack = |i: usize, v: &DVector<f64>| (f.row(i).dot(&v.transpose()) - h[i]) / size;
+        let norms: Vec<f64> = (0..f.nrows())
+            .map(|i| f.row(i).transpose().component_mul(sigma).norm())
+            .collect();
+        let slack =
+            |i: usize, v: &DVector<f64>| (f.row(i).dot(&v.transpose()) - h[i]) / (norms[i] * size);
         let tight = |i: usize, v: &DVector<f64>| slack(i, v).abs() <= REPRESENTATION_TOL;
         for v in &r.vertices {
             for i in 0..f.nrows() {
@@ -187,7 +220,8 @@ fn representation_gap(regions: &[Region]) -> (f64, usize) {
 }
 
 /// The largest excesses over all region vertices: of `Fu κ ≤ gu`
-/// (relative to `gu`), of `Fv(Aθ + Bκ) ≤ 1`, and of `c*(Aθ + Bκ) − c(θ)`.
+/// (relative to `gu`), of `Fv(Aθ + Bκ) ≤ 1`, and of `c*(Aθ + Bκ) − c(θ)`
+/// beyond what the next state's round-off allows ([`POINT_ROUNDOFF`]).
 fn closed_loop_excess(
     ibc: &IbcPartition,
     regions: &[Region],
@@ -208,7 +242,10 @@ fn closed_loop_excess(
             // the check above, and the steep planes of sliver cells (slopes
             // of 1e5) would turn a 1e-8 excess into a false increase of c.
             let gauge = (data.fv * &next).max().max(1.0);
-            c_increase = c_increase.max(c_star(ibc, &(next / gauge)) - r.c(v));
+            let next = next / gauge;
+            let (c_next, steepest) = c_star_and_slope(ibc, &next, &data.sigma);
+            let room = steepest * POINT_ROUNDOFF * next.component_div(&data.sigma).amax();
+            c_increase = c_increase.max(c_next - r.c(v) - room);
         }
     }
     (u_excess, x_excess, c_increase)
@@ -225,7 +262,7 @@ fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> (f64, f64) {
         for v in &r.vertices {
             let (c, kappa) = (r.c(v), r.kappa(v, data.sets));
             for (b, q) in regions.iter().enumerate() {
-                if a == b || q.region.violation(v) > SHARED_TOL {
+                if a == b || q.region.scaled_violation(v, &data.sigma) > SHARED_TOL {
                     continue;
                 }
                 c_gap = c_gap.max((q.c(v) - c).abs());

@@ -25,14 +25,15 @@ use std::collections::HashMap;
 /// An intersection thinner than this (Chebyshev radius relative to its IBC
 /// piece's) is a shared boundary, not a region.
 pub const REGION_THIN_TOL: f64 = 1e-9;
-/// A vertex-LP row holds at a vertex of an IBC piece when its slack is
-/// above `−VERTEX_SLACK_TOL` relative to the row's size there,
-/// `‖f‖·max‖v‖∞ + |g|` (vertices are accurate to ~1e-12 of that). Not
-/// relative to `‖f‖` alone: in other units (states ×1000) the vertices'
-/// round-off grows with them, and a row tight along a facet of the piece
-/// then read as violated at all its vertices — an intersection of 31 % of
-/// the piece was dropped as empty (four_state).
-pub const VERTEX_SLACK_TOL: f64 = 1e-10;
+/// A vertex-LP row `H(sc) ≤ hc` holds at a vertex of an IBC piece when its
+/// slack, in the lifted coordinates `(c, s·c)` (dimensionless), is above
+/// `−VERTEX_SLACK_TOL` relative to the row's size there, `|h| + ‖H‖₁·max‖sc‖∞`;
+/// within it of 0 the vertex is on the row. The vertex-LP pieces' rows
+/// pass through the face's vertices only to ~3e-10 of that (seen: 2.2e-10
+/// and −2.0e-10 at one vertex of the triple integrator, from two pieces
+/// meeting there): at 1e-10 the vertex was inside one piece and on the
+/// other, and 8 % of the cell went missing in other units.
+pub const VERTEX_SLACK_TOL: f64 = 1e-9;
 /// The regions of an IBC piece must add up to its volume to this, relative
 /// to `vol(Ωv)`: a vertex-LP boundary within `VERTEX_SLACK_TOL` of a
 /// piece's vertex leaves a sliver that thin out (seen: 1e-13 of a piece of
@@ -144,6 +145,10 @@ pub fn compose_with(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Vec<Region>, ExplicitError> {
     let total: f64 = ibc.pieces.iter().map(|p| p.volume).sum();
+    // The extent of Ωv per coordinate: the cuts' incidences and facets are
+    // judged in coordinates scaled by it, as the cells' are, so that they do
+    // not depend on the units of each coordinate.
+    let sigma = hull::extent(outer);
     // The faces of Ωv that the cells join, in order of first use; their
     // laws, then the pieces' regions, in parallel and collected in order
     // (the same regions on any number of threads).
@@ -185,7 +190,7 @@ pub fn compose_with(
         .enumerate()
         .map(|(index, piece)| {
             let _done = Done(progress);
-            piece_regions(index, piece, ibc, &faces, k, total)
+            piece_regions(index, piece, ibc, &faces, k, total, &sigma)
         })
         .collect();
     let mut regions = Vec::new();
@@ -213,6 +218,7 @@ fn piece_regions(
     faces: &HashMap<Vec<usize>, FaceLaw>,
     k: &DMatrix<f64>,
     total: f64,
+    sigma: &DVector<f64>,
 ) -> Result<Vec<Region>, ExplicitError> {
     let cell = &ibc.cells[piece.cell];
     let (gamma, gamma0) = (&piece.c_law, piece.c_offset);
@@ -270,7 +276,6 @@ fn piece_regions(
     let mut covered = 0.0;
     let mut skipped = 0;
     let n = piece.region.dim();
-    let size = piece.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
     // The piece's vertices lifted to `(θ, c, s·c)`: exact at the cell's own
     // vertices (c = 0 and ρ = 0 at those of Ωo, c = 1 and ρ = θ at those of
     // Ωv), from the laws elsewhere. A vertex-LP row `H(sc) ≤ hc` is affine
@@ -342,7 +347,7 @@ fn piece_regions(
         let rows = piece.region.rows();
         let mut cut = VertexPolytope {
             vertices: lifted.clone(),
-            rows: piece_incidence(piece, size),
+            rows: piece_incidence(piece, sigma),
         };
         for &i in &splits {
             let slacks: Vec<f64> = cut.vertices.iter().map(|x| slack(i, x)).collect();
@@ -361,7 +366,8 @@ fn piece_regions(
                 .unwrap_or(0);
             vertices[k].clone()
         };
-        let Some((region, on_row)) = facets_through(piece, &vertices, &cut.rows, inside) else {
+        let Some((region, on_row)) = facets_through(piece, &vertices, &cut.rows, inside, sigma)
+        else {
             skipped += 1;
             continue;
         };
@@ -399,15 +405,24 @@ pub const INCIDENCE_TOL: f64 = 1e-10;
 /// the vertex-LP pieces' rows are accurate to ~1e-10 on their face.
 pub const CUT_MERGE_TOL: f64 = 1e-9;
 
-/// Per vertex of the piece, the rows of its region it lies on.
-fn piece_incidence(piece: &IbcPiece, size: f64) -> Vec<Vec<usize>> {
+/// Per vertex of the piece, the rows of its region it lies on (distances
+/// in coordinates scaled by `σ`, the extent of Ωv).
+fn piece_incidence(piece: &IbcPiece, sigma: &DVector<f64>) -> Vec<Vec<usize>> {
     let (f, g) = (piece.region.f(), piece.region.g());
+    let size = piece
+        .vertices
+        .iter()
+        .map(|v| v.component_div(sigma).amax())
+        .fold(0.0, f64::max);
     piece
         .vertices
         .iter()
         .map(|v| {
             (0..f.nrows())
-                .filter(|&i| (g[i] - f.row(i).dot(&v.transpose())).abs() <= INCIDENCE_TOL * size)
+                .filter(|&i| {
+                    let norm = f.row(i).transpose().component_mul(sigma).norm();
+                    (g[i] - f.row(i).dot(&v.transpose())).abs() <= INCIDENCE_TOL * size * norm
+                })
                 .collect()
         })
         .collect()
@@ -424,8 +439,11 @@ fn facets_through(
     vertices: &[DVector<f64>],
     incidence: &[Vec<usize>],
     inside: impl Fn(usize) -> DVector<f64>,
+    sigma: &DVector<f64>,
 ) -> Option<(Polytope, Vec<Vec<usize>>)> {
     let n = piece.region.dim();
+    // Rank tests and fits in coordinates scaled by σ (unit-free).
+    let scaled: Vec<DVector<f64>> = vertices.iter().map(|v| v.component_div(sigma)).collect();
     let mut ids: Vec<usize> = incidence.iter().flatten().copied().collect();
     ids.sort_unstable();
     ids.dedup();
@@ -438,8 +456,8 @@ fn facets_through(
         if on.len() < n {
             continue;
         }
-        let mean = on.iter().fold(DVector::zeros(n), |s, &k| s + &vertices[k]) / on.len() as f64;
-        let centred = DMatrix::from_fn(on.len(), n, |r, j| vertices[on[r]][j] - mean[j]);
+        let mean = on.iter().fold(DVector::zeros(n), |s, &k| s + &scaled[k]) / on.len() as f64;
+        let centred = DMatrix::from_fn(on.len(), n, |r, j| scaled[on[r]][j] - mean[j]);
         let svd = centred.svd(false, true);
         let v_t = svd.v_t?;
         let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
@@ -452,12 +470,15 @@ fn facets_through(
         let (a, b) = if id < piece.region.rows() {
             (piece.region.f().row(id).transpose(), piece.region.g()[id])
         } else {
-            let mut a = v_t.row(*order.last()?).transpose();
-            if a.dot(&(inside(id) - &mean)) > 0.0 {
-                a = -a;
+            // â'x̂ = b̂ in scaled coordinates is (â ⊘ σ)'x = b̂ in the user's.
+            let mut a_hat = v_t.row(*order.last()?).transpose();
+            if a_hat.dot(&(inside(id).component_div(sigma) - &mean)) > 0.0 {
+                a_hat = -a_hat;
             }
-            let b = a.dot(&mean);
-            (a, b)
+            let b_hat = a_hat.dot(&mean);
+            let a = a_hat.component_div(sigma);
+            let norm = a.norm();
+            (a / norm, b_hat / norm)
         };
         rows.push((a, b));
         on_row.push(on);

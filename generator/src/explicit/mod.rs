@@ -90,8 +90,14 @@ impl Explicit {
             &d.outer_vertices.vertices,
             progress,
         )?;
-        let vertex =
-            vertex::VertexLp::new(&sys.a, &sys.b, d.outer.f(), sys.input.f(), sys.input.g());
+        let vertex = vertex::VertexLp::new(
+            &sys.a,
+            &sys.b,
+            d.outer.f(),
+            sys.input.f(),
+            sys.input.g(),
+            &crate::geometry::hull::extent(&d.outer_vertices.vertices),
+        );
         let regions = law::compose_with(
             &ibc,
             &vertex,

@@ -39,6 +39,9 @@ pub struct VertexLp {
     pub fv_b: DMatrix<f64>,
     pub fu: DMatrix<f64>,
     pub gu: DVector<f64>,
+    /// The extent of `Ωv` per coordinate: the faces' frames are found in
+    /// coordinates scaled by it, so that `s` does not depend on units.
+    pub sigma: DVector<f64>,
 }
 
 /// `w(y)` on one face of `Ωv`: `y = origin + frame·s`, and on each piece
@@ -55,13 +58,20 @@ pub struct FaceLaw {
     pub pieces: Vec<Piece>,
 }
 
-/// `(frame, coframe)` of the face through `vertices` about `origin`.
+/// `(frame, coframe)` of the face through `vertices` about `origin`, its
+/// principal axes taken in coordinates scaled by `σ` (`ŷ = y ⊘ σ`): in the
+/// user's coordinates, states in units 1e6 apart turned a face's thin
+/// direction into another, and ρ's round-off along it into 6e-9 of `κ`
+/// outside `U` (triple integrator).
 fn principal_frame(
     vertices: &[DVector<f64>],
     origin: &DVector<f64>,
+    sigma: &DVector<f64>,
 ) -> (DMatrix<f64>, DMatrix<f64>) {
+    let vertices: Vec<DVector<f64>> = vertices.iter().map(|v| v.component_div(sigma)).collect();
+    let origin = &origin.component_div(sigma);
     let all: Vec<usize> = (0..vertices.len()).collect();
-    let basis = affine_basis(vertices, &all);
+    let basis = affine_basis(&vertices, &all);
     let d = basis.ncols();
     if d == 0 {
         return (basis.clone(), basis.transpose());
@@ -79,8 +89,11 @@ fn principal_frame(
     let extent = DVector::from_fn(d, |j, _| {
         (&p * axes.column(j)).amax().max(f64::MIN_POSITIVE)
     });
-    let frame = &u * DMatrix::from_diagonal(&extent);
-    let coframe = DMatrix::from_diagonal(&extent.map(|e| 1.0 / e)) * u.transpose();
+    // Back to y: y − origin = diag(σ) û·extent·s.
+    let frame = DMatrix::from_diagonal(sigma) * &u * DMatrix::from_diagonal(&extent);
+    let coframe = DMatrix::from_diagonal(&extent.map(|e| 1.0 / e))
+        * u.transpose()
+        * DMatrix::from_diagonal(&sigma.map(|s| 1.0 / s));
     (frame, coframe)
 }
 
@@ -91,12 +104,14 @@ impl VertexLp {
         fv: &DMatrix<f64>,
         fu: &DMatrix<f64>,
         gu: &DVector<f64>,
+        sigma: &DVector<f64>,
     ) -> VertexLp {
         VertexLp {
             fv_a: fv * a,
             fv_b: fv * b,
             fu: fu.clone(),
             gu: gu.clone(),
+            sigma: sigma.clone(),
         }
     }
 
@@ -197,7 +212,7 @@ impl VertexLp {
     pub fn on_face(&self, vertices: &[DVector<f64>]) -> Result<FaceLaw, ExplicitError> {
         let n = vertices[0].len();
         let origin = vertices.iter().fold(DVector::zeros(n), |s, v| s + v) / vertices.len() as f64;
-        let (frame, coframe) = principal_frame(vertices, &origin);
+        let (frame, coframe) = principal_frame(vertices, &origin, &self.sigma);
         let d = frame.ncols();
         if d == 0 {
             // A vertex: one law, w constant.

@@ -211,6 +211,20 @@ impl Polytope {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
+    /// The largest violation as a distance in coordinates scaled by `σ`
+    /// (`x̂ = x ⊘ σ`), `max_i (f_i'x − g_i)/‖f_i ⊙ σ‖`: with `σ` the extent
+    /// of a set, a tolerance on it is relative to that set in every
+    /// coordinate, whatever units each is written in.
+    pub fn scaled_violation(&self, x: &DVector<f64>, sigma: &DVector<f64>) -> f64 {
+        (0..self.rows())
+            .map(|i| {
+                let fi = self.f.row(i);
+                let norm = fi.transpose().component_mul(sigma).norm();
+                (fi.dot(&x.transpose()) - self.g[i]) / norm.max(f64::MIN_POSITIVE)
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     /// The largest violation relative to each row's scale,
     /// `max_i (f_i'x − g_i)/max(|g_i|, ‖f_i‖)` — the measure of DESIGN.md §4
     /// for closed-loop constraint satisfaction.
