@@ -515,10 +515,15 @@ pub fn merged_count(regions: &[Region]) -> Result<usize, ExplicitError> {
             .max(a.c_law.amax())
             .max(a.c_offset.abs())
             .max(f64::MIN_POSITIVE);
+        // The offsets are values at each region's own centre: b's laws
+        // are compared at a's.
+        let shift = &a.centre - &b.centre;
+        let b_kappa = &b.kappa_law * &shift + &b.kappa_offset;
+        let b_c = b.c_law.dot(&shift) + b.c_offset;
         (&a.kappa_law - &b.kappa_law).amax() <= SAME_LAW_TOL * scale
-            && (&a.kappa_offset - &b.kappa_offset).amax() <= SAME_LAW_TOL * scale
+            && (&a.kappa_offset - b_kappa).amax() <= SAME_LAW_TOL * scale
             && (&a.c_law - &b.c_law).amax() <= SAME_LAW_TOL * scale
-            && (a.c_offset - b.c_offset).abs() <= SAME_LAW_TOL * scale
+            && (a.c_offset - b_c).abs() <= SAME_LAW_TOL * scale
     };
     // Each group: a representative region, its points and volume.
     let mut groups: Vec<(usize, Vec<DVector<f64>>, f64)> = Vec::new();
