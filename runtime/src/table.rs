@@ -14,8 +14,11 @@
 //! ```
 //!
 //! The body holds the controller data (A, B, K, Fv, Fo, Fu, gu, Qg), the
-//! regions `{θ : H θ ≤ h}` with their affine laws (`c` and `ρ`, centred at
-//! a point of the region, and `w` on the face of `Ωv`), the point-location tree ([`crate::locate`]) and
+//! hyperplanes of the regions' rows (each once), the regions `{θ : H θ ≤ h}`
+//! (their rows as indices into those planes) with their affine laws (`c`
+//! and `ρ`, centred at a point of the region, and `w` on the face of `Ωv`),
+//! the point-location tree ([`crate::locate`], its splits indices into the
+//! same planes) and
 //! what the generator measured. Loading checks
 //! the header, the checksum, then every dimension, index and number: a
 //! truncated, corrupted, foreign or wrong-version file is an error, never a
@@ -31,8 +34,9 @@ use serde::{Deserialize, Serialize};
 
 pub const MAGIC: [u8; 8] = *b"IBTTABLE";
 /// Version 2 added the point-location tree; version 3 centres the laws in
-/// `θ` (a `centre` per region) and drops the affine `κ`, which the runtime
-/// never evaluated.
+/// `θ` (a `centre` per region), drops the affine `κ`, which the runtime
+/// never evaluated, and stores each hyperplane once (regions' rows and the
+/// tree's splits are indices into one plane list).
 pub const FORMAT_VERSION: u32 = 3;
 pub const HEADER_LEN: usize = 40;
 /// Loading refuses tables beyond these (a corrupted count must not make
@@ -124,8 +128,9 @@ impl WireMatrix {
 /// One region on the wire (see [`Region`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WireRegion {
-    pub h: WireMatrix,
-    pub g: Vec<f64>,
+    /// The rows `H θ ≤ h`, each a plane of [`Body::planes`]: `±(index + 1)`,
+    /// negative for the plane's opposite halfspace.
+    pub rows: Vec<i32>,
     pub centre: Vec<f64>,
     pub c_law: Vec<f64>,
     pub c_offset: f64,
@@ -155,9 +160,17 @@ pub struct Body {
     pub fu: WireMatrix,
     pub gu: Vec<f64>,
     pub qg: WireMatrix,
+    /// The hyperplanes `a'θ ≤ b` of the regions' rows, `n + 1` numbers
+    /// each (`a`, then `b`), each once: a facet shared by two regions, or
+    /// by several regions along a facet of `Ωv`, is one plane.
+    pub planes: Vec<f64>,
     pub regions: Vec<WireRegion>,
-    /// Point location over `regions` ([`crate::locate`]).
+    /// Point location over `regions` ([`crate::locate`]), its `planes`
+    /// empty on the wire: they are `tree_planes`.
     pub tree: LocateTree,
+    /// The tree's hyperplanes as planes of `planes` (`±(index + 1)`, as a
+    /// region's rows): they are facets of the regions, stored once.
+    pub tree_planes: Vec<i32>,
     /// The generator's checks. (No generation time: a table's bytes are a
     /// function of its system alone, whatever the machine or the number of
     /// threads, so that tables can be compared byte for byte.)
@@ -209,6 +222,18 @@ fn centred_dot(law: &[f64], theta: &[f64], centre: &[f64]) -> f64 {
         s += l * (t - o);
     }
     s
+}
+
+/// Plane `|id| − 1` of `planes` (`n + 1` numbers each) and the sign of
+/// `id` (negative: the opposite halfspace); an error for 0 or an index
+/// past the list.
+fn plane_of(planes: &[f64], n: usize, id: i32) -> Result<(&[f64], f64), TableError> {
+    let index = id.unsigned_abs() as usize;
+    if id == 0 || index > planes.len() / (n + 1) {
+        return Err(TableError::Inconsistent("a row's plane"));
+    }
+    let sign = if id < 0 { -1.0 } else { 1.0 };
+    Ok((&planes[(index - 1) * (n + 1)..index * (n + 1)], sign))
 }
 
 /// A loaded table.
@@ -323,9 +348,20 @@ impl Table {
         data.validate()
             .map_err(|_| TableError::Inconsistent("controller data"))?;
         let mut regions = Vec::with_capacity(body.regions.len());
+        finite(&body.planes, "planes")?;
+        if !body.planes.len().is_multiple_of(n + 1) {
+            return Err(TableError::Inconsistent("plane list"));
+        }
         for r in body.regions {
-            let rows = r.g.len();
-            sized(&r.g, rows, "region h")?;
+            let rows = r.rows.len();
+            // Row i of H and h: ±plane.
+            let mut h = Vec::with_capacity(rows * n);
+            let mut g = Vec::with_capacity(rows);
+            for &id in &r.rows {
+                let (plane, sign) = plane_of(&body.planes, n, id)?;
+                h.extend(plane[..n].iter().map(|x| sign * x));
+                g.push(sign * plane[n]);
+            }
             sized(&r.centre, n, "region centre")?;
             sized(&r.c_law, n, "region c law")?;
             finite(&[r.c_offset], "region c offset")?;
@@ -335,8 +371,9 @@ impl Table {
                 return Err(TableError::Inconsistent("region without rows"));
             }
             regions.push(Region {
-                h: r.h.into_matrix("region H", Some(rows), n)?,
-                g: r.g,
+                h: Matrix::from_row_major(rows, n, h)
+                    .ok_or(TableError::Inconsistent("region H"))?,
+                g,
                 centre: r.centre,
                 c_law: r.c_law,
                 c_offset: r.c_offset,
@@ -346,14 +383,23 @@ impl Table {
                 w_offset: r.w_offset,
             });
         }
-        body.tree
-            .validate(n, regions.len())
+        if !body.tree.planes.is_empty() {
+            return Err(TableError::Inconsistent(
+                "tree planes outside the plane list",
+            ));
+        }
+        let mut tree = body.tree;
+        for &id in &body.tree_planes {
+            let (plane, sign) = plane_of(&body.planes, n, id)?;
+            tree.planes.extend(plane.iter().map(|x| sign * x));
+        }
+        tree.validate(n, regions.len())
             .map_err(|e| TableError::Inconsistent(e.0))?;
         Ok(Table {
             system: body.system,
             data,
             regions,
-            tree: body.tree,
+            tree,
             checks: body.checks,
         })
     }

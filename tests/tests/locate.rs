@@ -209,9 +209,14 @@ fn lying_trees_are_refused() {
         ),
         ("a false depth", Box::new(|b| b.tree.depth += 1)),
         ("a false widest leaf", Box::new(|b| b.tree.widest_leaf -= 1)),
+        ("a NaN hyperplane", Box::new(|b| b.planes[0] = f64::NAN)),
         (
-            "a NaN hyperplane",
-            Box::new(|b| b.tree.planes[0] = f64::NAN),
+            "a split on a plane past the plane list",
+            Box::new(|b| b.tree_planes[0] = i32::MAX),
+        ),
+        (
+            "a region row on plane 0 (none: planes count from 1)",
+            Box::new(|b| b.regions[0].rows[0] = 0),
         ),
         (
             "a negative tolerance",
@@ -224,9 +229,12 @@ fn lying_trees_are_refused() {
         assert_ne!(b, body, "{what}: the lie changes the body");
         let bytes = Table::encode(&b).expect("encodes");
         match Table::from_bytes(&bytes) {
-            Err(TableError::Inconsistent(field)) => {
-                assert!(field.starts_with("tree"), "{what}: refused for `{field}`")
-            }
+            // Refused for the tree, or for the plane list it shares with
+            // the regions.
+            Err(TableError::Inconsistent(field)) | Err(TableError::NonFinite(field)) => assert!(
+                field.starts_with("tree") || field.contains("plane"),
+                "{what}: refused for `{field}`"
+            ),
             other => panic!("{what}: {other:?}"),
         }
     }

@@ -40,6 +40,75 @@ fn loaded_table_is_the_generated_law() {
     }
 }
 
+/// Each hyperplane once, and rightly so: the loaded regions' rows are the
+/// generator's, bit for bit; and in 2-D a plane that only one side uses is
+/// a supporting plane of `Ωv` (a facet on `∂Ωv`) — every interior facet is
+/// one plane seen from both sides (`explicit::planes::share`). Not so on
+/// the triple integrator: there 79 of 2,478 planes face a sliver dropped
+/// as a shared boundary, or a vertex-LP split whose two sides were fitted
+/// apart and agree to 1e-10 only, beyond the sharing's 1e-12.
+#[test]
+fn shared_planes_are_the_regions_rows() {
+    for name in ["double_integrator", "two_input", "triple_integrator"] {
+        let (sys, d) = shipped(name);
+        let e = Explicit::build(&sys, &d).expect("explicit law");
+        let body = table::body(&sys, &d, &e);
+        let t = Table::from_bytes(&Table::encode(&body).expect("encodes")).expect("loads");
+        let n = t.n();
+        for (r, q) in t.regions.iter().zip(&e.regions) {
+            for i in 0..q.region.rows() {
+                for j in 0..n {
+                    assert_eq!(r.h.row(i)[j].to_bits(), q.region.f()[(i, j)].to_bits());
+                }
+                assert_eq!(r.g[i].to_bits(), q.region.g()[i].to_bits());
+            }
+        }
+        let planes = body.planes.len() / (n + 1);
+        let mut sides = vec![(false, false); planes];
+        for r in &body.regions {
+            for &id in &r.rows {
+                let k = id.unsigned_abs() as usize - 1;
+                if id > 0 {
+                    sides[k].0 = true;
+                } else {
+                    sides[k].1 = true;
+                }
+            }
+        }
+        let rows: usize = body.regions.iter().map(|r| r.rows.len()).sum();
+        let mut boundary = 0;
+        for (k, &(pos, neg)) in sides.iter().enumerate() {
+            if pos && neg || n > 2 {
+                continue;
+            }
+            boundary += 1;
+            let p = &body.planes[k * (n + 1)..(k + 1) * (n + 1)];
+            let sign = if pos { 1.0 } else { -1.0 };
+            let slack = |v: &nalgebra::DVector<f64>| {
+                sign * (p[..n].iter().zip(v.iter()).map(|(a, x)| a * x).sum::<f64>() - p[n])
+            };
+            let worst = d
+                .outer_vertices
+                .vertices
+                .iter()
+                .map(slack)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let size = d
+                .outer_vertices
+                .vertices
+                .iter()
+                .map(|v| v.amax())
+                .fold(0.0, f64::max);
+            assert!(
+                worst.abs() <= 1e-9 * size,
+                "{name}: plane {k}, used from one side only, is not on ∂Ωv ({worst:.2e})"
+            );
+        }
+        println!("{name}: {rows} rows, {planes} planes, {boundary} used from one side");
+        assert!(planes < rows, "{name}: no plane is shared");
+    }
+}
+
 /// Every truncation, every single-bit flip of the header and of a sample
 /// of the body, and random byte strings: an error, never a panic or a
 /// table. `IBT_DECODER_INPUTS` sets how many random inputs (10⁴ by

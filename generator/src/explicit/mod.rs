@@ -7,6 +7,7 @@
 //! - [`ibc`]: both together, `c*(θ)` and `ρ(θ)` affine on each piece;
 //! - [`vertex`]: the vertex LP (17) and its selection on a face of `Ωv`;
 //! - [`law`]: the composed law `κ(θ)` on the common refinement;
+//! - [`planes`]: one hyperplane per shared facet;
 //! - [`check`]: the checks that the regions are right;
 //! - [`locate`]: the point-location tree of the table;
 //! - [`export`]: the table as C source.
@@ -18,6 +19,7 @@ pub mod ibc;
 pub mod law;
 pub mod locate;
 pub mod mpqp;
+pub mod planes;
 pub mod table;
 pub mod vertex;
 
@@ -90,21 +92,23 @@ impl Explicit {
             &d.outer_vertices.vertices,
             progress,
         )?;
+        let sigma = crate::geometry::hull::extent(&d.outer_vertices.vertices);
         let vertex = vertex::VertexLp::new(
             &sys.a,
             &sys.b,
             d.outer.f(),
             sys.input.f(),
             sys.input.g(),
-            &crate::geometry::hull::extent(&d.outer_vertices.vertices),
+            &sigma,
         );
-        let regions = law::compose_with(
+        let mut regions = law::compose_with(
             &ibc,
             &vertex,
             &d.lqr.k,
             &d.outer_vertices.vertices,
             progress,
         )?;
+        planes::share(&mut regions, &sigma);
         let tree = locate::tree(&regions, &d.outer_vertices.vertices)?;
         let elapsed = start.elapsed();
         let merged = law::merged_count(&regions)?;

@@ -7,6 +7,7 @@ use crate::sets::design::{to_matrix, Design};
 use crate::system::System;
 use ibt_runtime::table::{Body, Table, WireCheck, WireMatrix, WireRegion};
 use nalgebra::{DMatrix, DVector};
+use std::collections::HashMap;
 use std::path::Path;
 
 fn wire(m: &DMatrix<f64>) -> WireMatrix {
@@ -17,9 +18,59 @@ fn vec(v: &DVector<f64>) -> Vec<f64> {
     v.iter().copied().collect()
 }
 
+/// The regions on the wire, their rows as indices into one plane list:
+/// rows that [`super::planes::share`] made one hyperplane are one plane,
+/// stored once (in the sign that makes its first nonzero scaled entry
+/// positive), each region's row `±(index + 1)`.
+fn shared_rows(e: &Explicit, d: &Design) -> (Vec<f64>, Vec<WireRegion>, Vec<i32>) {
+    let sigma = crate::geometry::hull::extent(&d.outer_vertices.vertices);
+    let mut planes: Vec<f64> = Vec::new();
+    let mut index: HashMap<Vec<u64>, i32> = HashMap::new();
+    let mut id_of = |a: &DVector<f64>, b: f64| {
+        let sign = super::planes::orientation(a, &sigma);
+        let plane: Vec<f64> = a.iter().map(|x| sign * x).chain([sign * b]).collect();
+        let key: Vec<u64> = plane.iter().map(|x| x.to_bits()).collect();
+        let id = *index.entry(key).or_insert_with(|| {
+            planes.extend(&plane);
+            (planes.len() / plane.len()) as i32
+        });
+        if sign < 0.0 {
+            -id
+        } else {
+            id
+        }
+    };
+    let regions = e
+        .regions
+        .iter()
+        .map(|r| WireRegion {
+            rows: (0..r.region.rows())
+                .map(|i| id_of(&r.region.f().row(i).transpose(), r.region.g()[i]))
+                .collect(),
+            centre: vec(&r.centre),
+            c_law: vec(&r.c_law),
+            c_offset: r.c_offset,
+            rho_law: wire(&r.rho_law),
+            rho_offset: vec(&r.rho_offset),
+            w_law: wire(&r.w_law),
+            w_offset: vec(&r.w_offset),
+        })
+        .collect();
+    // The tree splits on the regions' facets: the same planes.
+    let dim = e.regions.first().map_or(0, |r| r.region.dim());
+    let tree_planes = e
+        .tree
+        .planes
+        .chunks_exact(dim + 1)
+        .map(|p| id_of(&DVector::from_column_slice(&p[..dim]), p[dim]))
+        .collect();
+    (planes, regions, tree_planes)
+}
+
 /// The body of the table of `e` (built for `sys` with sets `d`).
 pub fn body(sys: &System, d: &Design, e: &Explicit) -> Body {
     let data = d.controller_data(sys);
+    let (planes, regions, tree_planes) = shared_rows(e, d);
     Body {
         system: sys.name.clone(),
         a: WireMatrix::from_matrix(&data.a),
@@ -30,22 +81,13 @@ pub fn body(sys: &System, d: &Design, e: &Explicit) -> Body {
         fu: WireMatrix::from_matrix(&data.fu),
         gu: data.gu.clone(),
         qg: WireMatrix::from_matrix(&data.qg),
-        regions: e
-            .regions
-            .iter()
-            .map(|r| WireRegion {
-                h: wire(r.region.f()),
-                g: vec(r.region.g()),
-                centre: vec(&r.centre),
-                c_law: vec(&r.c_law),
-                c_offset: r.c_offset,
-                rho_law: wire(&r.rho_law),
-                rho_offset: vec(&r.rho_offset),
-                w_law: wire(&r.w_law),
-                w_offset: vec(&r.w_offset),
-            })
-            .collect(),
-        tree: e.tree.clone(),
+        planes,
+        regions,
+        tree: ibt_runtime::locate::LocateTree {
+            planes: Vec::new(),
+            ..e.tree.clone()
+        },
+        tree_planes,
         checks: e
             .checks
             .iter()
