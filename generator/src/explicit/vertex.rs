@@ -19,7 +19,6 @@
 use super::mpqp::{explore, LeastNorm, Piece};
 use super::ExplicitError;
 use crate::geometry::hull;
-use crate::geometry::lattice::Lattice;
 use crate::geometry::polytope::{affine_basis, Polytope};
 use crate::lp::{Lp, LpStatus};
 use nalgebra::{DMatrix, DVector};
@@ -236,7 +235,23 @@ impl VertexLp {
         let points: Vec<DVector<f64>> = vertices.iter().map(|v| &coframe * (v - &origin)).collect();
         let hull::HRep { f, h: g, on_row } = hull::facets(&points)?;
         let face = Polytope::new(f, g)?;
-        let volume = Lattice::new(&on_row, d).volume(&points);
+        // The face's volume from its rows' incidence, as the pieces' is
+        // ([`hull::polytope_volume`]): the polar's own incidence can drop a
+        // vertex a hair off a facet, and the face then seemed 2.5× smaller
+        // than its pieces (4-state coupled masses).
+        let mut incidence = vec![Vec::new(); points.len()];
+        for (i, on) in on_row.iter().enumerate() {
+            for &k in on {
+                incidence[k].push(i);
+            }
+        }
+        let volume = hull::polytope_volume(
+            &face,
+            &hull::VRep {
+                vertices: points.clone(),
+                incidence,
+            },
+        );
         let pieces = explore(&face, &points, volume, |seed| {
             let y = &origin + &frame * seed;
             let (l_y, l_0, support) = self.dual_at(&y)?;

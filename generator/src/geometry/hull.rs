@@ -430,10 +430,36 @@ pub fn volume_of(points: &[DVector<f64>]) -> Result<f64, PolytopeError> {
     Ok(crate::geometry::lattice::Lattice::new(&on_row, n).volume(points))
 }
 
+/// A vertex lies on a row of its polytope (unit norm) for
+/// [`polytope_volume`] when within this of it, relative to the polytope's
+/// size: its vertices are accurate to ~1e-11 where rows meet at small
+/// angles, and a vertex off a row is at least the inradius away.
+pub const VOLUME_INCIDENCE_TOL: f64 = 1e-9;
+
 /// The volume of a minimal polytope `p` with its vertices `vrep`: from the
-/// points' own incidence ([`volume_of`]); where the polar's LPs fail (a
-/// sliver's polar is as ill-posed as the sliver), from the walk's tight sets.
+/// incidence of the vertices on `p`'s own rows (to [`VOLUME_INCIDENCE_TOL`]),
+/// when that face lattice has the diamond property; else from the points'
+/// own incidence ([`volume_of`]); else from the walk's tight sets. The rows
+/// are exact, the vertices nearly so: the polar of the points (its tight
+/// tolerance 1e-11) dropped a vertex 1.7e-11 off a quadrilateral facet of a
+/// vertex-LP piece, and the volume came out 28 % short (a face of the
+/// 4-state coupled masses' `Ωv`).
 pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
+    let size = vrep.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
+    let on_row: Vec<Vec<usize>> = (0..p.rows())
+        .map(|i| {
+            (0..vrep.vertices.len())
+                .filter(|&k| {
+                    let slack = p.g()[i] - p.f().row(i).dot(&vrep.vertices[k].transpose());
+                    slack.abs() <= VOLUME_INCIDENCE_TOL * size
+                })
+                .collect()
+        })
+        .collect();
+    let lattice = crate::geometry::lattice::Lattice::new(&on_row, p.dim());
+    if lattice.check().is_ok() {
+        return lattice.volume(&vrep.vertices);
+    }
     volume_of(&vrep.vertices).unwrap_or_else(|_| {
         crate::geometry::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim())
             .volume(&vrep.vertices)
