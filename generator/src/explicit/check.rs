@@ -85,22 +85,21 @@ pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) ->
 /// change of `c` per unit of `max|Δθ ⊘ σ|`).
 fn c_star_and_slope(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) -> (f64, f64) {
     let slope = |p: &super::ibc::IbcPiece| p.c_law.component_mul(sigma).abs().sum();
-    let mut near = ibc
+    let near: Vec<&super::ibc::IbcPiece> = ibc
         .pieces
         .iter()
         .filter(|p| p.region.scaled_violation(theta, sigma) <= SHARED_TOL)
-        .peekable();
-    let (c, steepest) = if near.peek().is_some() {
-        near.fold((f64::NEG_INFINITY, 0.0f64), |(c, s), p| {
-            (c.max(p.c(theta)), s.max(slope(p)))
-        })
+        .collect();
+    let pieces = if near.is_empty() {
+        ibc.pieces.iter().collect()
     } else {
-        ibc.pieces
-            .iter()
-            .fold((f64::NEG_INFINITY, 0.0f64), |(c, s), p| {
-                (c.max(p.c(theta)), s.max(slope(p)))
-            })
+        near
     };
+    let (c, steepest) = pieces
+        .iter()
+        .fold((f64::NEG_INFINITY, 0.0f64), |(c, s), p| {
+            (c.max(p.c(theta)), s.max(slope(p)))
+        });
     (c.clamp(0.0, 1.0), steepest)
 }
 
@@ -187,34 +186,12 @@ pub const REPRESENTATION_TOL: f64 = 1e-10;
 fn representation_gap(regions: &[Region], sigma: &DVector<f64>) -> (f64, usize) {
     let (mut excess, mut loose) = (0.0f64, 0);
     for r in regions {
-        let (f, h, n) = (r.region.f(), r.region.g(), r.region.dim());
-        // Distances in coordinates scaled by σ, relative to the region's
-        // size there.
-        let size = r
-            .vertices
-            .iter()
-            .map(|v| v.component_div(sigma).amax())
-            .fold(0.0, f64::max)
-            .max(f64::MIN_POSITIVE);
-        let norms: Vec<f64> = (0..f.nrows())
-            .map(|i| f.row(i).transpose().component_mul(sigma).norm())
-            .collect();
-        let slack =
-            |i: usize, v: &DVector<f64>| (f.row(i).dot(&v.transpose()) - h[i]) / (norms[i] * size);
-        let tight = |i: usize, v: &DVector<f64>| slack(i, v).abs() <= REPRESENTATION_TOL;
-        for v in &r.vertices {
-            for i in 0..f.nrows() {
-                excess = excess.max(slack(i, v));
-            }
-            if (0..f.nrows()).filter(|&i| tight(i, v)).count() < n {
-                loose += 1;
-            }
-        }
-        for i in 0..f.nrows() {
-            if r.vertices.iter().filter(|v| tight(i, v)).count() < n {
-                loose += 1;
-            }
-        }
+        let n = r.region.dim();
+        let slacks = r.region.scaled_slacks(&r.vertices, sigma);
+        excess = excess.max(slacks.max());
+        let tight = slacks.map(|s| u8::from(s.abs() <= REPRESENTATION_TOL) as usize);
+        loose += tight.column_sum().iter().filter(|&&t| t < n).count();
+        loose += tight.row_sum().iter().filter(|&&t| t < n).count();
     }
     (excess, loose)
 }

@@ -408,21 +408,11 @@ pub const CUT_MERGE_TOL: f64 = 1e-9;
 /// Per vertex of the piece, the rows of its region it lies on (distances
 /// in coordinates scaled by `σ`, the extent of Ωv).
 fn piece_incidence(piece: &IbcPiece, sigma: &DVector<f64>) -> Vec<Vec<usize>> {
-    let (f, g) = (piece.region.f(), piece.region.g());
-    let size = piece
-        .vertices
-        .iter()
-        .map(|v| v.component_div(sigma).amax())
-        .fold(0.0, f64::max);
-    piece
-        .vertices
-        .iter()
-        .map(|v| {
-            (0..f.nrows())
-                .filter(|&i| {
-                    let norm = f.row(i).transpose().component_mul(sigma).norm();
-                    (g[i] - f.row(i).dot(&v.transpose())).abs() <= INCIDENCE_TOL * size * norm
-                })
+    let slacks = piece.region.scaled_slacks(&piece.vertices, sigma);
+    (0..piece.vertices.len())
+        .map(|k| {
+            (0..slacks.nrows())
+                .filter(|&i| slacks[(i, k)].abs() <= INCIDENCE_TOL)
                 .collect()
         })
         .collect()

@@ -445,14 +445,12 @@ pub const VOLUME_INCIDENCE_TOL: f64 = 1e-9;
 /// vertex-LP piece, and the volume came out 28 % short (a face of the
 /// 4-state coupled masses' `Ωv`).
 pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
-    let size = vrep.vertices.iter().map(|v| v.amax()).fold(0.0, f64::max);
+    let unscaled = DVector::from_element(p.dim(), 1.0);
+    let slacks = p.scaled_slacks(&vrep.vertices, &unscaled);
     let on_row: Vec<Vec<usize>> = (0..p.rows())
         .map(|i| {
             (0..vrep.vertices.len())
-                .filter(|&k| {
-                    let slack = p.g()[i] - p.f().row(i).dot(&vrep.vertices[k].transpose());
-                    slack.abs() <= VOLUME_INCIDENCE_TOL * size
-                })
+                .filter(|&k| slacks[(i, k)].abs() <= VOLUME_INCIDENCE_TOL)
                 .collect()
         })
         .collect();

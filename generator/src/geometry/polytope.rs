@@ -225,6 +225,28 @@ impl Polytope {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
+    /// `(f_i'v_k − g_i)/(‖f_i ⊙ σ‖·s)` for every row `i` (a matrix row) and
+    /// vertex `k` (a column), `s = max_k ‖v_k ⊘ σ‖∞`: each vertex's signed
+    /// distance from each row (positive outside) in coordinates scaled by
+    /// `σ`, relative to the vertices' size there — unit-free, for incidence
+    /// tests and the agreement of a vertex list with the rows.
+    pub fn scaled_slacks(&self, vertices: &[DVector<f64>], sigma: &DVector<f64>) -> DMatrix<f64> {
+        let size = vertices
+            .iter()
+            .map(|v| v.component_div(sigma).amax())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        DMatrix::from_fn(self.rows(), vertices.len(), |i, k| {
+            let fi = self.f.row(i);
+            let norm = fi
+                .transpose()
+                .component_mul(sigma)
+                .norm()
+                .max(f64::MIN_POSITIVE);
+            (fi.dot(&vertices[k].transpose()) - self.g[i]) / (norm * size)
+        })
+    }
+
     /// The largest violation relative to each row's scale,
     /// `max_i (f_i'x − g_i)/max(|g_i|, ‖f_i‖)` — the measure of DESIGN.md §4
     /// for closed-loop constraint satisfaction.
