@@ -553,6 +553,35 @@ fn generate_inspect_eval_round_trip() {
     assert_eq!(rows[5], ["outside", "", "", ""]);
 }
 
+/// `generate --cross-check` adds the mpLP's four named checks to the
+/// JSON, all passing on the double integrator: one mpLP region per cell
+/// (no optimal face there is more than a point).
+#[test]
+fn generate_cross_check_reports_the_mplp() {
+    let dir = temp_dir("cross-check");
+    let table = dir.join("di.ibt");
+    let out = generate(
+        "systems/double_integrator.toml",
+        &table,
+        &["--json", "--cross-check"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let g: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    let checks = g["checks"].as_array().unwrap();
+    let mplp: Vec<&serde_json::Value> = checks
+        .iter()
+        .filter(|c| c["name"].as_str().unwrap().starts_with("mpLP"))
+        .collect();
+    assert_eq!(mplp.len(), 4, "{checks:?}");
+    assert!(mplp.iter().all(|c| c["ok"] == true), "{mplp:?}");
+    let cover = mplp[0]["detail"].as_str().unwrap();
+    assert_eq!(cover, format!("{} regions", g["cells"]), "{cover}");
+}
+
 /// A fresh directory `name` holding the double integrator's table.
 fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
     let dir = temp_dir(name);

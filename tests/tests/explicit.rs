@@ -1,9 +1,12 @@
 //! The explicit IBC LP (10) against independent computations: the online
 //! controller's own LP and least-norm second stage at sample points, the
-//! volume of `Ωv` from its vertex list, and a case solved by hand.
+//! multi-parametric LP of lexicographically optimal bases (a second
+//! construction of the cells), the volume of `Ωv` from its vertex list, and
+//! a case solved by hand.
 
 use ibt::explicit::check::{c_star, partition_checks, CheckData};
 use ibt::explicit::ibc::{ibc_partition, IbcPartition, IbcPiece};
+use ibt::explicit::mplp::{self, CriticalRegion};
 use ibt::explicit::Explicit;
 use ibt::online::{AlphaPolicy, Mode, OnlineController};
 use ibt::sets::design::Design;
@@ -186,6 +189,85 @@ fn explicit_law_does_not_depend_on_units() {
     }
 }
 
+/// The mpLP's critical regions over `Ωv`, seeded at the cells' centres
+/// (where stepping might jump over a sliver), and the cross-check of the
+/// cells against them, every certificate passing.
+fn mplp_regions(
+    what: &str,
+    p: &IbcPartition,
+    fo: &DMatrix<f64>,
+    fv: &DMatrix<f64>,
+    outer: &[DVector<f64>],
+    outer_volume: f64,
+) -> Vec<CriticalRegion> {
+    let seeds = mplp::cell_centres(p);
+    assert_eq!(
+        seeds.len(),
+        p.cells.len(),
+        "{what}: a cell without a centre"
+    );
+    let regions = mplp::critical_regions(fo, fv, outer, &seeds)
+        .unwrap_or_else(|e| panic!("{what}: the mpLP failed: {e}"));
+    let sigma = ibt::geometry::hull::extent(outer);
+    for c in mplp::cross_check(p, &regions, &sigma, outer_volume) {
+        println!("{what}: {} {:.1e} {:?}", c.name, c.excess, c.detail);
+        assert!(
+            c.ok,
+            "{what}: `{}` failed: {:.2e} {:?}",
+            c.name, c.excess, c.detail
+        );
+    }
+    regions
+}
+
+/// The second construction of the cells (issue 9): a multi-parametric LP
+/// that steps between lexicographically optimal bases — no Cayley
+/// polytope, no vertex lists of Ωo — gives regions that fill `Ωv`, each
+/// inside one Cayley cell with that cell's `c*`, and fill every cell; and
+/// at sample points its `c*` is the cells' (their upper envelope).
+#[test]
+fn mplp_regions_are_the_cayley_cells_on_every_shipped_system() {
+    let mut rng = Rng::new(31);
+    for (name, sys) in shipped_systems() {
+        let d = Design::compute(&sys).unwrap();
+        let p = partition(&d);
+        let outer = &d.outer_vertices.vertices;
+        let regions = mplp_regions(&name, &p, d.inner.f(), d.outer.f(), outer, d.outer_volume);
+        println!(
+            "{name}: {} cells, {} mpLP regions",
+            p.cells.len(),
+            regions.len()
+        );
+        let sigma = ibt::geometry::hull::extent(outer);
+        let mut worst = 0.0f64;
+        for theta in samples(&d, &mut rng, 2000) {
+            let here = regions
+                .iter()
+                .min_by(|a, b| {
+                    let (a, b) = (
+                        a.region.scaled_violation(&theta, &sigma),
+                        b.region.scaled_violation(&theta, &sigma),
+                    );
+                    a.total_cmp(&b)
+                })
+                .unwrap();
+            assert!(
+                here.region.scaled_violation(&theta, &sigma) <= ON_PIECE,
+                "{name}: θ = {theta} in no mpLP region"
+            );
+            // Beyond the round-off of the law's terms at θ.
+            let terms = here.c_law.component_mul(&theta).abs().sum() + here.c_offset.abs();
+            let gap =
+                (here.c(&theta) - c_star(&p, &theta, &sigma)).abs() - 8.0 * f64::EPSILON * terms;
+            worst = worst.max(gap);
+        }
+        assert!(
+            worst <= ENVELOPE_TOL,
+            "{name}: mpLP c* against the cells' {worst:.2e}"
+        );
+    }
+}
+
 /// `Ωo = [−1, 1]²`, `Ωv = [−2, 2]²`: four trapezoid cells whose optimal
 /// face is a segment, so the least-`‖Fv ρ‖` selection splits each into
 /// pieces. On the cell `θ1 ≥ 1 + |θ2| − …` to the right, by hand:
@@ -212,6 +294,21 @@ fn least_norm_selection_on_nested_squares_is_the_hand_solution() {
     );
     let total: f64 = p.pieces.iter().map(|q| q.volume).sum();
     assert!((total - 16.0).abs() <= 1e-12 * 16.0, "volume {total}");
+    // The mpLP: its lexicographic rule takes the least ρ2 on the right
+    // trapezoid's optimal segment, max(θ2 − (1 − c), −2c) — two affine
+    // pieces — and likewise on the others: 1 + 4·2 regions of single
+    // bases, with disjoint interiors; on the right one c = θ1 − 1.
+    let regions = mplp_regions("nested squares", &p, &fo, &fv, &vv, 16.0);
+    assert_eq!(regions.len(), 9, "mpLP regions");
+    for r in &regions {
+        let centre =
+            r.vertices.iter().fold(DVector::zeros(2), |s, v| s + v) / r.vertices.len() as f64;
+        if centre[0] > 1.0 && centre[1].abs() < centre[0] {
+            for v in &r.vertices {
+                assert!((r.c(v) - (v[0] - 1.0)).abs() <= 1e-12, "mpLP c at {v}");
+            }
+        }
+    }
     let mut rng = Rng::new(7);
     let mut checked = 0;
     while checked < 2000 {
@@ -257,6 +354,14 @@ fn ibc_partition_on_random_systems() {
         };
         let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{text}\n{e}"));
         assert_partition_is_online(&text, &sys, &d, &mut rng, 400);
+        mplp_regions(
+            &text,
+            &partition(&d),
+            d.inner.f(),
+            d.outer.f(),
+            &d.outer_vertices.vertices,
+            d.outer_volume,
+        );
         // The whole law: its checks, and c, κ against the online controller
         // — or a failure that says what failed, never a wrong law.
         match Explicit::build(&sys, &d) {

@@ -5,6 +5,9 @@
 //! - [`mpqp`]: the least-norm selection where a cell's optimal face is more
 //!   than a point;
 //! - [`ibc`]: both together, `c*(θ)` and `ρ(θ)` affine on each piece;
+//! - [`mplp`]: the cells again, independently, by a multi-parametric LP
+//!   that steps between lexicographically optimal bases — the check of
+//!   [`cayley`];
 //! - [`vertex`]: the vertex LP (17) and its selection on a face of `Ωv`;
 //! - [`law`]: the composed law `κ(θ)` on the common refinement;
 //! - [`planes`]: one hyperplane per shared facet;
@@ -18,6 +21,7 @@ pub mod export;
 pub mod ibc;
 pub mod law;
 pub mod locate;
+pub mod mplp;
 pub mod mpqp;
 pub mod planes;
 pub mod table;

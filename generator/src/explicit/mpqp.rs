@@ -60,6 +60,12 @@ pub const SEED_MARGIN: f64 = 1e-3;
 /// The largest step across a facet, relative to the domain's diameter,
 /// when the nearer seeds returned the old law.
 pub const MAX_STEP: f64 = 1e-3;
+/// The smallest step across a facet, relative to the domain's diameter,
+/// when the region beyond did not reach back to the facet (a sliver
+/// between): ten times the seed margin.
+pub const MIN_STEP: f64 = 1e-9;
+/// How much shorter each retried step is.
+pub const MIN_STEP_RATIO: f64 = 100.0;
 /// How far toward a vertex of the domain the first seed moves when it sits
 /// on a boundary between pieces (relative to the distance).
 pub const NUDGE: f64 = 0.1;
@@ -83,12 +89,14 @@ pub struct LeastNorm {
 }
 
 /// A point to explore from; `across`: the facet point and normal it was
-/// stepped from, `step` how far (relative to the domain's diameter).
+/// stepped from, `step` how far (relative to the domain's diameter);
+/// `hint`: one of the given points, which may be given up.
 struct Seed {
     point: DVector<f64>,
     across: Option<(DVector<f64>, DVector<f64>)>,
     step: f64,
     nudges: usize,
+    hint: bool,
 }
 
 /// The rows that define a piece's law.
@@ -266,56 +274,16 @@ impl LeastNorm {
         // Rows: the cell; μ(θ) ≥ 0 on the inequalities of the support;
         // G z(θ) ≤ h + S θ on every row not in the support (the rows of
         // the support hold with equality).
-        let mut out: Vec<(DVector<f64>, f64)> = (0..cell.rows())
-            .map(|i| (cell.f().row(i).transpose(), cell.g()[i]))
+        let mut extra: Vec<(DVector<f64>, f64)> = (0..support.inequalities.len())
+            .map(|r| (-mu_law.row(r).transpose(), mu_off[r]))
             .collect();
-        for r in 0..support.inequalities.len() {
-            // −μ_r(θ) ≤ 0.
-            out.push((-mu_law.row(r).transpose(), mu_off[r]));
-        }
-        let gl = &self.g * &law - &self.s;
-        let go = &self.h - &self.g * &offset;
-        // The sizes a row's terms are judged by: of `z` (the largest
-        // distance of a constraint from the origin) and of `θ` (the
-        // cell's).
-        let z_scale = (0..self.g.nrows())
-            .map(|i| self.h[i].abs() / self.g.row(i).amax().max(f64::MIN_POSITIVE))
-            .fold(0.0, f64::max);
-        let theta_scale = cell.g().amax();
-        for i in (0..self.g.nrows()).filter(|i| !rows.contains(i)) {
-            // A row whose θ-coefficients vanish to round-off (a face row
-            // that the support implies) holds on the whole cell; scaled to
-            // unit norm it would be a random cut.
-            let size = self.g.row(i).amax() * z_scale
-                + self.s.row(i).amax() * theta_scale
-                + self.h[i].abs();
-            if gl.row(i).amax() * theta_scale <= ROW_ZERO_TOL * size {
-                continue;
-            }
-            out.push((gl.row(i).transpose(), go[i]));
-        }
-        // A row that holds at every vertex of the cell is redundant there:
-        // left in, the hundreds of such rows (every constraint of the
-        // problem gives one) make the region's LPs large and fragile.
-        let cell_rows = cell.rows();
-        let out: Vec<(DVector<f64>, f64)> = out
-            .into_iter()
-            .enumerate()
-            .filter(|(k, (f, g))| {
-                f.amax() > 0.0
-                    && (*k < cell_rows
-                        || cell_vertices
-                            .iter()
-                            .any(|v| f.dot(v) - g > -REDUNDANT_TOL * f.norm() * (1.0 + v.amax())))
-            })
-            .map(|(_, (f, g))| {
-                let norm = f.norm();
-                (f / norm, g / norm)
-            })
-            .collect();
-        let f = DMatrix::from_fn(out.len(), p, |i, j| out[i].0[j]);
-        let g = DVector::from_fn(out.len(), |i, _| out[i].1);
-        Ok((Polytope::new(f, g)?, law, offset))
+        let law_rows = LawRows {
+            g: &self.g,
+            h: &self.h,
+            s: &self.s,
+        };
+        extra.extend(law_rows.feasibility(&law, &offset, &rows, cell.g().amax()));
+        Ok((region_of(cell, cell_vertices, extra)?, law, offset))
     }
 
     /// Whether the cell's implicit equalities fix `z` (a unique optimizer,
@@ -349,7 +317,7 @@ impl LeastNorm {
                 volume: cell_volume,
             }]);
         }
-        explore(cell, cell_vertices, cell_volume, |seed| {
+        explore(cell, cell_vertices, cell_volume, &[], |seed| {
             self.piece_at(seed, cell, cell_vertices).map(Some)
         })
     }
@@ -368,8 +336,85 @@ impl LeastNorm {
     }
 }
 
+/// The rows `G z ≤ h + S θ` of a parametric problem.
+pub(super) struct LawRows<'a> {
+    pub g: &'a DMatrix<f64>,
+    pub h: &'a DVector<f64>,
+    pub s: &'a DMatrix<f64>,
+}
+
+impl LawRows<'_> {
+    /// `G z(θ) ≤ h + S θ` in `θ` for the law `z(θ) = law θ + offset`, on
+    /// every row not in `support` (those hold with equality), with
+    /// `theta_scale` the size of the domain of `θ`.
+    pub fn feasibility(
+        &self,
+        law: &DMatrix<f64>,
+        offset: &DVector<f64>,
+        support: &[usize],
+        theta_scale: f64,
+    ) -> Vec<(DVector<f64>, f64)> {
+        let gl = self.g * law - self.s;
+        let go = self.h - self.g * offset;
+        // The sizes a row's terms are judged by: of `z` (the largest
+        // distance of a constraint from the origin) and of `θ` (the
+        // domain's).
+        let z_scale = (0..self.g.nrows())
+            .map(|i| self.h[i].abs() / self.g.row(i).amax().max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max);
+        (0..self.g.nrows())
+            .filter(|i| !support.contains(i))
+            .filter(|&i| {
+                // A row whose θ-coefficients vanish to round-off (a face row
+                // that the support implies) holds on the whole domain;
+                // scaled to unit norm it would be a random cut.
+                let size = self.g.row(i).amax() * z_scale
+                    + self.s.row(i).amax() * theta_scale
+                    + self.h[i].abs();
+                gl.row(i).amax() * theta_scale > ROW_ZERO_TOL * size
+            })
+            .map(|i| (gl.row(i).transpose(), go[i]))
+            .collect()
+    }
+}
+
+/// The polytope of `domain`'s rows and the rows `extra` that cut it (at
+/// some vertex of the domain), every row of unit norm. A row that holds
+/// at every vertex of the domain is redundant there: left in, the
+/// hundreds of such rows (every constraint of the problem gives one) make
+/// the region's LPs large and fragile.
+pub(super) fn region_of(
+    domain: &Polytope,
+    domain_vertices: &[DVector<f64>],
+    extra: Vec<(DVector<f64>, f64)>,
+) -> Result<Polytope, ExplicitError> {
+    let domain_rows = domain.rows();
+    let out: Vec<(DVector<f64>, f64)> = (0..domain_rows)
+        .map(|i| (domain.f().row(i).transpose(), domain.g()[i]))
+        .chain(extra)
+        .enumerate()
+        .filter(|(k, (f, g))| {
+            f.amax() > 0.0
+                && (*k < domain_rows
+                    || domain_vertices
+                        .iter()
+                        .any(|v| f.dot(v) - g > -REDUNDANT_TOL * f.norm() * (1.0 + v.amax())))
+        })
+        .map(|(_, (f, g))| {
+            let norm = f.norm();
+            (f / norm, g / norm)
+        })
+        .collect();
+    let p = domain.dim();
+    let f = DMatrix::from_fn(out.len(), p, |i, j| out[i].0[j]);
+    let g = DVector::from_fn(out.len(), |i, _| out[i].1);
+    Ok(Polytope::new(f, g)?)
+}
+
 /// The pieces of a piecewise-affine map over `domain`, explored from its
-/// Chebyshev centre: `piece_at(seed)` gives the critical region and law at
+/// Chebyshev centre and from `start` (points where pieces are expected
+/// that stepping might jump over; none are needed otherwise):
+/// `piece_at(seed)` gives the critical region and law at
 /// a seed (`None`: the seed belongs to no piece of this map, as where an
 /// LP's dual is not optimal); the neighbours are explored from points just
 /// beyond each facet of each region, inside `domain`. The volumes must add
@@ -378,6 +423,7 @@ pub fn explore(
     domain: &Polytope,
     domain_vertices: &[DVector<f64>],
     domain_volume: f64,
+    start: &[DVector<f64>],
     mut piece_at: impl FnMut(
         &DVector<f64>,
     )
@@ -393,7 +439,16 @@ pub fn explore(
         across: None,
         step: STEP,
         nudges: 0,
+        hint: false,
     }];
+    // The given points first (the stack's top), never nudged.
+    seeds.extend(start.iter().rev().map(|p| Seed {
+        point: p.clone(),
+        across: None,
+        step: STEP,
+        nudges: MAX_NUDGES,
+        hint: true,
+    }));
     while let Some(current) = seeds.pop() {
         let seed = current.point.clone();
         if pieces.iter().any(|p| p.region.violation(&seed) < -margin) {
@@ -411,7 +466,16 @@ pub fn explore(
         // nearly empty) belongs to a seed on a boundary between pieces:
         // nudge the seed toward the domain's centre, a few times. A piece
         // missed that way fails the volume check below.
-        let r = region.chebyshev_ball().map(|(_, r)| r).unwrap_or(0.0);
+        let (inside, r) = region
+            .chebyshev_ball()
+            .unwrap_or_else(|_| (seed.clone(), 0.0));
+        // A seed close to a facet can return the law of the region it was
+        // stepped from, which holds it to round-off: the same region again,
+        // not a new one. (Not holding it, it is handled below.)
+        let again = pieces.iter().any(|p| p.region.violation(&inside) < -margin);
+        if again && region.violation(&seed) <= margin {
+            continue;
+        }
         let minimal = region
             .minimal()
             .and_then(|m| hull::vertices(&m).map(|v| (m, v)));
@@ -436,6 +500,7 @@ pub fn explore(
                             across: Some((mid, normal)),
                             step,
                             nudges: current.nudges,
+                            hint: current.hint,
                         });
                     }
                     None if current.nudges < MAX_NUDGES => {
@@ -449,6 +514,8 @@ pub fn explore(
                         })
                     }
                     _ => match found {
+                        // A given point only says where to look.
+                        Some(_) if current.hint => given_up += 1,
                         // A piece that does not hold its own seed is wrong.
                         Some((region, _)) => {
                             return Err(ExplicitError::Numerical(format!(
@@ -464,6 +531,21 @@ pub fn explore(
                 continue;
             }
         };
+        // The region beyond a facet must reach back to it: one that does
+        // not (by more than the step's margin) was reached by stepping over
+        // a thinner region between, which a shorter step finds.
+        if let Some((mid, normal)) = &current.across {
+            let step = current.step / MIN_STEP_RATIO;
+            if region.violation(mid) > margin && step >= MIN_STEP {
+                seeds.push(Seed {
+                    point: mid + normal * (step * diameter),
+                    across: Some((mid.clone(), normal.clone())),
+                    step,
+                    nudges: current.nudges,
+                    hint: current.hint,
+                });
+            }
+        }
         let on_row = vrep.on_rows(region.rows());
         let volume = hull::polytope_volume(&region, &vrep);
         for (i, on) in on_row.iter().enumerate().filter(|(_, on)| !on.is_empty()) {
@@ -480,6 +562,7 @@ pub fn explore(
                     across: Some((mid, normal)),
                     step: STEP,
                     nudges: 0,
+                    hint: false,
                 });
             }
         }

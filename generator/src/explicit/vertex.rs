@@ -252,7 +252,7 @@ impl VertexLp {
                 incidence,
             },
         );
-        let pieces = explore(&face, &points, volume, |seed| {
+        let pieces = explore(&face, &points, volume, &[], |seed| {
             let y = &origin + &frame * seed;
             let (l_y, l_0, support) = self.dual_at(&y)?;
             let problem = self.selection(&origin, &frame, &l_y, l_0, support);

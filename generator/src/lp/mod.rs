@@ -31,6 +31,7 @@
 //!    ([`LpError::Unverified`]) that says by how much: never a silent wrong
 //!    answer.
 
+pub mod lexicographic;
 pub mod qp;
 pub mod simplex;
 

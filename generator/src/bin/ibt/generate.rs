@@ -1,4 +1,4 @@
-//! `ibt generate SYSTEM -o TABLE [--threads N] [--json]`.
+//! `ibt generate SYSTEM -o TABLE [--threads N] [--json] [--cross-check]`.
 
 use crate::Failure;
 use ibt::explicit::table;
@@ -23,6 +23,13 @@ pub struct Args {
     /// generation_ms, checks.
     #[arg(long)]
     json: bool,
+    /// Also build the IBC LP's critical regions a second way — a
+    /// multi-parametric LP stepping between lexicographically optimal
+    /// bases, independent of the Cayley polytope — and check the cells
+    /// against it (regions, union, c*); a failure is exit status 1. Takes
+    /// a few times the generation time.
+    #[arg(long)]
+    cross_check: bool,
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
@@ -35,7 +42,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if let Some(c) = d.certificates.iter().find(|c| !c.ok) {
         return Err(Failure::Internal(format!("certificate failed: {}", c.name)));
     }
-    let e = crate::explicit(&sys, &d, args.threads)?;
+    let mut e = crate::explicit(&sys, &d, args.threads)?;
+    if args.cross_check {
+        let outer = &d.outer_vertices.vertices;
+        let cross = ibt::explicit::mplp::cross_check_cells(
+            &e.ibc,
+            d.inner.f(),
+            d.outer.f(),
+            outer,
+            d.outer_volume,
+        );
+        e.checks.extend(cross);
+    }
     let facets: Vec<usize> = e.regions.iter().map(|r| r.region.rows()).collect();
     let body = table::body(&sys, &d, &e);
     // The table is written even when a check fails, so that it can be
