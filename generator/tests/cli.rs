@@ -756,9 +756,16 @@ fn bench_times_both_side_by_side() {
         .collect();
     assert_eq!(names, ["standard", "extended", "smoothed"]);
     for g in governors {
-        assert!(g["explicit_step_ns"]["median"]
-            .as_f64()
-            .is_some_and(|m| m > 0.0));
+        for key in ["explicit_step_ns", "explicit_qp_ns", "online_qp_ns"] {
+            assert!(
+                g[key]["median"].as_f64().is_some_and(|m| m > 0.0),
+                "{key}: {g}"
+            );
+        }
+        assert!(
+            g["qp_ratio_median"].as_f64().is_some_and(|r| r > 0.0),
+            "{g}"
+        );
         assert!(
             g["max_u_difference"].as_f64().is_some_and(|d| d <= 1e-6),
             "{g}"

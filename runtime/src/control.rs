@@ -311,53 +311,9 @@ impl<'t> Controller<'t> {
         let table = self.table;
         let d = &table.data;
         let (n, m) = (d.n(), d.m());
-        for (v, what) in [(x, "state"), (xref_next, "reference")] {
-            if v.len() != n {
-                return Err(StepError::Length(what));
-            }
-            if !v.iter().all(|a| a.is_finite()) {
-                return Err(StepError::NonFinite(what));
-            }
-        }
+        check_inputs(n, x, xref_next)?;
         // 1–2. The governor: x̃ (standard: the current one) and ũ.
-        let (lo, xt_gauge) = match self.extended.as_mut() {
-            None => {
-                // α_lo and (7c)–(7d).
-                for i in 0..n {
-                    self.theta[i] = x[i] - self.xt[i];
-                }
-                let lo = d.outer.gauge(&self.theta);
-                let xt_gauge = d.outer.gauge(&self.xt);
-                let total = lo + xt_gauge;
-                if total.is_nan() || total > 1.0 + RESTORE_TOL {
-                    return Err(StepError::OutsideOuter { gauge: total });
-                }
-                // The QP in ũ (its rate term reads the previous ũ, which
-                // is replaced only once the step has succeeded).
-                self.governor(lo.min(1.0), xref_next)?;
-                self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
-                self.xt_used.copy_from_slice(&self.xt);
-                (lo, xt_gauge)
-            }
-            Some(ext) => {
-                let prev = (self.has_prev && self.settings.rate > 0.0).then_some(&self.ut[..]);
-                ext.solve(
-                    d,
-                    x,
-                    &self.xt,
-                    xref_next,
-                    prev,
-                    self.settings.rate,
-                    self.settings.smoothing,
-                )?;
-                self.ut_new.copy_from_slice(ext.virtual_input());
-                self.xt_used.copy_from_slice(ext.virtual_state());
-                for i in 0..n {
-                    self.theta[i] = x[i] - self.xt_used[i];
-                }
-                (d.outer.gauge(&self.theta), d.outer.gauge(&self.xt_used))
-            }
-        };
+        let (lo, xt_gauge) = self.select_virtual(x, xref_next)?;
         // 3. α.
         let (alpha_lo, alpha_hi) = problem::alpha_interval_from(
             d,
@@ -406,6 +362,64 @@ impl<'t> Controller<'t> {
         })
     }
 
+    /// The reference governor alone at state `x` (steps 1–2 of
+    /// [`Controller::step`]): the virtual input `ũ` it selects. The
+    /// controller's state (virtual state, previous input) is unchanged: for
+    /// timing the governor on its own (`ibt bench`).
+    pub fn governor_input(&mut self, x: &[f64], xref_next: &[f64]) -> Result<&[f64], StepError> {
+        check_inputs(self.table.data.n(), x, xref_next)?;
+        self.select_virtual(x, xref_next)?;
+        Ok(&self.ut_new)
+    }
+
+    /// Steps 1–2, the governor: `x̃` (standard: the current one) into
+    /// `xt_used` and `ũ` into `ut_new`; returns `γ_Ωv(x − x̃)` and
+    /// `γ_Ωv(x̃)`, with `x − x̃` left in `theta`. `x` and `xref_next` are
+    /// checked by the caller.
+    fn select_virtual(&mut self, x: &[f64], xref_next: &[f64]) -> Result<(f64, f64), StepError> {
+        let table = self.table;
+        let d = &table.data;
+        let (n, m) = (d.n(), d.m());
+        match self.extended.as_mut() {
+            None => {
+                // α_lo and (7c)–(7d).
+                for i in 0..n {
+                    self.theta[i] = x[i] - self.xt[i];
+                }
+                let lo = d.outer.gauge(&self.theta);
+                let xt_gauge = d.outer.gauge(&self.xt);
+                let total = lo + xt_gauge;
+                if total.is_nan() || total > 1.0 + RESTORE_TOL {
+                    return Err(StepError::OutsideOuter { gauge: total });
+                }
+                // The QP in ũ (its rate term reads the previous ũ, which
+                // is replaced only once the step has succeeded).
+                self.governor(lo.min(1.0), xref_next)?;
+                self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
+                self.xt_used.copy_from_slice(&self.xt);
+                Ok((lo, xt_gauge))
+            }
+            Some(ext) => {
+                let prev = (self.has_prev && self.settings.rate > 0.0).then_some(&self.ut[..]);
+                ext.solve(
+                    d,
+                    x,
+                    &self.xt,
+                    xref_next,
+                    prev,
+                    self.settings.rate,
+                    self.settings.smoothing,
+                )?;
+                self.ut_new.copy_from_slice(ext.virtual_input());
+                self.xt_used.copy_from_slice(ext.virtual_state());
+                for i in 0..n {
+                    self.theta[i] = x[i] - self.xt_used[i];
+                }
+                Ok((d.outer.gauge(&self.theta), d.outer.gauge(&self.xt_used)))
+            }
+        }
+    }
+
     /// (7) at `α`: the reduced QP with the rate term, the rows relaxed as
     /// the online restoration relaxes them ([`solve_relaxed`]).
     fn governor(&mut self, alpha: f64, r: &[f64]) -> Result<(), StepError> {
@@ -441,4 +455,17 @@ impl<'t> Controller<'t> {
             EXACT_ROOM,
         )
     }
+}
+
+/// A state and a reference of length `n`, finite.
+fn check_inputs(n: usize, x: &[f64], xref_next: &[f64]) -> Result<(), StepError> {
+    for (v, what) in [(x, "state"), (xref_next, "reference")] {
+        if v.len() != n {
+            return Err(StepError::Length(what));
+        }
+        if !v.iter().all(|a| a.is_finite()) {
+            return Err(StepError::NonFinite(what));
+        }
+    }
+    Ok(())
 }

@@ -113,11 +113,18 @@ fn the_control_step_allocates_nothing() {
             })
             .collect();
         let (mut next, mut steps, mut regulated) = (vec![0.0; n], 0, 0);
+        let (mut alone, mut apart) = (vec![0.0; m], 0.0f64);
         let a = t.data.a.clone();
         let b = t.data.b.clone();
         let count = allocations(|| {
             for r in &references {
+                // The governor alone (what `ibt bench` times) leaves the
+                // state as it was and selects the step's ũ.
+                alone.copy_from_slice(ctl.governor_input(&x, r).expect("governor"));
                 let s = ctl.step(&x, r).expect("step");
+                for (a, b) in alone.iter().zip(s.ut) {
+                    apart = apart.max((a - b).abs());
+                }
                 regulated += usize::from(s.region.is_some());
                 for (i, next) in next.iter_mut().enumerate() {
                     *next = (0..n).map(|j| a.get(i, j) * x[j]).sum::<f64>()
@@ -129,6 +136,15 @@ fn the_control_step_allocates_nothing() {
         });
         assert_eq!(steps, references.len());
         assert!(regulated > 0, "{name} {mode:?}: the law was used");
+        let gu = t.data.gu.iter().fold(0.0f64, |s, g| s.max(g.abs()));
+        // To the extended governor's accuracy: its proximal stages stop
+        // within PROX_STALL of their fixed point, and the second call
+        // starts from the first one's active set (7.5e-12 seen on the
+        // triple integrator; 0 for the standard governor).
+        assert!(
+            apart <= 1e-10 * gu,
+            "{name} {mode:?}: the governor alone and the step differ by {apart:.1e}"
+        );
         assert_eq!(
             count, 0,
             "{name} {mode:?}: {count} allocations in {steps} steps"

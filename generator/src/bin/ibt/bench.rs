@@ -1,8 +1,9 @@
 //! `ibt bench SYSTEM TABLE [--json]`: explicit and online, side by side in
 //! one run, on the same sampled points: the control step (the runtime's
 //! against the fully online one, for standard, extended and smoothed
-//! extended IBT), the law alone (`c`, `κ` at `θ`), and point location
-//! (tree and sequential).
+//! extended IBT), the governor alone (the runtime's QP against the online
+//! one), the law alone (`c`, `κ` at `θ`), and point location (tree and
+//! sequential).
 
 use crate::simulate::{law_for, policy, rate, smoothing, PolicyArg};
 use crate::Failure;
@@ -25,8 +26,9 @@ pub struct Args {
     points: usize,
     /// Print one JSON object: explicit_step_ns, online_step_ns (each
     /// {median, p99}, standard IBT), ratio_median, the same for the
-    /// extended and smoothed governors under "governors", and law_*,
-    /// locate_* alike.
+    /// extended and smoothed governors under "governors" (with the
+    /// governor alone: explicit_qp_ns, online_qp_ns, qp_ratio_median), and
+    /// law_*, locate_* alike.
     #[arg(long)]
     json: bool,
 }
@@ -121,6 +123,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             runtime,
             explicit_ns: Vec::new(),
             online_ns: Vec::new(),
+            explicit_qp_ns: Vec::new(),
+            online_qp_ns: Vec::new(),
             worst_u: 0.0,
         });
     }
@@ -160,6 +164,19 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 let _ = fresh(runtime);
                 black_box(runtime.step(black_box(p), &origin).ok());
             }));
+            // The governor alone, at the same data.
+            let standard = g.name == "standard";
+            g.online_qp_ns.push(time(1, || {
+                if standard {
+                    black_box(online.governor_standard(&theta, &zero, &zero).ok());
+                } else {
+                    black_box(online.governor_extended(&theta, &zero, &zero).ok());
+                }
+            }));
+            g.explicit_qp_ns.push(time(REPEATS, || {
+                let _ = fresh(runtime);
+                black_box(runtime.governor_input(black_box(p), &origin).ok());
+            }));
         }
         // The law alone at θ: two LPs and their second stages online, point
         // location and two affine maps explicit.
@@ -186,13 +203,15 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let (median, p99) = quantiles(v);
         json!({"median": median, "p99": p99})
     };
-    let steps: Vec<(&str, (serde_json::Value, serde_json::Value), f64)> = governors
+    type Pair = (serde_json::Value, serde_json::Value);
+    let steps: Vec<(&str, Pair, f64, Pair)> = governors
         .iter_mut()
         .map(|g| {
             (
                 g.name,
                 (q(&mut g.explicit_ns), q(&mut g.online_ns)),
                 g.worst_u,
+                (q(&mut g.explicit_qp_ns), q(&mut g.online_qp_ns)),
             )
         })
         .collect();
@@ -200,7 +219,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let worst_u = steps.iter().map(|s| s.2).fold(0.0, f64::max);
     let law = (q(&mut t.explicit_law), q(&mut t.online_law));
     let locate = (q(&mut t.locate_tree), q(&mut t.locate_sequential));
-    let ratio = |p: &(serde_json::Value, serde_json::Value)| {
+    let ratio = |p: &Pair| {
         p.1["median"].as_f64().unwrap_or(f64::NAN) / p.0["median"].as_f64().unwrap_or(f64::NAN)
     };
     let (step_ratio, law_ratio, locate_ratio) = (ratio(&step), ratio(&law), ratio(&locate));
@@ -214,9 +233,10 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "tree_depth": table.tree.depth, "tree_widest_leaf": table.tree.widest_leaf,
             "max_u_difference": worst_u, "max_kappa_difference": worst_kappa,
             "explicit_step": "the runtime's control step: its own governor QP, the tree, the stored law",
-            "governors": steps.iter().map(|(name, (e, o), du)| json!({
-                "governor": name, "explicit_step_ns": e, "online_step_ns": o,
-                "ratio_median": ratio(&(e.clone(), o.clone())), "max_u_difference": du,
+            "governors": steps.iter().map(|(name, step, du, qp)| json!({
+                "governor": name, "explicit_step_ns": step.0, "online_step_ns": step.1,
+                "ratio_median": ratio(step), "max_u_difference": du,
+                "explicit_qp_ns": qp.0, "online_qp_ns": qp.1, "qp_ratio_median": ratio(qp),
             })).collect::<Vec<_>>(),
             "smoothing": mu,
         });
@@ -236,10 +256,21 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
         println!("                      explicit median / p99      online median / p99    online/explicit");
         let labels = ["step: standard", "step: extended", "step: smoothed"];
+        let qp_labels = [
+            "governor: standard",
+            "governor: extended",
+            "governor: smoothed",
+        ];
         let rows = steps
             .iter()
             .zip(labels)
-            .map(|((_, p, _), label)| (label, p, ratio(p)))
+            .map(|((_, p, _, _), label)| (label, p, ratio(p)))
+            .chain(
+                steps
+                    .iter()
+                    .zip(qp_labels)
+                    .map(|((_, _, _, qp), label)| (label, qp, ratio(qp))),
+            )
             .chain([
                 ("law c, κ at θ", &law, law_ratio),
                 ("point location", &locate, locate_ratio),
@@ -302,6 +333,10 @@ struct Governor<'t> {
     runtime: ibt_runtime::control::Controller<'t>,
     explicit_ns: Vec<f64>,
     online_ns: Vec<f64>,
+    /// The governor alone: the runtime's QP (`Controller::governor_input`)
+    /// and the online one (clarabel and the exact second stages).
+    explicit_qp_ns: Vec<f64>,
+    online_qp_ns: Vec<f64>,
     worst_u: f64,
 }
 

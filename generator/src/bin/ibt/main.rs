@@ -76,11 +76,13 @@ enum Command {
     /// ‖Δκ‖∞, ‖Δu‖∞ ≤ 1e-6·max|gu|), a point is in no region, or a step is
     /// refused; 2 on bad input.
     Verify(verify::Args),
-    /// Time explicit and online side by side in one run: the control step, the law, point location.
+    /// Time explicit and online side by side in one run: the control step, the governor, the law, point location.
     ///
-    /// At sampled points θ of Ωv: the standard-IBT step at x = θ, x̃ = 0
-    /// (the runtime's: its own governor QP, the tree, the stored law;
-    /// against the fully online step), the law alone (c and κ: two LPs with their second stages online;
+    /// At sampled points θ of Ωv, for the standard, extended and smoothed
+    /// governors: the step at x = θ, x̃ = 0 (the runtime's: its own governor
+    /// QP, the tree, the stored law; against the fully online step), the
+    /// governor alone (the runtime's QP against clarabel's with the exact
+    /// second stages), the law alone (c and κ: two LPs with their second stages online;
     /// point location and the stored affine maps explicit), and point
     /// location (the table's tree against sequential search). Median and
     /// 99th percentile per call, and their ratio; the largest differences of
