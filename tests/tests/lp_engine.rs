@@ -342,3 +342,45 @@ fn round_off_entries_do_not_set_the_scales() {
         -s.objective
     );
 }
+
+/// The feasibility LP behind a failed least-norm selection (a two-cart
+/// system's IBC cell, the QP projected onto a null space): two nearly equal
+/// upper bounds on `z`, and rows whose coefficients are round-off (1e-19)
+/// beside a right-hand side of 0.4. While those rows set their own scale
+/// (4e9) and so every right-hand side's, the engine answered "optimal" at
+/// `z = −1.3644111`, outside the tighter bound `0.2304 z ≤ −0.3143`
+/// (`z ≤ −1.3644121`) by 2.2e-7. By hand: the feasible set is
+/// `[−1.4962852, −1.3644121]`.
+#[test]
+fn rows_of_round_off_beside_their_right_hand_side_do_not_set_the_scales() {
+    let rows: [(f64, f64); 8] = [
+        (0.23035582675275262, -0.3143002735866933),
+        (0.167870183291406, -0.22904394310370796),
+        (-0.00876229211193738, 0.013110887679327887),
+        (0.09167376438075409, -0.12277539685734395),
+        (-1.5289876141603334e-19, 0.40001019303547714),
+        (1.7020442974302167e-18, 1.5999898069645697),
+        (-4.49938413344107e-18, 0.37615631310731434),
+        (0.0, 1.0945101507245099),
+    ];
+    let a = DMatrix::from_fn(rows.len(), 1, |i, _| rows[i].0);
+    let b = DVector::from_fn(rows.len(), |i, _| rows[i].1);
+    let (lo, hi) = (
+        0.013110887679327887 / -0.00876229211193738,
+        -0.3143002735866933 / 0.23035582675275262,
+    );
+    for (c, want) in [(0.0, None), (1.0, Some(lo)), (-1.0, Some(hi))] {
+        let s = Lp::inequalities(DVector::from_element(1, c), a.clone(), b.clone())
+            .solve()
+            .expect("solves");
+        assert_eq!(s.status, LpStatus::Optimal);
+        let z = s.x[0];
+        assert!(
+            z >= lo - 1e-12 && z <= hi + 1e-12,
+            "c = {c}: z = {z} outside [{lo}, {hi}]"
+        );
+        if let Some(w) = want {
+            assert!((z - w).abs() <= 1e-12, "c = {c}: z = {z}, optimum {w}");
+        }
+    }
+}

@@ -467,12 +467,19 @@ impl Scaled {
         // scale the column by 1e7, and on the scaled data the verification
         // then let a multiplier of −3e-3 pass (a wrong optimum, seen in
         // `minimal` on a thin region).
-        let significant = |m: &DMatrix<f64>| {
+        // Likewise a row whose coefficients are all round-off next to its
+        // right-hand side (`1.5e-19·x ≤ 0.4`, a constraint of a QP projected
+        // onto a null space it is constant on): its coefficients would set
+        // its scale to 4e9, the right-hand sides would all be divided by
+        // that, and the verification then passed a point 2e-7 outside an
+        // ordinary row. It is `0 ≤ b_i` to the data's precision, and scaled
+        // by its right-hand side alone.
+        let significant = |m: &DMatrix<f64>, rhs: &DVector<f64>| {
             DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| {
-                m[(i, j)].abs() > SCALE_RHS_FLOOR * m.row(i).amax()
+                m[(i, j)].abs() > SCALE_RHS_FLOOR * m.row(i).amax().max(rhs[i].abs())
             })
         };
-        let (sig_a, sig_e) = (significant(&lp.a), significant(&lp.e));
+        let (sig_a, sig_e) = (significant(&lp.a, &lp.b), significant(&lp.e, &lp.f));
         for round in 0..4 {
             let geometric = round < 3;
             let factor = |v: &mut dyn Iterator<Item = f64>| {
