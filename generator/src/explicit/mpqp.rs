@@ -493,7 +493,16 @@ pub fn explore(
                 // boundary): step further across the facet, up to MAX_STEP;
                 // the first seed is nudged toward the centre instead.
                 match current.across {
-                    Some((mid, normal)) if current.step * 10.0 <= MAX_STEP => {
+                    // Only inside the domain: near its boundary a longer
+                    // step leaves it, and there the problem has no point
+                    // at all (seen: "infeasible" 3e-4 outside a cell of a
+                    // two-cart system).
+                    Some((mid, normal))
+                        if current.step * 10.0 <= MAX_STEP
+                            && domain.violation(
+                                &(&mid + &normal * (current.step * 10.0 * diameter)),
+                            ) < 0.0 =>
+                    {
                         let step = current.step * 10.0;
                         seeds.push(Seed {
                             point: &mid + &normal * (step * diameter),

@@ -438,12 +438,16 @@ pub const VOLUME_INCIDENCE_TOL: f64 = 1e-9;
 
 /// The volume of a minimal polytope `p` with its vertices `vrep`: from the
 /// incidence of the vertices on `p`'s own rows (to [`VOLUME_INCIDENCE_TOL`]),
-/// when that face lattice has the diamond property; else from the points'
-/// own incidence ([`volume_of`]); else from the walk's tight sets. The rows
-/// are exact, the vertices nearly so: the polar of the points (its tight
-/// tolerance 1e-11) dropped a vertex 1.7e-11 off a quadrilateral facet of a
-/// vertex-LP piece, and the volume came out 28 % short (a face of the
-/// 4-state coupled masses' `Ωv`).
+/// when that face lattice has the diamond property; else from the walk's
+/// tight sets, when theirs has it; else from the points alone
+/// ([`volume_of`]). The rows are exact, the vertices nearly so: the polar
+/// of the points (its tight tolerance 1e-11) dropped a vertex 1.7e-11 off a
+/// quadrilateral facet of a vertex-LP piece, and the volume came out 28 %
+/// short (a face of the 4-state coupled masses' `Ωv`); on a sliver whose
+/// vertices come in pairs 1.5e-8 apart (a least-norm piece of a two-cart
+/// system) the rows' incidence fails the diamond check and the polar of
+/// the points gave 0 for a volume of 5.1e-5, where the walk's tight sets
+/// give it right.
 pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
     let unscaled = DVector::from_element(p.dim(), 1.0);
     let slacks = p.scaled_slacks(&vrep.vertices, &unscaled);
@@ -454,12 +458,87 @@ pub fn polytope_volume(p: &Polytope, vrep: &VRep) -> f64 {
                 .collect()
         })
         .collect();
-    let lattice = crate::geometry::lattice::Lattice::new(&on_row, p.dim());
-    if lattice.check().is_ok() {
-        return lattice.volume(&vrep.vertices);
+    for on_row in [on_row, vrep.on_rows(p.rows())] {
+        let lattice = crate::geometry::lattice::Lattice::new(&on_row, p.dim());
+        if lattice.check().is_ok() {
+            return lattice.volume(&vrep.vertices);
+        }
     }
     volume_of(&vrep.vertices).unwrap_or_else(|_| {
         crate::geometry::lattice::Lattice::new(&vrep.on_rows(p.rows()), p.dim())
             .volume(&vrep.vertices)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// A least-norm piece of a two-cart system's IBC cell: a sliver whose
+    /// eight vertices come in pairs 1.5e-8 apart. The incidence on its rows
+    /// fails the diamond check there, and the polar of the points gave a
+    /// volume of 0; the walk's own tight sets give qhull's 5.1091414e-5
+    /// (scipy.spatial.ConvexHull of the same vertices).
+    #[test]
+    fn sliver_with_paired_vertices_has_its_volume() {
+        let rows = [
+            [
+                -0.15103805732041706,
+                0.5150635403284414,
+                -0.398948108364187,
+                -0.7434631540956441,
+            ],
+            [
+                -0.01752211905104527,
+                0.5186090556905195,
+                -0.4035274160733143,
+                -0.7535935556896323,
+            ],
+            [
+                -6.637468352467224e-13,
+                -1.7901236048370248e-12,
+                -2.0529355992162236e-11,
+                -1.0,
+            ],
+            [
+                0.01632133667559609,
+                -0.6076261483035491,
+                0.37587387669140215,
+                0.699459010012661,
+            ],
+            [
+                0.020404133517168382,
+                0.035956591128081014,
+                0.45341354159419417,
+                0.8903409207651144,
+            ],
+            [
+                0.07956266719886104,
+                -0.20689816665955205,
+                0.454031236694271,
+                0.8629707797642923,
+            ],
+        ];
+        let g = [
+            1.2671603170986332,
+            1.0179869401893797,
+            0.999999999979325,
+            -1.060326194875228,
+            -0.5765738321459155,
+            -0.9041222624080149,
+        ];
+        let p = Polytope::new(
+            DMatrix::from_fn(6, 4, |i, j| rows[i][j]),
+            DVector::from_row_slice(&g),
+        )
+        .unwrap();
+        let vrep = vertices(&p).unwrap();
+        let volume = polytope_volume(&p, &vrep);
+        let qhull = 5.109141415778655e-05;
+        assert!(
+            (volume - qhull).abs() <= 1e-6 * qhull,
+            "volume {volume:e}, qhull {qhull:e}"
+        );
+    }
 }
