@@ -46,12 +46,14 @@ use nalgebra::{DMatrix, DVector};
 
 /// A row is tight at the lexicographic optimum when its slack is below
 /// the first of these, relative to `1 + |rhs|`, whose tight rows hold a
-/// lexicographic basis (the stage LPs are verified to 1e-9 of their terms;
-/// seeds lie 1e-9 of `Ωv` or more from a region's boundary).
+/// lexicographic basis (the stage LPs are verified to 1e-9 of their terms
+/// and each stage has [`STAGE_ROOM`] to move in).
 pub const TIGHT_TOLS: [f64; 3] = [1e-9, 1e-7, 1e-5];
 /// Each stage of the lexicographic optimum fixes its objective to its
 /// optimum plus this, relative to `1 + |optimum|`: room for the LP's own
-/// round-off, far below any step between vertices of the optimal face.
+/// round-off (at 1e-11 and 1e-9 a last stage on a thin face was refused as
+/// infeasible by 2e-10), far below any step between vertices of the
+/// optimal face.
 pub const STAGE_ROOM: f64 = 1e-8;
 /// The multipliers of the chosen basis, recomputed from scratch, must be
 /// lexicographically positive with entries below this (relative to a
@@ -151,7 +153,8 @@ impl IbcLp {
         let rhs = &self.w + &self.s * theta;
         // The rows within a tolerance of tight, the tolerance widened until
         // their cone holds a lexicographic basis: the stage LPs' room lets
-        // the optimum drift off a vertex of a thin face by 1e-9. A row taken
+        // the optimum drift off a vertex of a thin face (a row 1.2e-9 from
+        // tight was missed at 1e-9, on a random 3-state system). A row taken
         // in wrongly gives a basis whose point is not feasible at the seed,
         // and a region that does not hold it, which the exploration refuses.
         let slack: Vec<f64> = (0..self.g.nrows())
