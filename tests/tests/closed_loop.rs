@@ -66,6 +66,14 @@ fn closed_loop_four_state_standard() {
 fn closed_loop_four_state_extended() {
     closed_loop_properties("four_state", Mode::Extended, RUNS, STEPS, TOL);
 }
+#[test]
+fn closed_loop_quadruple_tank_standard() {
+    closed_loop_properties("quadruple_tank", Mode::Standard, RUNS, STEPS, TOL);
+}
+#[test]
+fn closed_loop_quadruple_tank_extended() {
+    closed_loop_properties("quadruple_tank", Mode::Extended, RUNS, STEPS, TOL);
+}
 
 /// A positive semi-definite `Qg` (the set-point weight of docs/method.md:
 /// the position only), standard IBT: the closed-loop properties hold and no

@@ -18,6 +18,7 @@ fn scenarios(name: &str) -> Vec<&'static str> {
         "double_integrator" => vec!["paper", "model_inside", "steps", "sinusoid"],
         "four_state" => vec!["four_state"],
         "five_state" => vec!["five_state"],
+        "quadruple_tank" => vec!["quadruple_tank"],
         "triple_integrator" => vec!["triple_integrator"],
         "two_input" => vec!["two_input"],
         "unstable" => vec!["unstable"],

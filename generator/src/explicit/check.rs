@@ -21,6 +21,7 @@ use crate::sets::certificate::Certificate;
 use crate::sets::design::Design;
 use crate::system::System;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// Volumes add up to `vol(Ωv)` to this, relative (issue 9).
 pub const PARTITION_VOLUME_TOL: f64 = 1e-9;
@@ -88,7 +89,7 @@ fn c_star_and_slope(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f6
     let near: Vec<&super::ibc::IbcPiece> = ibc
         .pieces
         .iter()
-        .filter(|p| p.region.scaled_violation(theta, sigma) <= SHARED_TOL)
+        .filter(|p| p.region.scaled_within(theta, sigma, SHARED_TOL))
         .collect();
     let pieces = if near.is_empty() {
         ibc.pieces.iter().collect()
@@ -204,28 +205,33 @@ fn closed_loop_excess(
     regions: &[Region],
     data: &CheckData<'_>,
 ) -> (f64, f64, f64) {
-    let (mut u_excess, mut x_excess, mut c_increase) =
-        (f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-    for r in regions {
-        for v in &r.vertices {
-            let kappa = r.kappa(v, data.sets);
-            let fu = data.fu * &kappa;
-            for i in 0..fu.len() {
-                u_excess = u_excess.max((fu[i] - data.gu[i]) / data.gu[i]);
+    let worst = |a: (f64, f64, f64), b: (f64, f64, f64)| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2));
+    let none = (f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    // Regions in parallel: a maximum does not depend on the order.
+    regions
+        .par_iter()
+        .map(|r| {
+            let (mut u_excess, mut x_excess, mut c_increase) = none;
+            for v in &r.vertices {
+                let kappa = r.kappa(v, data.sets);
+                let fu = data.fu * &kappa;
+                for i in 0..fu.len() {
+                    u_excess = u_excess.max((fu[i] - data.gu[i]) / data.gu[i]);
+                }
+                let next = data.a * v + data.b * &kappa;
+                x_excess = x_excess.max((data.fv * &next).max() - 1.0);
+                // c* of the point pulled back onto Ωv: the excess outside is
+                // the check above, and the steep planes of sliver cells (slopes
+                // of 1e5) would turn a 1e-8 excess into a false increase of c.
+                let gauge = (data.fv * &next).max().max(1.0);
+                let next = next / gauge;
+                let (c_next, steepest) = c_star_and_slope(ibc, &next, &data.sigma);
+                let room = steepest * POINT_ROUNDOFF * next.component_div(&data.sigma).amax();
+                c_increase = c_increase.max(c_next - r.c(v) - room);
             }
-            let next = data.a * v + data.b * &kappa;
-            x_excess = x_excess.max((data.fv * &next).max() - 1.0);
-            // c* of the point pulled back onto Ωv: the excess outside is
-            // the check above, and the steep planes of sliver cells (slopes
-            // of 1e5) would turn a 1e-8 excess into a false increase of c.
-            let gauge = (data.fv * &next).max().max(1.0);
-            let next = next / gauge;
-            let (c_next, steepest) = c_star_and_slope(ibc, &next, &data.sigma);
-            let room = steepest * POINT_ROUNDOFF * next.component_div(&data.sigma).amax();
-            c_increase = c_increase.max(c_next - r.c(v) - room);
-        }
-    }
-    (u_excess, x_excess, c_increase)
+            (u_excess, x_excess, c_increase)
+        })
+        .reduce(|| none, worst)
 }
 
 /// The largest differences of `c` and of `κ` (relative to `max|gu|`)
@@ -234,18 +240,23 @@ fn closed_loop_excess(
 /// facet shows at its vertices (the laws are affine on the facet).
 fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> (f64, f64) {
     let gu = data.gu.amax();
-    let (mut c_gap, mut k_gap) = (0.0f64, 0.0f64);
-    for (a, r) in regions.iter().enumerate() {
-        for v in &r.vertices {
-            let (c, kappa) = (r.c(v), r.kappa(v, data.sets));
-            for (b, q) in regions.iter().enumerate() {
-                if a == b || q.region.scaled_violation(v, &data.sigma) > SHARED_TOL {
-                    continue;
+    // Regions in parallel: a maximum does not depend on the order.
+    regions
+        .par_iter()
+        .enumerate()
+        .map(|(a, r)| {
+            let (mut c_gap, mut k_gap) = (0.0f64, 0.0f64);
+            for v in &r.vertices {
+                let (c, kappa) = (r.c(v), r.kappa(v, data.sets));
+                for (b, q) in regions.iter().enumerate() {
+                    if a == b || !q.region.scaled_within(v, &data.sigma, SHARED_TOL) {
+                        continue;
+                    }
+                    c_gap = c_gap.max((q.c(v) - c).abs());
+                    k_gap = k_gap.max((q.kappa(v, data.sets) - &kappa).amax() / gu);
                 }
-                c_gap = c_gap.max((q.c(v) - c).abs());
-                k_gap = k_gap.max((q.kappa(v, data.sets) - &kappa).amax() / gu);
             }
-        }
-    }
-    (c_gap, k_gap)
+            (c_gap, k_gap)
+        })
+        .reduce(|| (0.0, 0.0), |x, y| (x.0.max(y.0), x.1.max(y.1)))
 }

@@ -505,14 +505,23 @@ pub fn merged_count(regions: &[Region]) -> Result<usize, ExplicitError> {
             .max(a.c_law.amax())
             .max(a.c_offset.abs())
             .max(f64::MIN_POSITIVE);
+        let close = |x: &[f64], y: &[f64]| {
+            x.iter()
+                .zip(y)
+                .all(|(p, q)| (p - q).abs() <= SAME_LAW_TOL * scale)
+        };
         // The offsets are values at each region's own centre: b's laws
-        // are compared at a's.
+        // are compared at a's. The slopes first, without allocating: most
+        // pairs differ there.
+        if !close(a.c_law.as_slice(), b.c_law.as_slice())
+            || !close(a.kappa_law.as_slice(), b.kappa_law.as_slice())
+        {
+            return false;
+        }
         let shift = &a.centre - &b.centre;
         let b_kappa = &b.kappa_law * &shift + &b.kappa_offset;
         let b_c = b.c_law.dot(&shift) + b.c_offset;
-        (&a.kappa_law - &b.kappa_law).amax() <= SAME_LAW_TOL * scale
-            && (&a.kappa_offset - b_kappa).amax() <= SAME_LAW_TOL * scale
-            && (&a.c_law - &b.c_law).amax() <= SAME_LAW_TOL * scale
+        close(a.kappa_offset.as_slice(), b_kappa.as_slice())
             && (a.c_offset - b_c).abs() <= SAME_LAW_TOL * scale
     };
     // Each group: a representative region, its points and volume.

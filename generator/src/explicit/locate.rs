@@ -41,6 +41,9 @@ pub const SPLIT_EPS: f64 = 1e-12;
 /// spread over its regions' facets (the tree's quality barely changes
 /// beyond it; its build time grows with it).
 pub const MAX_CANDIDATES: usize = 96;
+/// A node with at least this many regions tries its candidate splits in
+/// parallel; smaller ones cost less than handing them out.
+pub const PARALLEL_NODE: usize = 64;
 
 /// The tree over `regions`, a partition of `Ωv` with vertices `outer`.
 pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, ExplicitError> {
@@ -63,21 +66,12 @@ pub fn tree(regions: &[Region], outer: &[DVector<f64>]) -> Result<LocateTree, Ex
                 .collect()
         })
         .collect();
-    let mut b = Builder {
+    let b = Builder {
         regions,
         vertices: &vertices,
         eps,
-        tree: LocateTree {
-            tolerance: LOCATE_TOL,
-            nodes: Vec::new(),
-            planes: Vec::new(),
-            candidates: Vec::new(),
-            depth: 0,
-            widest_leaf: 0,
-        },
     };
-    b.grow((0..regions.len() as u32).collect(), &[], 0)?;
-    Ok(b.tree)
+    b.grow((0..regions.len() as u32).collect(), &[], 0)
 }
 
 struct Builder<'a> {
@@ -85,7 +79,6 @@ struct Builder<'a> {
     vertices: &'a [Vec<DVector<f64>>],
     /// [`SPLIT_EPS`] times the width of `Ωv` across each region's facets.
     eps: Vec<Vec<f64>>,
-    tree: LocateTree,
 }
 
 /// A split: the hyperplane `a'θ ≤ b`, its margin, and the regions on each
@@ -98,16 +91,59 @@ struct Split {
     above: Vec<u32>,
 }
 
+/// An empty tree, to append nodes to.
+fn empty() -> LocateTree {
+    LocateTree {
+        tolerance: LOCATE_TOL,
+        nodes: Vec::new(),
+        planes: Vec::new(),
+        candidates: Vec::new(),
+        depth: 0,
+        widest_leaf: 0,
+    }
+}
+
+/// Appends `sub`, a tree of its own, to `tree`: its node, plane and
+/// candidate indices shifted past `tree`'s. A tree built as node, then
+/// the subtree below, then the one above is node for node the tree a
+/// depth-first walk would have built in place.
+fn append(tree: &mut LocateTree, sub: LocateTree, n: usize) {
+    let (nodes, planes, candidates) = (
+        tree.nodes.len() as u32,
+        (tree.planes.len() / (n + 1)) as u32,
+        tree.candidates.len() as u32,
+    );
+    tree.nodes
+        .extend(sub.nodes.into_iter().map(|node| match node {
+            Node::Split {
+                plane,
+                below,
+                above,
+            } => Node::Split {
+                plane: plane + planes,
+                below: below + nodes,
+                above: above + nodes,
+            },
+            Node::Leaf { first, len } => Node::Leaf {
+                first: first + candidates,
+                len,
+            },
+        }));
+    tree.planes.extend(sub.planes);
+    tree.candidates.extend(sub.candidates);
+    tree.depth = tree.depth.max(sub.depth);
+    tree.widest_leaf = tree.widest_leaf.max(sub.widest_leaf);
+}
+
 impl Builder<'_> {
-    /// Adds the subtree of `regions` in the cell `cell` (rows `a'θ ≤ b`)
-    /// at depth `depth`; returns its index.
+    /// The subtree of `regions` in the cell `cell` (rows `a'θ ≤ b`) at
+    /// depth `depth`, its root first.
     fn grow(
-        &mut self,
+        &self,
         regions: Vec<u32>,
         cell: &[(DVector<f64>, f64)],
         depth: u32,
-    ) -> Result<u32, ExplicitError> {
-        let index = self.tree.nodes.len() as u32;
+    ) -> Result<LocateTree, ExplicitError> {
         let split = match self.best_split(&regions) {
             Some(s) if regions.len() > LEAF_SIZE && depth < MAX_DEPTH => {
                 Some(self.in_cell(s, cell)?)
@@ -116,31 +152,43 @@ impl Builder<'_> {
         };
         // The exact sides may separate less than the vertices promised.
         let split = split.filter(|s| s.below.len().max(s.above.len()) < regions.len());
+        let mut tree = empty();
         let Some(s) = split else {
-            self.tree.nodes.push(Node::Leaf {
-                first: self.tree.candidates.len() as u32,
+            tree.nodes.push(Node::Leaf {
+                first: 0,
                 len: regions.len() as u32,
             });
-            self.tree.candidates.extend_from_slice(&regions);
-            self.tree.depth = self.tree.depth.max(depth);
-            self.tree.widest_leaf = self.tree.widest_leaf.max(regions.len() as u32);
-            return Ok(index);
+            tree.depth = depth;
+            tree.widest_leaf = regions.len() as u32;
+            tree.candidates = regions;
+            return Ok(tree);
         };
-        let plane = (self.tree.planes.len() / (s.a.len() + 1)) as u32;
-        self.tree.planes.extend(s.a.iter().copied());
-        self.tree.planes.push(s.b);
-        self.tree.nodes.push(Node::Leaf { first: 0, len: 0 }); // replaced below
-        let mut sub = cell.to_vec();
-        sub.push((s.a.clone(), s.b));
-        let below = self.grow(s.below, &sub, depth + 1)?;
-        *sub.last_mut().expect("pushed") = (-&s.a, -s.b);
-        let above = self.grow(s.above, &sub, depth + 1)?;
-        self.tree.nodes[index as usize] = Node::Split {
-            plane,
-            below,
-            above,
+        let n = s.a.len();
+        tree.planes.extend(s.a.iter().copied());
+        tree.planes.push(s.b);
+        tree.nodes.push(Node::Leaf { first: 0, len: 0 }); // replaced below
+        let (mut below_cell, mut above_cell) = (cell.to_vec(), cell.to_vec());
+        below_cell.push((s.a.clone(), s.b));
+        above_cell.push((-&s.a, -s.b));
+        let grow_below = || self.grow(s.below, &below_cell, depth + 1);
+        let grow_above = || self.grow(s.above, &above_cell, depth + 1);
+        // The two sides of a big node in parallel; spliced in the same
+        // order either way, so the tree does not depend on the threads.
+        let (below, above) = if regions.len() >= PARALLEL_NODE {
+            rayon::join(grow_below, grow_above)
+        } else {
+            (grow_below(), grow_above())
         };
-        Ok(index)
+        let below_root = tree.nodes.len() as u32;
+        append(&mut tree, below?, n);
+        let above_root = tree.nodes.len() as u32;
+        append(&mut tree, above?, n);
+        tree.nodes[0] = Node::Split {
+            plane: 0,
+            below: below_root,
+            above: above_root,
+        };
+        Ok(tree)
     }
 
     /// `s` with the sides of the regions that straddle it decided on their
@@ -196,16 +244,25 @@ impl Builder<'_> {
             .flat_map(|&k| (0..self.regions[k as usize].region.rows()).map(move |i| (k, i)))
             .collect();
         let stride = facets.len().div_ceil(MAX_CANDIDATES).max(1);
-        let mut best: Option<((usize, usize), Split)> = None;
-        for &(k, i) in facets.iter().step_by(stride) {
+        let candidates: Vec<(u32, usize)> = facets.into_iter().step_by(stride).collect();
+        let try_split = |&(k, i): &(u32, usize)| {
             let r = &self.regions[k as usize].region;
             let a: DVector<f64> = r.f().row(i).transpose();
-            let b = r.g()[i];
-            let s = self.split_by(regions, a, b, self.eps[k as usize][i]);
-            if s.below.len().max(s.above.len()) == regions.len() {
-                continue; // separates nothing
-            }
-            let score = split_score(regions.len(), s.below.len(), s.above.len());
+            let s = self.split_by(regions, a, r.g()[i], self.eps[k as usize][i]);
+            // A split that separates nothing is no candidate.
+            (s.below.len().max(s.above.len()) < regions.len())
+                .then(|| (split_score(regions.len(), s.below.len(), s.above.len()), s))
+        };
+        // The candidates of a big node in parallel (its splits are the
+        // tree's cost); either way the first of the best scores wins, so
+        // the tree does not depend on the number of threads.
+        let scored: Vec<Option<((usize, usize), Split)>> = if regions.len() >= PARALLEL_NODE {
+            candidates.par_iter().map(try_split).collect()
+        } else {
+            candidates.iter().map(try_split).collect()
+        };
+        let mut best: Option<((usize, usize), Split)> = None;
+        for (score, s) in scored.into_iter().flatten() {
             if !matches!(&best, Some((q, _)) if *q <= score) {
                 best = Some((score, s));
             }

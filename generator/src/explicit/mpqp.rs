@@ -36,9 +36,16 @@ pub const STATIONARY_TOL: f64 = 1e-12;
 /// A region row whose coefficients are below this, relative to the sizes
 /// of the data that made it, is constant on the cell (module docs).
 pub const ROW_ZERO_TOL: f64 = 1e-10;
-/// A region row with slack above `−REDUNDANT_TOL` (relative) at every
-/// vertex of the cell is redundant on it: vertices are accurate to 1e-12.
-pub const REDUNDANT_TOL: f64 = 1e-11;
+/// A region row cuts the domain when some vertex of the domain violates it
+/// by more than this (relative to the vertex's size); one that holds at
+/// every vertex to this holds on the domain to round-off and is left out.
+/// The law's rows are accurate to ~1e-9 where the problem is degenerate
+/// (seen: a row of the vertex LP through an edge of a sliver face of a
+/// vehicle model's `Ωv`, 1.3e-9 outside two of its vertices, which cut a
+/// strip of 1.2e-9 of the face off the only piece, and no seed can reach
+/// a strip that thin); a genuine cut that shallow moves the law by that
+/// distance times its slope, which the partition checks bound.
+pub const CUT_TOL: f64 = 1e-8;
 /// The KKT residual accepted, for a unit right-hand side.
 pub const KKT_TOL: f64 = 1e-9;
 /// A row adds to a support when its distance from the span of the rows
@@ -379,10 +386,10 @@ impl LawRows<'_> {
 }
 
 /// The polytope of `domain`'s rows and the rows `extra` that cut it (at
-/// some vertex of the domain), every row of unit norm. A row that holds
-/// at every vertex of the domain is redundant there: left in, the
-/// hundreds of such rows (every constraint of the problem gives one) make
-/// the region's LPs large and fragile.
+/// some vertex of the domain, by more than [`CUT_TOL`]), every row of unit
+/// norm. A row that holds at every vertex of the domain is redundant
+/// there: left in, the hundreds of such rows (every constraint of the
+/// problem gives one) make the region's LPs large and fragile.
 pub(super) fn region_of(
     domain: &Polytope,
     domain_vertices: &[DVector<f64>],
@@ -398,7 +405,7 @@ pub(super) fn region_of(
                 && (*k < domain_rows
                     || domain_vertices
                         .iter()
-                        .any(|v| f.dot(v) - g > -REDUNDANT_TOL * f.norm() * (1.0 + v.amax())))
+                        .any(|v| f.dot(v) - g > CUT_TOL * f.norm() * (1.0 + v.amax())))
         })
         .map(|(_, (f, g))| {
             let norm = f.norm();

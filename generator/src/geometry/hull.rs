@@ -332,11 +332,109 @@ pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
         f.row_mut(i).copy_from(&(a / norm).transpose());
         h[i] = (1.0 + a.dot(&mean)) / norm;
     }
-    Ok(HRep {
-        f,
-        h,
-        on_row: normals.incidence,
-    })
+    let size = points
+        .iter()
+        .map(|p| (p - &mean).amax())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let (f, h, on_row) = merged_rows(f, h, normals.incidence, size);
+    let on_row = completed_incidence(points, size, &f, &h, on_row);
+    Ok(HRep { f, h, on_row })
+}
+
+/// Two facets of a hull are one when their unit normals agree to this and
+/// their offsets to this times the points' size. The polar's own duplicate
+/// test ([`DUPLICATE_TOL`]) is absolute on normals whose size is the
+/// inverse of the hull's thickness: a thin 4-D cell of a vehicle model
+/// had one facet listed 25 times, normals 1e-12 apart, and its Chebyshev
+/// LP failed on the near-copies.
+pub const ROW_DUPLICATE_TOL: f64 = 1e-9;
+
+/// `f x ≤ h` with the rows that are one facet ([`ROW_DUPLICATE_TOL`])
+/// merged into the first of them, their points united.
+fn merged_rows(
+    f: DMatrix<f64>,
+    h: DVector<f64>,
+    on_row: Vec<Vec<usize>>,
+    size: f64,
+) -> (DMatrix<f64>, DVector<f64>, Vec<Vec<usize>>) {
+    let mut keep: Vec<usize> = Vec::new();
+    let mut merged: Vec<Vec<usize>> = Vec::new();
+    for i in 0..f.nrows() {
+        let same = keep.iter().position(|&j| {
+            (h[i] - h[j]).abs() <= ROW_DUPLICATE_TOL * size
+                && f.row(i)
+                    .iter()
+                    .zip(f.row(j).iter())
+                    .all(|(a, b)| (a - b).abs() <= ROW_DUPLICATE_TOL)
+        });
+        match same {
+            Some(k) => {
+                for &p in &on_row[i] {
+                    if !merged[k].contains(&p) {
+                        merged[k].push(p);
+                    }
+                }
+            }
+            None => {
+                keep.push(i);
+                merged.push(on_row[i].clone());
+            }
+        }
+    }
+    if keep.len() == f.nrows() {
+        return (f, h, on_row);
+    }
+    let f = DMatrix::from_fn(keep.len(), f.ncols(), |r, c| f[(keep[r], c)]);
+    let h = DVector::from_fn(keep.len(), |r, _| h[keep[r]]);
+    (f, h, merged)
+}
+
+/// A point lies on a facet of its hull when within this of it, relative to
+/// the points' size: the facets are fitted through points accurate to
+/// round-off, and a point off a facet is at least the hull's inradius away.
+pub const FACET_INCIDENCE_TOL: f64 = 1e-10;
+
+/// The polar's incidence, completed by the points that lie on a facet to
+/// [`FACET_INCIDENCE_TOL`] when the face lattice of the result is thin.
+/// The polar judges tightness on the normals' scale, which is the inverse
+/// of the hull's thickness: on a thin cell of a 4-D partition it left a
+/// point 4e-13 (relative) off a facet out of it, so that the point was on
+/// three facets only — no vertex of a 4-D polytope — and the cuts of that
+/// cell, reading their incidence off the rows, doubled its volume (the
+/// quadruple tank in other units).
+fn completed_incidence(
+    points: &[DVector<f64>],
+    size: f64,
+    f: &DMatrix<f64>,
+    h: &DVector<f64>,
+    polar: Vec<Vec<usize>>,
+) -> Vec<Vec<usize>> {
+    let n = f.ncols();
+    let mut completed = polar.clone();
+    for (i, on) in completed.iter_mut().enumerate() {
+        for (k, p) in points.iter().enumerate() {
+            let slack = h[i]
+                - f.row(i)
+                    .iter()
+                    .zip(p.iter())
+                    .map(|(a, x)| a * x)
+                    .sum::<f64>();
+            if slack.abs() <= FACET_INCIDENCE_TOL * size && !on.contains(&k) {
+                on.push(k);
+            }
+        }
+        on.sort_unstable();
+    }
+    if completed != polar
+        && crate::geometry::lattice::Lattice::new(&completed, n)
+            .check()
+            .is_ok()
+    {
+        completed
+    } else {
+        polar
+    }
 }
 
 /// The extent of a point set along each coordinate, `σ_i = max_k |p_k,i|`.

@@ -217,12 +217,27 @@ impl Polytope {
     /// coordinate, whatever units each is written in.
     pub fn scaled_violation(&self, x: &DVector<f64>, sigma: &DVector<f64>) -> f64 {
         (0..self.rows())
-            .map(|i| {
-                let fi = self.f.row(i);
-                let norm = fi.transpose().component_mul(sigma).norm();
-                (fi.dot(&x.transpose()) - self.g[i]) / norm.max(f64::MIN_POSITIVE)
-            })
+            .map(|i| self.row_scaled_violation(i, x, sigma))
             .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Whether `x` violates no row by more than `tol` as a distance scaled
+    /// by `σ` ([`Polytope::scaled_violation`] `≤ tol`), stopping at the
+    /// first row that it does: the partition checks ask it of every region
+    /// at every vertex, and most regions fail on their first rows.
+    pub fn scaled_within(&self, x: &DVector<f64>, sigma: &DVector<f64>, tol: f64) -> bool {
+        (0..self.rows()).all(|i| self.row_scaled_violation(i, x, sigma) <= tol)
+    }
+
+    /// Row `i`'s term of [`Polytope::scaled_violation`], without allocating.
+    fn row_scaled_violation(&self, i: usize, x: &DVector<f64>, sigma: &DVector<f64>) -> f64 {
+        let (mut dot, mut norm2) = (0.0, 0.0);
+        for j in 0..self.dim() {
+            let f = self.f[(i, j)];
+            dot += f * x[j];
+            norm2 += (f * sigma[j]) * (f * sigma[j]);
+        }
+        (dot - self.g[i]) / norm2.sqrt().max(f64::MIN_POSITIVE)
     }
 
     /// `(f_i'v_k − g_i)/(‖f_i ⊙ σ‖·s)` for every row `i` (a matrix row) and
