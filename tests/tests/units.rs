@@ -197,7 +197,8 @@ fn trajectories_do_not_depend_on_units() {
 /// The explicit law does not depend on units either: every shipped system,
 /// states in thousandths and inputs in thousands (and, separately, each
 /// coordinate in a unit of its own), gives as many regions, passes the
-/// same checks, and its table — loaded, located and evaluated by the
+/// same checks, as many regions after merging those with the same law,
+/// and its table — loaded, located and evaluated by the
 /// runtime — gives the same `c` and `κ` (transformed) at points all over
 /// `Ωv`, to 1e-9 (`κ` relative to `max|gu|`).
 #[test]
@@ -228,6 +229,10 @@ fn explicit_tables_do_not_depend_on_units() {
                 ea.regions.len(),
                 eb.regions.len(),
                 "{name}: region count depends on units"
+            );
+            assert_eq!(
+                ea.merged, eb.merged,
+                "{name}: the count after merging depends on units"
             );
             let (mut ka, mut kb) = (vec![0.0; m], vec![0.0; m]);
             let mut scratch = vec![0.0; 2 * n];

@@ -496,57 +496,82 @@ pub const CONVEX_UNION_TOL: f64 = 1e-9;
 /// the group's and the union stays convex (its hull's volume is the sum of
 /// the volumes). A report: the table keeps the unmerged regions, on which
 /// `ρ` and `w` — which the runtime evaluates — are affine too.
-pub fn merged_count(regions: &[Region]) -> Result<usize, ExplicitError> {
-    let same = |a: &Region, b: &Region| {
-        let scale = a
-            .kappa_law
+///
+/// Judged in units of the problem, so that the count does not depend on
+/// the user's: `θ ⊘ σ` (`σ` the extent of `Ωv`) and `κ_j / e_j` (`e` the
+/// half extent of `U`). In raw coefficients a law's slopes in different
+/// units were weighed against each other (the triple integrator gave 1,118
+/// in its own units and 1,170 in others).
+pub fn merged_count(
+    regions: &[Region],
+    sigma: &DVector<f64>,
+    input_extent: &DVector<f64>,
+) -> Result<usize, ExplicitError> {
+    // A region's laws in those units: c and κ against θ ⊘ σ, at its centre.
+    let unit_laws = |r: &Region| {
+        let c_law = r.c_law.component_mul(sigma);
+        let kappa_law = DMatrix::from_fn(r.kappa_law.nrows(), r.kappa_law.ncols(), |i, j| {
+            r.kappa_law[(i, j)] * sigma[j] / input_extent[i]
+        });
+        let kappa_offset = r.kappa_offset.component_div(input_extent);
+        (c_law, kappa_law, kappa_offset)
+    };
+    let laws: Vec<(DVector<f64>, DMatrix<f64>, DVector<f64>)> =
+        regions.iter().map(unit_laws).collect();
+    let same = |a: usize, b: usize| {
+        let ((ac, ak, ako), (bc, bk, bko)) = (&laws[a], &laws[b]);
+        let (ra, rb) = (&regions[a], &regions[b]);
+        let scale = ak
             .amax()
-            .max(a.kappa_offset.amax())
-            .max(a.c_law.amax())
-            .max(a.c_offset.abs())
+            .max(ako.amax())
+            .max(ac.amax())
+            .max(ra.c_offset.abs())
             .max(f64::MIN_POSITIVE);
         let close = |x: &[f64], y: &[f64]| {
             x.iter()
                 .zip(y)
                 .all(|(p, q)| (p - q).abs() <= SAME_LAW_TOL * scale)
         };
-        // The offsets are values at each region's own centre: b's laws
-        // are compared at a's. The slopes first, without allocating: most
-        // pairs differ there.
-        if !close(a.c_law.as_slice(), b.c_law.as_slice())
-            || !close(a.kappa_law.as_slice(), b.kappa_law.as_slice())
-        {
+        // The slopes first, without allocating: most pairs differ there.
+        if !close(ac.as_slice(), bc.as_slice()) || !close(ak.as_slice(), bk.as_slice()) {
             return false;
         }
-        let shift = &a.centre - &b.centre;
-        let b_kappa = &b.kappa_law * &shift + &b.kappa_offset;
-        let b_c = b.c_law.dot(&shift) + b.c_offset;
-        close(a.kappa_offset.as_slice(), b_kappa.as_slice())
-            && (a.c_offset - b_c).abs() <= SAME_LAW_TOL * scale
+        // The offsets are values at each region's own centre: b's laws
+        // are compared at a's.
+        let shift = (&ra.centre - &rb.centre).component_div(sigma);
+        let b_kappa = bk * &shift + bko;
+        let b_c = bc.dot(&shift) + rb.c_offset;
+        close(ako.as_slice(), b_kappa.as_slice())
+            && (ra.c_offset - b_c).abs() <= SAME_LAW_TOL * scale
     };
-    // Each group: a representative region, its points and volume.
+    let scaled = |r: &Region| -> Vec<DVector<f64>> {
+        r.vertices.iter().map(|v| v.component_div(sigma)).collect()
+    };
+    let unit = sigma.iter().product::<f64>();
+    // Each group: a representative region, its points and volume (scaled).
     let mut groups: Vec<(usize, Vec<DVector<f64>>, f64)> = Vec::new();
     for (k, r) in regions.iter().enumerate() {
-        let points = r.vertices.clone();
+        let points = scaled(r);
+        let volume = r.volume / unit;
         let mut joined = false;
-        for (rep, group_points, volume) in groups.iter_mut() {
-            if !same(&regions[*rep], r) {
+        for (rep, group_points, group_volume) in groups.iter_mut() {
+            if !same(*rep, k) {
                 continue;
             }
             let mut union = group_points.clone();
             union.extend(points.iter().cloned());
-            let total = *volume + r.volume;
+            let total = *group_volume + volume;
             if let Ok(hull_volume) = hull::volume_of(&union) {
                 if hull_volume <= total * (1.0 + CONVEX_UNION_TOL) {
                     *group_points = union;
-                    *volume = total;
+                    *group_volume = total;
                     joined = true;
                     break;
                 }
             }
         }
         if !joined {
-            groups.push((k, points, r.volume));
+            groups.push((k, points, volume));
         }
     }
     Ok(groups.len())

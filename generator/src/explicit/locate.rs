@@ -206,13 +206,16 @@ impl Builder<'_> {
             .par_iter()
             .map(|&k| {
                 let p = with_cell(&self.regions[k as usize].region, cell)?;
-                let reach = |d: DVector<f64>| -> Result<Option<f64>, ExplicitError> {
-                    Ok(match p.support(&d)? {
-                        Support::Finite(h) => Some(h),
-                        _ => None, // empty: kept on both sides, harmless
-                    })
+                // Empty, or an LP that cannot tell (seen: a region that only
+                // touches the cell, whose infeasibility certificate was
+                // −1.5e-10, too weak to certify): kept on both sides,
+                // which is always safe — a leaf only has to hold every
+                // region that reaches into it.
+                let reach = |d: DVector<f64>| match p.support(&d) {
+                    Ok(Support::Finite(h)) => Some(h),
+                    _ => None,
                 };
-                let (hi, lo) = (reach(s.a.clone())?, reach(-&s.a)?.map(|v| -v));
+                let (hi, lo) = (reach(s.a.clone()), reach(-&s.a).map(|v| -v));
                 Ok(match (lo, hi) {
                     (Some(lo), Some(hi)) => (lo < s.b - eps, hi > s.b + eps),
                     _ => (false, false),

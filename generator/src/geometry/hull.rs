@@ -315,7 +315,56 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
 /// polar `{a : a'(p_k − m) ≤ 1}` about the points' mean `m`, by the walk
 /// above (the tight sets are the facets' point sets, degenerate facets
 /// whole). Points that are not full-dimensional make the polar unbounded.
+///
+/// Thin point sets (the centred points' smallest singular value below
+/// [`THIN_HULL_RATIO`] of the largest) are taken in their principal frame,
+/// each axis scaled to unit spread — an affine change, so the facets and
+/// their points are the same — and the rows mapped back: otherwise the
+/// polar reaches out to the inverse of the thickness, and on cells 1e-6
+/// thin (a vehicle model's, where `Ωo` nearly touches `∂Ωv`) it was
+/// "unbounded" for points that span every dimension.
 pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
+    let n = points.first().map_or(0, |p| p.len());
+    if points.len() > n {
+        let mean = points.iter().fold(DVector::zeros(n), |s, p| s + p) / points.len() as f64;
+        let centred = DMatrix::from_fn(points.len(), n, |k, j| points[k][j] - mean[j]);
+        let svd = centred.svd(false, true);
+        if let Some(v_t) = svd.v_t {
+            let sv = &svd.singular_values;
+            if sv.min() > 0.0 && sv.min() < THIN_HULL_RATIO * sv.max() {
+                // q = D⁻¹ V'(p − m), D the singular values: unit spread.
+                let to_frame = DMatrix::from_fn(n, n, |r, c| v_t[(r, c)] / sv[r]);
+                let framed: Vec<DVector<f64>> =
+                    points.iter().map(|p| &to_frame * (p - &mean)).collect();
+                let HRep { f, h, on_row } = facets_unframed(&framed)?;
+                // a'q ≤ b is (a' D⁻¹V') p ≤ b + (a' D⁻¹V') m.
+                let mut f_p = &f * &to_frame;
+                let mut h_p = h + &f_p * &mean;
+                for i in 0..f_p.nrows() {
+                    let norm = f_p.row(i).norm();
+                    f_p.row_mut(i).scale_mut(1.0 / norm);
+                    h_p[i] /= norm;
+                }
+                return Ok(HRep {
+                    f: f_p,
+                    h: h_p,
+                    on_row,
+                });
+            }
+        }
+    }
+    facets_unframed(points)
+}
+
+/// Points whose spread along some direction is below this fraction of
+/// their largest are thin for [`facets`] (seen: 3.4e-7 on the cells that
+/// failed). Not more: the frame scales the points' round-off up with the
+/// thin axis, and a facet whose points are coplanar to 1e-8 of their size
+/// (a slab 0.01 thin) came out as two.
+pub const THIN_HULL_RATIO: f64 = 1e-5;
+
+/// [`facets`] in the points' own coordinates.
+fn facets_unframed(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
     let n = points.first().map_or(0, |p| p.len());
     let mean = points.iter().fold(DVector::zeros(n), |s, p| s + p) / points.len().max(1) as f64;
     let polar = Polytope::new(
@@ -338,7 +387,9 @@ pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
     let (f, h, on_row) = merged_rows(f, h, normals.incidence, size);
+    // Completed, copies of a facet come to hold the same points.
     let on_row = completed_incidence(points, size, &f, &h, on_row);
+    let (f, h, on_row) = merged_rows(f, h, on_row, size);
     Ok(HRep { f, h, on_row })
 }
 
@@ -350,23 +401,30 @@ pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
 /// LP failed on the near-copies.
 pub const ROW_DUPLICATE_TOL: f64 = 1e-9;
 
-/// `f x ≤ h` with the rows that are one facet ([`ROW_DUPLICATE_TOL`])
-/// merged into the first of them, their points united.
+/// `f x ≤ h` with the rows that are one facet merged into the first of
+/// them, their points united: rows on the same points (a facet is the hull
+/// of its points: the polar fitted one of six points four more times from
+/// different bases, normals 5e-8 apart), and rows whose coefficients agree
+/// to [`ROW_DUPLICATE_TOL`].
 fn merged_rows(
     f: DMatrix<f64>,
     h: DVector<f64>,
-    on_row: Vec<Vec<usize>>,
+    mut on_row: Vec<Vec<usize>>,
     size: f64,
 ) -> (DMatrix<f64>, DVector<f64>, Vec<Vec<usize>>) {
+    for on in on_row.iter_mut() {
+        on.sort_unstable();
+    }
     let mut keep: Vec<usize> = Vec::new();
     let mut merged: Vec<Vec<usize>> = Vec::new();
     for i in 0..f.nrows() {
         let same = keep.iter().position(|&j| {
-            (h[i] - h[j]).abs() <= ROW_DUPLICATE_TOL * size
-                && f.row(i)
-                    .iter()
-                    .zip(f.row(j).iter())
-                    .all(|(a, b)| (a - b).abs() <= ROW_DUPLICATE_TOL)
+            on_row[i] == on_row[j]
+                || (h[i] - h[j]).abs() <= ROW_DUPLICATE_TOL * size
+                    && f.row(i)
+                        .iter()
+                        .zip(f.row(j).iter())
+                        .all(|(a, b)| (a - b).abs() <= ROW_DUPLICATE_TOL)
         });
         match same {
             Some(k) => {
@@ -393,16 +451,22 @@ fn merged_rows(
 /// A point lies on a facet of its hull when within this of it, relative to
 /// the points' size: the facets are fitted through points accurate to
 /// round-off, and a point off a facet is at least the hull's inradius away.
-pub const FACET_INCIDENCE_TOL: f64 = 1e-10;
+/// Tried in turn, each kept only if the face lattice is thin: points given
+/// in a face's own frame, scaled to unit size along its thin axes, carry
+/// their round-off amplified (seen: 1.3e-9 off the bottom facet of a 3-D
+/// face of a vehicle model's `Ωv`, whose volume came out 1.22 for qhull's
+/// 2.20).
+pub const FACET_INCIDENCE_TOLS: [f64; 3] = [1e-10, 1e-9, 1e-8];
 
 /// The polar's incidence, completed by the points that lie on a facet to
-/// [`FACET_INCIDENCE_TOL`] when the face lattice of the result is thin.
+/// [`FACET_INCIDENCE_TOLS`] when the face lattice of the result is thin.
 /// The polar judges tightness on the normals' scale, which is the inverse
 /// of the hull's thickness: on a thin cell of a 4-D partition it left a
 /// point 4e-13 (relative) off a facet out of it, so that the point was on
 /// three facets only — no vertex of a 4-D polytope — and the cuts of that
 /// cell, reading their incidence off the rows, doubled its volume (the
-/// quadruple tank in other units).
+/// quadruple tank in other units). The polar's own incidence comes second,
+/// after the tightest completion: it stands when its lattice is thin.
 fn completed_incidence(
     points: &[DVector<f64>],
     size: f64,
@@ -411,30 +475,35 @@ fn completed_incidence(
     polar: Vec<Vec<usize>>,
 ) -> Vec<Vec<usize>> {
     let n = f.ncols();
-    let mut completed = polar.clone();
-    for (i, on) in completed.iter_mut().enumerate() {
-        for (k, p) in points.iter().enumerate() {
-            let slack = h[i]
-                - f.row(i)
-                    .iter()
-                    .zip(p.iter())
-                    .map(|(a, x)| a * x)
-                    .sum::<f64>();
-            if slack.abs() <= FACET_INCIDENCE_TOL * size && !on.contains(&k) {
-                on.push(k);
+    let complete = |tol: f64| {
+        let mut completed = polar.clone();
+        for (i, on) in completed.iter_mut().enumerate() {
+            for (k, p) in points.iter().enumerate() {
+                let slack = h[i]
+                    - f.row(i)
+                        .iter()
+                        .zip(p.iter())
+                        .map(|(a, x)| a * x)
+                        .sum::<f64>();
+                if slack.abs() <= tol * size && !on.contains(&k) {
+                    on.push(k);
+                }
             }
+            on.sort_unstable();
         }
-        on.sort_unstable();
-    }
-    if completed != polar
-        && crate::geometry::lattice::Lattice::new(&completed, n)
+        completed
+    };
+    let thin = |on_row: &[Vec<usize>]| {
+        crate::geometry::lattice::Lattice::new(on_row, n)
             .check()
             .is_ok()
-    {
-        completed
-    } else {
-        polar
-    }
+    };
+    let [first, rest @ ..] = FACET_INCIDENCE_TOLS;
+    std::iter::once(complete(first))
+        .chain(std::iter::once(polar.clone()))
+        .chain(rest.iter().map(|&tol| complete(tol)))
+        .find(|on_row| thin(on_row))
+        .unwrap_or(polar)
 }
 
 /// The extent of a point set along each coordinate, `σ_i = max_k |p_k,i|`.
@@ -636,6 +705,176 @@ mod tests {
         let qhull = 5.109141415778655e-05;
         assert!(
             (volume - qhull).abs() <= 1e-6 * qhull,
+            "volume {volume:e}, qhull {qhull:e}"
+        );
+    }
+
+    fn points(rows: &[[f64; 4]]) -> Vec<DVector<f64>> {
+        rows.iter().map(|r| DVector::from_row_slice(r)).collect()
+    }
+
+    /// An IBC cell of the quadruple tank in other units (states ×1e-3 …
+    /// ×1e3): thin, and point 4 lies on the facet of points 0, 3, 5, 6 to
+    /// 4e-13 (relative). The polar left it out, so that it was on three
+    /// facets only — no vertex of a 4-D polytope — and the lattice volume
+    /// came out 2.26e-3 for qhull's 4.42e-3 (scipy.spatial.ConvexHull of
+    /// the same points).
+    #[test]
+    fn a_point_on_a_facet_of_a_thin_hull_is_on_it() {
+        let v = points(&[
+            [
+                -3218.9844511580013,
+                32.242673175863175,
+                -0.11822147591800075,
+                0.0014323922029806663,
+            ],
+            [-5000.0, 50.00000000000001, -0.04419259523534129, 0.0015],
+            [
+                -4382.718587551783,
+                50.00000000000001,
+                -0.05930526239037889,
+                0.0015,
+            ],
+            [
+                -5000.0,
+                50.00000000000001,
+                -0.061932081624629015,
+                0.0012494081783427757,
+            ],
+            [-5000.0, 45.90347937650357, -0.08557427282184621, 0.0015],
+            [
+                -4379.835260617403,
+                50.00000000000001,
+                -0.06077408210714427,
+                0.0014802483243972786,
+            ],
+            [
+                -4376.424812006857,
+                49.697863977804495,
+                -0.06251142729069124,
+                0.0015,
+            ],
+        ]);
+        let sigma = DVector::from_row_slice(&[5000.0, 50.00000000000001, 0.15, 0.0015]);
+        let hrep = facets_scaled(&v, &sigma).unwrap();
+        assert_eq!(hrep.f.nrows(), 6, "qhull: 6 facets");
+        for k in 0..v.len() {
+            let on = hrep.on_row.iter().filter(|on| on.contains(&k)).count();
+            assert!(on >= 4, "point {k} on {on} facets");
+        }
+        let lattice = crate::geometry::lattice::Lattice::new(&hrep.on_row, 4);
+        assert!(lattice.check().is_ok());
+        let volume = lattice.volume(&v);
+        let qhull = 4.424959280720434e-3;
+        assert!(
+            (volume - qhull).abs() <= 1e-9 * qhull,
+            "volume {volume:e}, qhull {qhull:e}"
+        );
+    }
+
+    /// An IBC cell of a vehicle model, 17 points, a slab 0.03 thin in
+    /// unit coordinates: the polar's walk met its wide facets again and
+    /// again with tight sets that differ at the threshold, and listed 60
+    /// rows, one of them 25 times with normals 1e-12 apart (its Chebyshev
+    /// LP then failed); merged by their normals, 15 were left, four of
+    /// them one facet of six points with normals 5e-8 apart. qhull: 11
+    /// facets, volume 1.2403488e-7.
+    #[test]
+    fn a_facet_met_many_times_is_one_row() {
+        let v = points(&[
+            [
+                0.9986524677896669,
+                -1.0,
+                0.05197969945471715,
+                -0.14286414733414032,
+            ],
+            [
+                0.9740719960583607,
+                0.89357350451577,
+                -0.005645441719144969,
+                -0.44770880002711166,
+            ],
+            [
+                0.990767625185191,
+                -0.7102044408764971,
+                0.04792800816198938,
+                -0.3944411373506685,
+            ],
+            [
+                0.9789355973024154,
+                0.9661083545303226,
+                -0.01368713698871568,
+                -0.4501179626753561,
+            ],
+            [
+                0.9748612645722237,
+                0.8149650942487319,
+                -0.002990504875517509,
+                -0.44509791097375917,
+            ],
+            [
+                0.9740769117095102,
+                0.8679027588446877,
+                -0.004404454003969547,
+                -0.5,
+            ],
+            [
+                0.9939857662645806,
+                -1.0,
+                0.05740717789093861,
+                -0.38481590704143065,
+            ],
+            [
+                0.9907764405509811,
+                -0.7562404605178783,
+                0.05015350389016422,
+                -0.48821631395842024,
+            ],
+            [1.0, -1.0, 0.0513929441555197, -0.3848159070416196],
+            [
+                1.0,
+                0.9036567333339263,
+                -0.032015239491729124,
+                -0.448043703018131,
+            ],
+            [
+                0.97894028647946,
+                0.941620312672274,
+                -0.012503324118468348,
+                -0.5,
+            ],
+            [
+                0.9748664256608471,
+                0.788012613430549,
+                -0.0016875548943501729,
+                -0.5,
+            ],
+            [
+                0.987076332033966,
+                -0.40145831241242746,
+                0.03830893250466349,
+                -0.5,
+            ],
+            [
+                0.9934833577648735,
+                -1.0,
+                0.058126842249074766,
+                -0.4801201177483336,
+            ],
+            [1.0, -1.0, 0.05161020001394831, -0.4801201177483317],
+            [1.0, 0.8781651144463065, -0.030777961523654022, -0.5],
+            [1.0, -0.4014583124125267, 0.02538526453863382, -0.5],
+        ]);
+        // The extent of the vehicle's Ωv, as the cells are computed.
+        let sigma = DVector::from_row_slice(&[1.0, 1.0, 0.2, 0.5]);
+        let hrep = facets_scaled(&v, &sigma).unwrap();
+        assert_eq!(hrep.f.nrows(), 11, "qhull: 11 facets");
+        let p = Polytope::new(hrep.f, hrep.h).unwrap();
+        assert!(p.chebyshev_ball().is_ok());
+        let volume = volume_of(&v).unwrap();
+        let qhull = 1.240348804269229e-7;
+        assert!(
+            (volume - qhull).abs() <= 1e-9 * qhull,
             "volume {volume:e}, qhull {qhull:e}"
         );
     }
