@@ -475,7 +475,9 @@ impl Table {
     /// `scratch` of length 2n: the convex combination
     /// `c·w(θv) + (1 − c)(−K θo)`, `θv = ρ/c` pulled back onto `Ωv` and
     /// `θo = (θ − ρ)/(1 − c)` onto `Ωo` — `κ ∈ U` whatever the round-off of
-    /// the stored laws (which are steep on thin cells). No allocation.
+    /// the stored laws (which are steep on thin cells) — and `ρ` exact at
+    /// the ends, as online: `θ` where `c = 1`, 0 where `c = 0`. No
+    /// allocation.
     // Index loops mirror the formulas (rows j of K and W, coordinates i).
     #[allow(clippy::needless_range_loop)]
     pub fn eval(&self, k: usize, theta: &[f64], kappa: &mut [f64], scratch: &mut [f64]) -> f64 {
@@ -483,7 +485,13 @@ impl Table {
         let r = &self.regions[k];
         let c = r.c(theta).clamp(0.0, 1.0);
         let (rho, part) = scratch.split_at_mut(n);
-        r.rho(theta, rho);
+        if c >= 1.0 - C_END {
+            rho[..n].copy_from_slice(&theta[..n]);
+        } else if c <= C_END {
+            rho[..n].fill(0.0);
+        } else {
+            r.rho(theta, rho);
+        }
         kappa[..m].fill(0.0);
         if c < 1.0 - C_END {
             for i in 0..n {

@@ -254,8 +254,11 @@ double ibt_eval(int region, const double theta[IBT_N], double kappa[IBT_M]) {
     c = dot(c_law + r * IBT_N, d, IBT_N) + c_offset[r];
     if (c < 0.0) c = 0.0;
     if (c > 1.0) c = 1.0;
+    /* rho exact at the ends, as online: theta where c = 1, 0 where c = 0. */
     for (i = 0; i < IBT_N; i++)
-        rho[i] = dot(rho_law + (r * IBT_N + i) * IBT_N, d, IBT_N) + rho_offset[r * IBT_N + i];
+        rho[i] = c >= 1.0 - IBT_C_END ? theta[i]
+               : c <= IBT_C_END ? 0.0
+               : dot(rho_law + (r * IBT_N + i) * IBT_N, d, IBT_N) + rho_offset[r * IBT_N + i];
     for (j = 0; j < IBT_M; j++) kappa[j] = 0.0;
     if (c < 1.0 - IBT_C_END) {
         /* (1 - c)(-K theta_o), theta_o = (theta - rho)/(1 - c) pulled onto Omega_o. */

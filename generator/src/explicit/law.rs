@@ -104,10 +104,19 @@ impl Region {
     /// `c·w(θv) + (1 − c)·(−K θo)` with `θv = ρ/c` pulled back onto `Ωv`
     /// and `θo = (θ − ρ)/(1 − c)` onto `Ωo` (no-ops in exact arithmetic):
     /// `w ∈ U` and `−KΩo ⊂ U` then keep `κ ∈ U` whatever the round-off,
-    /// as in the online controller.
+    /// as in the online controller. At the ends `ρ` is exact, as online:
+    /// `c = 1` leaves `θ − ρ ∈ 0·Ωo`, so `ρ = θ`, and `c = 0` leaves `ρ = 0`
+    /// (a steep least-norm law read `ρ` 1e-10 off `θ` at a vertex of `Ωv`
+    /// where its neighbour read it exactly: a jump of 4.9e-9 in `κ`).
     pub fn kappa(&self, theta: &DVector<f64>, sets: Sets<'_>) -> DVector<f64> {
         let c = self.c(theta).clamp(0.0, 1.0);
-        let rho = self.rho(theta);
+        let rho = if c >= 1.0 - C_END {
+            theta.clone()
+        } else if c <= C_END {
+            DVector::zeros(theta.len())
+        } else {
+            self.rho(theta)
+        };
         let onto = |f: &DMatrix<f64>, v: DVector<f64>| {
             let g = (f * &v).max().max(1.0);
             v / g
