@@ -253,7 +253,15 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
     while let Some(k) = queue.pop_front() {
         let v = out.vertices[k].clone();
         let t = out.incidence[k].clone();
-        for dir in local.edge_directions(&t)? {
+        // A tight set of too low a rank for a pointed cone (rows nearly
+        // dependent at 1e-8) gives no edges here; the vertex's neighbours
+        // are still reached from theirs, and an incomplete list fails the
+        // callers' checks (face lattice, volumes), never passes them.
+        let directions = match local.edge_directions(&t) {
+            Err(PolytopeError::Unbounded) => continue,
+            other => other?,
+        };
+        for dir in directions {
             // Ratio test over the rows not tight at v.
             let mut step = f64::INFINITY;
             for i in 0..rows {
@@ -263,6 +271,15 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
                 }
             }
             if !step.is_finite() {
+                // Every row that the ray moves toward is tight at v: the
+                // ray leaves the polytope at once, so it is no edge (the
+                // tangent cone's rays of a degenerate vertex carry round-off;
+                // seen on the polars of thin cells and of a 5-state Ωv,
+                // which are bounded). Unbounded only if no row blocks it.
+                let blocked = (0..rows).any(|i| local.f.row(i).transpose().dot(&dir) > RATE_TOL);
+                if blocked {
+                    continue;
+                }
                 return Err(PolytopeError::Unbounded);
             }
             let Some((w, tw)) = local.vertex_near(&(&v + &dir * step)) else {
@@ -873,6 +890,71 @@ mod tests {
         assert!(p.chebyshev_ball().is_ok());
         let volume = volume_of(&v).unwrap();
         let qhull = 1.240348804269229e-7;
+        assert!(
+            (volume - qhull).abs() <= 1e-9 * qhull,
+            "volume {volume:e}, qhull {qhull:e}"
+        );
+    }
+
+    /// A thin IBC cell of a vehicle model (9 points, spread 1e-6 across,
+    /// 2.8 along): its polar's walk met degenerate vertices whose tangent
+    /// cones came out not pointed, and rays that leave at once, and called
+    /// the bounded polar "unbounded"; the cell was dropped and the cells
+    /// covered 3.4e-7 too little of `Ωv`. qhull: volume 8.9713939e-9.
+    #[test]
+    fn a_cell_a_millionth_thin_has_its_facets() {
+        let v = points(&[
+            [1.0, -1.0, 0.2530033705822174, -0.26479740179808786],
+            [
+                0.9986524677896669,
+                -1.0,
+                0.2598984972735857,
+                -0.28572829466828065,
+            ],
+            [
+                0.9740719960583607,
+                0.89357350451577,
+                -0.02822720859572484,
+                -0.8954176000542233,
+            ],
+            [
+                0.990767625185191,
+                -0.7102044408764971,
+                0.23964004080994689,
+                -0.788882274701337,
+            ],
+            [
+                0.9789355973024154,
+                0.9661083545303226,
+                -0.06843568494357839,
+                -0.9002359253507122,
+            ],
+            [
+                0.9748612645722237,
+                0.8149650942487319,
+                -0.014952524377587545,
+                -0.8901958219475183,
+            ],
+            [
+                0.9939857662645806,
+                -1.0,
+                0.28703588945469305,
+                -0.7696318140828613,
+            ],
+            [1.0, -1.0, 0.25696472077759847, -0.7696318140832392],
+            [
+                1.0,
+                0.9036567333339263,
+                -0.1600761974586456,
+                -0.896087406036262,
+            ],
+        ]);
+        let hrep = facets(&v).unwrap();
+        assert!(crate::geometry::lattice::Lattice::new(&hrep.on_row, 4)
+            .check()
+            .is_ok());
+        let volume = volume_of(&v).unwrap();
+        let qhull = 8.971393880477619e-9;
         assert!(
             (volume - qhull).abs() <= 1e-9 * qhull,
             "volume {volume:e}, qhull {qhull:e}"
