@@ -121,6 +121,26 @@ fn ibc_partition_is_the_online_lp_on_every_shipped_system() {
     }
 }
 
+/// A dense 4-state 2-input system nobody shipped, whose inputs differ by
+/// 2·10⁴ in size (`data/bench/vehicle_lateral.toml`, 1,638 cells, 5,716
+/// regions): it builds, every check of the partition passes, and its
+/// cells' `c*` and `ρ` are the online LP's. Six generator defects, each
+/// fixed on it, had stopped it loudly.
+#[test]
+fn a_vehicle_model_builds_and_passes_every_check() {
+    let path = ibt_tests::data_dir()
+        .join("bench")
+        .join("vehicle_lateral.toml");
+    let sys = System::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let d = Design::compute(&sys).expect("vehicle_lateral: sets");
+    let e = Explicit::build(&sys, &d).unwrap_or_else(|err| panic!("vehicle_lateral: {err}"));
+    for c in &e.checks {
+        assert!(c.ok, "vehicle_lateral: {} fails ({:.2e})", c.name, c.excess);
+    }
+    let mut rng = Rng::new(17);
+    assert_partition_is_online("vehicle_lateral", &sys, &d, &mut rng, 500);
+}
+
 #[test]
 fn ibc_pieces_have_disjoint_interiors() {
     let (_, d) = shipped("triple_integrator");

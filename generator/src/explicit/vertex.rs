@@ -41,6 +41,12 @@ pub struct VertexLp {
     /// The extent of `Ωv` per coordinate: the faces' frames are found in
     /// coordinates scaled by it, so that `s` does not depend on units.
     pub sigma: DVector<f64>,
+    /// A size per input, `e_j = min_i gu_i/|Fu_ij|` (the half extent of a
+    /// box `U`): the selection is solved in `ŵ = w ⊘ e`, so that its
+    /// tolerances do not depend on the inputs' units. With a steering
+    /// angle of ±0.1 beside a yaw moment of ±2000, the least-norm `w` at a
+    /// vertex of `Ωv` left `U` by 8.4e-7 (relative).
+    pub input_scale: DVector<f64>,
 }
 
 /// `w(y)` on one face of `Ωv`: `y = origin + frame·s`, and on each piece
@@ -105,12 +111,20 @@ impl VertexLp {
         gu: &DVector<f64>,
         sigma: &DVector<f64>,
     ) -> VertexLp {
+        let input_scale = DVector::from_fn(fu.ncols(), |j, _| {
+            (0..fu.nrows())
+                .filter(|&i| fu[(i, j)] != 0.0)
+                .map(|i| gu[i] / fu[(i, j)].abs())
+                .fold(f64::INFINITY, f64::min)
+        });
+        let input_scale = input_scale.map(|e| if e.is_finite() && e > 0.0 { e } else { 1.0 });
         VertexLp {
             fv_a: fv * a,
             fv_b: fv * b,
             fu: fu.clone(),
             gu: gu.clone(),
             sigma: sigma.clone(),
+            input_scale,
         }
     }
 
@@ -198,13 +212,28 @@ impl VertexLp {
             h[pv + i] = self.gu[i];
         }
         let fu_n = DMatrix::from_fn(pu, m, |i, j| self.fu[(i, j)] / self.gu[i]);
+        // In ŵ = w ⊘ e: columns of G and both sides of the weight times e.
+        let e = &self.input_scale;
+        let g = DMatrix::from_fn(pv + pu, m, |i, j| g[(i, j)] * e[j]);
+        let weight = DMatrix::from_fn(m, m, |i, j| {
+            (fu_n.column(i).dot(&fu_n.column(j))) * e[i] * e[j]
+        });
         LeastNorm {
-            weight: fu_n.transpose() * fu_n,
+            weight,
             equalities: support,
             g,
             h,
             s,
         }
+    }
+
+    /// `w = e ⊙ ŵ` for a law `ŵ = law·s + offset` of the selection.
+    fn unscaled(&self, law: DMatrix<f64>, offset: DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let e = &self.input_scale;
+        (
+            DMatrix::from_fn(law.nrows(), law.ncols(), |i, j| law[(i, j)] * e[i]),
+            offset.component_mul(e),
+        )
     }
 
     /// `w(y)` on the face of `Ωv` with these vertices.
@@ -217,7 +246,9 @@ impl VertexLp {
             // A vertex: one law, w constant.
             let (l_y, l_0, support) = self.dual_at(&origin)?;
             let problem = self.selection(&origin, &frame, &l_y, l_0, support);
-            let w = problem.solve(&DVector::zeros(0))?;
+            let w = problem
+                .solve(&DVector::zeros(0))?
+                .component_mul(&self.input_scale);
             let region = Polytope::new(DMatrix::zeros(0, 0), DVector::zeros(0))?;
             return Ok(FaceLaw {
                 origin,
@@ -256,7 +287,12 @@ impl VertexLp {
             let y = &origin + &frame * seed;
             let (l_y, l_0, support) = self.dual_at(&y)?;
             let problem = self.selection(&origin, &frame, &l_y, l_0, support);
-            problem.piece_at(seed, &face, &points).map(Some)
+            problem
+                .piece_at(seed, &face, &points)
+                .map(|(region, law, offset)| {
+                    let (law, offset) = self.unscaled(law, offset);
+                    Some((region, law, offset))
+                })
         })?;
         Ok(FaceLaw {
             origin,

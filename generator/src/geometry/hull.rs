@@ -407,7 +407,33 @@ fn facets_unframed(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
     // Completed, copies of a facet come to hold the same points.
     let on_row = completed_incidence(points, size, &f, &h, on_row);
     let (f, h, on_row) = merged_rows(f, h, on_row, size);
-    Ok(HRep { f, h, on_row })
+    Ok(without_sub_facets(HRep { f, h, on_row }))
+}
+
+/// `hrep` without the rows whose points are a proper part of another row's:
+/// the facets of a polytope hold incomparable point sets (`n` affinely
+/// independent points of one facet, all in another's hyperplane, make it
+/// that hyperplane). Seen: a facet of five points of a vehicle cell, also
+/// listed as four rows through four of them each, tilted by 1e-9 — which
+/// left vertices of the cell on too few rows.
+fn without_sub_facets(hrep: HRep) -> HRep {
+    let HRep { f, h, on_row } = hrep;
+    let is_part = |i: usize| {
+        (0..on_row.len()).any(|j| {
+            j != i
+                && on_row[j].len() > on_row[i].len()
+                && on_row[i].iter().all(|p| on_row[j].contains(p))
+        })
+    };
+    let keep: Vec<usize> = (0..on_row.len()).filter(|&i| !is_part(i)).collect();
+    if keep.len() == on_row.len() {
+        return HRep { f, h, on_row };
+    }
+    HRep {
+        f: DMatrix::from_fn(keep.len(), f.ncols(), |r, c| f[(keep[r], c)]),
+        h: DVector::from_fn(keep.len(), |r, _| h[keep[r]]),
+        on_row: keep.iter().map(|&i| on_row[i].clone()).collect(),
+    }
 }
 
 /// Two facets of a hull are one when their unit normals agree to this and
