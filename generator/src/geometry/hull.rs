@@ -274,8 +274,8 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
                 // Every row that the ray moves toward is tight at v: the
                 // ray leaves the polytope at once, so it is no edge (the
                 // tangent cone's rays of a degenerate vertex carry round-off;
-                // seen on the polars of thin cells and of a 5-state Ωv,
-                // which are bounded). Unbounded only if no row blocks it.
+                // seen on the polar of a thin cell, which is bounded).
+                // Unbounded only if no row blocks it.
                 let blocked = (0..rows).any(|i| local.f.row(i).transpose().dot(&dir) > RATE_TOL);
                 if blocked {
                     continue;
@@ -429,11 +429,20 @@ fn without_sub_facets(hrep: HRep) -> HRep {
     if keep.len() == on_row.len() {
         return HRep { f, h, on_row };
     }
+    let (f, h) = rows_of(&f, &h, &keep);
     HRep {
-        f: DMatrix::from_fn(keep.len(), f.ncols(), |r, c| f[(keep[r], c)]),
-        h: DVector::from_fn(keep.len(), |r, _| h[keep[r]]),
+        f,
+        h,
         on_row: keep.iter().map(|&i| on_row[i].clone()).collect(),
     }
+}
+
+/// The rows `keep` of `f x ≤ h`.
+fn rows_of(f: &DMatrix<f64>, h: &DVector<f64>, keep: &[usize]) -> (DMatrix<f64>, DVector<f64>) {
+    (
+        DMatrix::from_fn(keep.len(), f.ncols(), |r, c| f[(keep[r], c)]),
+        DVector::from_fn(keep.len(), |r, _| h[keep[r]]),
+    )
 }
 
 /// Two facets of a hull are one when their unit normals agree to this and
@@ -486,8 +495,7 @@ fn merged_rows(
     if keep.len() == f.nrows() {
         return (f, h, on_row);
     }
-    let f = DMatrix::from_fn(keep.len(), f.ncols(), |r, c| f[(keep[r], c)]);
-    let h = DVector::from_fn(keep.len(), |r, _| h[keep[r]]);
+    let (f, h) = rows_of(&f, &h, &keep);
     (f, h, merged)
 }
 
