@@ -507,8 +507,8 @@ pub const CONVEX_UNION_TOL: f64 = 1e-9;
 /// `ρ` and `w` — which the runtime evaluates — are affine too.
 ///
 /// Judged in units of the problem, so that the count does not depend on
-/// the user's: `θ ⊘ σ` (`σ` the extent of `Ωv`) and `κ_j / e_j` (`e` the
-/// half extent of `U`). In raw coefficients a law's slopes in different
+/// the user's: `θ ⊘ σ` (`σ` the extent of `Ωv`) and `κ_j / e_j` (`e` a
+/// size per input, [`super::vertex::VertexLp::input_scale`]). In raw coefficients a law's slopes in different
 /// units were weighed against each other (the triple integrator gave 1,118
 /// in its own units and 1,170 in others).
 pub fn merged_count(

@@ -115,8 +115,7 @@ impl Explicit {
         planes::share(&mut regions, &sigma);
         let tree = locate::tree(&regions, &d.outer_vertices.vertices)?;
         let elapsed = start.elapsed();
-        let input_extent = input_half_extent(&sys.input)?;
-        let merged = law::merged_count(&regions, &sigma, &input_extent)?;
+        let merged = law::merged_count(&regions, &sigma, &vertex.input_scale)?;
         let checks = check::partition_checks(&ibc, &regions, &check::CheckData::of(sys, d));
         Ok(Explicit {
             ibc,
@@ -149,23 +148,6 @@ impl Explicit {
             .filter(|&k| self.regions[k].region.violation(theta) <= tol)
             .collect()
     }
-}
-
-/// The half extent of `U` along each input (two LPs each).
-fn input_half_extent(
-    input: &crate::geometry::polytope::Polytope,
-) -> Result<nalgebra::DVector<f64>, ExplicitError> {
-    use crate::geometry::polytope::Support;
-    let m = input.dim();
-    let mut out = nalgebra::DVector::zeros(m);
-    for j in 0..m {
-        let e = nalgebra::DVector::from_fn(m, |i, _| if i == j { 1.0 } else { 0.0 });
-        match (input.support(&e)?, input.support(&-e)?) {
-            (Support::Finite(hi), Support::Finite(lo)) => out[j] = (hi + lo) / 2.0,
-            _ => return Err(ExplicitError::Geometry("the input set is unbounded".into())),
-        }
-    }
-    Ok(out)
 }
 
 /// A region cut by the plane `θ3 = … = θn = 0` (the region itself when
