@@ -453,6 +453,7 @@ impl<'t> Controller<'t> {
             &mut self.h,
             &mut 0.0,
             EXACT_ROOM,
+            None,
         )
     }
 }

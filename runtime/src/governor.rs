@@ -17,11 +17,17 @@
 //! sees only `A x̃ + B ũ`), and the runtime's dual active-set method needs
 //! a positive definite Hessian. So each stage is solved by the proximal
 //! point method, as DAQP does for semi-definite problems: minimize the
-//! stage objective plus `(ε/2)‖ẑ − ẑ_c‖²` in dimensionless variables `ẑ`,
-//! move the centre `ẑ_c` to the answer, repeat until it stops moving. At
-//! that fixed point the proximal term's gradient vanishes and the answer
-//! satisfies the stage's own optimality conditions (to `ε` times the last
-//! move); each iteration is a strictly convex QP.
+//! stage objective plus `(ε/2)‖P(ẑ − ẑ_c)‖²` in dimensionless variables
+//! `ẑ`, move the centre `ẑ_c` to the answer, repeat until it stops moving.
+//! At that fixed point the proximal term's gradient vanishes and the
+//! answer satisfies the stage's own optimality conditions (to `ε` times
+//! the last move); each iteration is a strictly convex QP. `P` leaves out
+//! the directions the stage's objective curves strongly: there the
+//! objective alone makes the QP strictly convex, and a proximal term would
+//! only hold the answer back (each iteration closes the gap in a direction
+//! of curvature `λ` by `λ/(ε + λ)` only). Without them a stage takes one
+//! or two QPs, not three to seven. The directions fixed by earlier stages
+//! keep the term: their slabs pin them, and the centre holds their values.
 //!
 //! Everything is allocated by [`ExtendedGovernor::new`]; solving allocates
 //! nothing.
@@ -64,13 +70,29 @@ pub const PROX_WEIGHT: f64 = 1e-6;
 /// this, relative to `1 + ‖ẑ‖∞`: the stage's optimality conditions then
 /// hold to `ε` times that, far below the round-off of the QP.
 pub const PROX_TOL: f64 = 1e-13;
+/// The steps of the proximal iteration are taken to shrink geometrically,
+/// and the distance left predicted from their ratio, when that ratio is
+/// below this: the ratio `ε/(ε + λ)` in a direction of curvature `λ` is
+/// ~3e-5 on the shipped systems; one near 1 predicts nothing.
+pub const PROX_RATIO: f64 = 1e-2;
 /// Below this (relative to `1 + ‖ẑ‖∞`) an iteration that moved no less
 /// than the one before has stalled on the QP's round-off, and the
 /// iteration stops: a thousand times the QP's feasibility tolerance,
 /// which the stage's conditioning amplifies.
 pub const PROX_STALL: f64 = 1e-9;
+/// A direction new to a stage (after projection on the fixed ones) is
+/// curved strongly enough to need no proximal term when its norm is at
+/// least this, relative to the stage's largest row, in the dimensionless
+/// variables: its curvature, at least this squared times the largest
+/// (`2‖M̂e‖² ≥ 2ν²`), is then no less than the proximal weight
+/// [`PROX_WEIGHT`], so the QP is no worse conditioned than with the term.
+pub const CURVED_TOL: f64 = 1e-3;
+/// Solves spent following the infeasibility certificates towards the
+/// least relaxation `s*` before bisection takes over; one or two suffice on
+/// the shipped systems.
+pub const CERTIFICATE_TRIES: usize = 8;
 /// Proximal iterations per stage before the governor gives up (an error,
-/// never a silent answer); the shipped systems need 2–10.
+/// never a silent answer); a few suffice (1–4 along the paper scenario).
 pub const PROX_MAX_ITER: usize = 200;
 
 /// The workspace of the extended governor.
@@ -84,6 +106,12 @@ pub struct ExtendedGovernor {
     rows: usize,
     g: Vec<f64>,
     h: Vec<f64>,
+    /// `(x̃, ũ, α) = (0, 0, 1)`: the virtual state at the origin and all of
+    /// the state the error. It satisfies every row of (11) whenever
+    /// `x ∈ Ωv` ((11c) is `Fv x ≤ 1`; the others hold with equality, and
+    /// are computed exactly there), so a step whose rows hold at it needs
+    /// no solve to learn that they are feasible as written.
+    origin: Vec<f64>,
     /// Total relaxation of the rows so far (bounded by RESTORE_TOL), and
     /// whether this step's first solve (the restoration) is done.
     relaxed: f64,
@@ -104,9 +132,16 @@ pub struct ExtendedGovernor {
     stage: Vec<f64>,
     target: Vec<f64>,
     stage_rows: usize,
-    /// Orthonormal directions fixed so far (dimensionless), vars × vars.
+    /// Orthonormal directions fixed so far (dimensionless), vars × vars;
+    /// those of the current stage follow them (`fresh` of them, `curved`
+    /// the first of those: the strongly curved ones, which get no proximal
+    /// term — see [`CURVED_TOL`]).
     fixed: Vec<f64>,
     nfixed: usize,
+    fresh: usize,
+    curved: usize,
+    /// The proximal term's projector `P` (vars × vars, dimensionless).
+    proj: Vec<f64>,
     work: Vec<f64>,
     z: Vec<f64>,
     centre: Vec<f64>,
@@ -145,6 +180,9 @@ impl ExtendedGovernor {
             rows: dims.rows,
             g,
             h: vec![0.0; rows],
+            origin: (0..vars)
+                .map(|j| if j == n + m { 1.0 } else { 0.0 })
+                .collect(),
             relaxed: 0.0,
             restored: false,
             qp: QpWorkspace::new(vars, rows),
@@ -160,6 +198,9 @@ impl ExtendedGovernor {
             stage_rows: 0,
             fixed: vec![0.0; vars * vars],
             nfixed: 0,
+            fresh: 0,
+            curved: 0,
+            proj: vec![0.0; vars * vars],
             work,
             z: vec![0.0; vars],
             centre: vec![0.0; vars],
@@ -215,14 +256,19 @@ impl ExtendedGovernor {
         self.nfixed = 0;
         self.relaxed = 0.0;
         self.restored = false;
-        // The first centre: the previous prediction and input, α = ½ (any
-        // point would do; a near one saves iterations).
+        // The first centre: the previous prediction and input, and the
+        // least α that (11c) allows there, `γ_Ωv(x − x̃_pred)` — any point
+        // would do, a near one saves iterations: where the prediction is
+        // kept, so is the α that admits it, and the first QP is exact.
         self.centre[..n].copy_from_slice(xt_pred);
         match prev {
             Some(p) => self.centre[n..n + m].copy_from_slice(p),
             None => self.centre[n..n + m].fill(0.0),
         }
-        self.centre[n + m] = 0.5;
+        for j in 0..n {
+            self.work[j] = x[j] - xt_pred[j];
+        }
+        self.centre[n + m] = d.outer.gauge(&self.work[..n]).clamp(0.0, 1.0);
         let smoothed = mu > 0.0;
         let stages = 1 + usize::from(!smoothed) + usize::from(self.qg_rank < n);
         for k in 0..stages {
@@ -244,6 +290,7 @@ impl ExtendedGovernor {
                 }
             }
             self.stage_objective();
+            self.stage_directions();
             self.prox_solve()?;
             if k + 1 < stages {
                 self.fix_image()?;
@@ -338,36 +385,127 @@ impl ExtendedGovernor {
         }
     }
 
+    /// The directions of the stage's rows new to it: orthonormal (in the
+    /// dimensionless variables) by Gram–Schmidt against those fixed before
+    /// and each other, rows whose remainder is below STAGE_RANK_TOL of the
+    /// largest left out. Stored after the fixed ones, the strongly curved
+    /// (remainder ≥ CURVED_TOL of the largest) first. The directions are
+    /// the same at every step of a mode: they depend on the data alone.
+    fn stage_directions(&mut self) {
+        let v = self.vars;
+        let mut top = 0.0f64;
+        for k in 0..self.stage_rows {
+            let norm2: f64 = (0..v)
+                .map(|j| self.stage[k * v + j] * self.scale[j])
+                .map(|e| e * e)
+                .sum();
+            top = top.max(sqrt(norm2));
+        }
+        self.fresh = 0;
+        self.curved = 0;
+        // Two passes: the strong directions first (the proximal term's
+        // projector needs them together), then the weak ones.
+        for strong in [true, false] {
+            for k in 0..self.stage_rows {
+                let known = self.nfixed + self.fresh;
+                if known == v {
+                    return;
+                }
+                let e = &mut self.work[..v];
+                for j in 0..v {
+                    e[j] = self.stage[k * v + j] * self.scale[j];
+                }
+                // Twice, for orthogonality to round-off.
+                for _ in 0..2 {
+                    for f in 0..known {
+                        let fixed = &self.fixed[f * v..(f + 1) * v];
+                        let p = dot(fixed, e);
+                        for j in 0..v {
+                            e[j] -= p * fixed[j];
+                        }
+                    }
+                }
+                let norm = sqrt(dot(e, e));
+                let is_strong = norm >= CURVED_TOL * top;
+                if norm <= STAGE_RANK_TOL * top || is_strong != strong {
+                    continue;
+                }
+                e.iter_mut().for_each(|x| *x /= norm);
+                self.fixed[known * v..(known + 1) * v].copy_from_slice(e);
+                self.fresh += 1;
+                if strong {
+                    self.curved += 1;
+                }
+            }
+        }
+    }
+
     /// The stage by proximal point iterations from the current centre; the
-    /// answer is left in `z` and `centre`.
+    /// answer is left in `z` and `centre`. The proximal term is
+    /// `(ε/2)‖P(ẑ − ẑ_c)‖²` with `P = I − E'E`, `E` the stage's strongly
+    /// curved directions, in the dimensionless variables `ẑ = z / scale`.
     fn prox_solve(&mut self) -> Result<(), StepError> {
         let v = self.vars;
         let top = (0..v)
             .map(|j| self.hess[j * v + j] * self.scale[j] * self.scale[j])
             .fold(0.0, f64::max);
         let eps = if top > 0.0 { PROX_WEIGHT * top } else { 1.0 };
+        // P = I − E'E in ẑ. In z the term is (ε/2)(z − z_c)'S⁻¹PS⁻¹(z − z_c):
+        // `proj` holds PS⁻¹ (the move in ẑ's proximal directions is
+        // PS⁻¹(z − z_c)), and the Hessian gets εS⁻¹PS⁻¹.
+        let curved = &self.fixed[self.nfixed * v..(self.nfixed + self.curved) * v];
+        self.hess_prox.copy_from_slice(&self.hess);
+        for i in 0..v {
+            for j in 0..v {
+                let mut p = if i == j { 1.0 } else { 0.0 };
+                for e in curved.chunks_exact(v) {
+                    p -= e[i] * e[j];
+                }
+                self.proj[i * v + j] = p / self.scale[j];
+                self.hess_prox[i * v + j] += eps * p / (self.scale[i] * self.scale[j]);
+            }
+        }
         let mut last = f64::INFINITY;
         for _ in 0..PROX_MAX_ITER {
-            self.hess_prox.copy_from_slice(&self.hess);
-            for j in 0..v {
-                let w = eps / (self.scale[j] * self.scale[j]);
-                self.hess_prox[j * v + j] += w;
-                self.lin_prox[j] = self.lin[j] - w * self.centre[j];
+            // q − εS⁻¹PS⁻¹ z_c.
+            for i in 0..v {
+                let pc = dot(&self.proj[i * v..(i + 1) * v], &self.centre);
+                self.lin_prox[i] = self.lin[i] - eps * pc / self.scale[i];
             }
             self.solve_relaxed()?;
+            // The move in the proximal term's directions (in the strongly
+            // curved ones the answer moves freely: no term pulls it back).
             let (mut step, mut size) = (0.0f64, 0.0f64);
-            for j in 0..v {
-                step = step.max(((self.z[j] - self.centre[j]) / self.scale[j]).abs());
-                size = size.max((self.z[j] / self.scale[j]).abs());
+            for (j, (c, z)) in self.centre.iter_mut().zip(&self.z).enumerate() {
+                self.work[j] = z - *c;
+                *c = *z;
             }
-            self.centre.copy_from_slice(&self.z);
+            for i in 0..v {
+                let pd = dot(&self.proj[i * v..(i + 1) * v], &self.work[..v]);
+                step = step.max(pd.abs());
+                size = size.max((self.z[i] / self.scale[i]).abs());
+            }
             // Converged, or stalled on the QP's own round-off: in exact
             // arithmetic the proximal steps never grow (the proximal map
             // is firmly non-expansive), but the QP's rows hold only to
             // QP_FEASIBILITY_TOL, wider than a fixed image's slab, and the
             // answer wanders by that much between iterations.
+            // Converged also when the steps shrink geometrically (the
+            // proximal iteration converges linearly once its active set
+            // settles) and the distance left to the fixed point they
+            // predict, `step·ρ/(1 − ρ)` at ratio `ρ`, is below PROX_TOL:
+            // the iteration that would only confirm it is saved.
             let tol = 1.0 + size;
-            if step <= PROX_TOL * tol || (step <= PROX_STALL * tol && step >= last) {
+            let ratio = step / last;
+            let left = if last.is_finite() && ratio < PROX_RATIO {
+                step * ratio / (1.0 - ratio)
+            } else {
+                f64::INFINITY
+            };
+            if step <= PROX_TOL * tol
+                || left <= PROX_TOL * tol
+                || (step <= PROX_STALL * tol && step >= last)
+            {
                 return Ok(());
             }
             last = step;
@@ -385,16 +523,16 @@ impl ExtendedGovernor {
             &mut self.h[..rows],
             &mut self.relaxed,
             room,
+            (!self.restored).then_some(&self.origin[..]),
         )?;
         self.restored = true;
         self.z.copy_from_slice(self.qp.solution());
         Ok(())
     }
 
-    /// Ends a stage: the directions of its rows not yet fixed (orthonormal
-    /// in the dimensionless variables, by Gram–Schmidt against those fixed
-    /// before) are fixed at their values at the stage's optimizer, each by
-    /// a slab of half-width FIX_ROOM. The rows so far are relaxed only by
+    /// Ends a stage: the directions of its rows not yet fixed
+    /// ([`Self::stage_directions`]) are fixed at their values at the
+    /// stage's optimizer, each by a slab of half-width FIX_ROOM. The rows so far are relaxed only by
     /// the optimizer's own residual (none, for an exact one), as online.
     fn fix_image(&mut self) -> Result<(), StepError> {
         let v = self.vars;
@@ -408,47 +546,13 @@ impl ExtendedGovernor {
         if residual > 0.0 {
             self.h[..self.rows].iter_mut().for_each(|h| *h += residual);
         }
-        let mut top = 0.0f64;
-        for k in 0..self.stage_rows {
-            let norm2: f64 = (0..v)
-                .map(|j| self.stage[k * v + j] * self.scale[j])
-                .map(|e| e * e)
-                .sum();
-            top = top.max(sqrt(norm2));
-        }
-        for k in 0..self.stage_rows {
-            if self.nfixed == v {
-                break;
-            }
-            let e = &mut self.work[..v];
-            for j in 0..v {
-                e[j] = self.stage[k * v + j] * self.scale[j];
-            }
-            // Twice, for orthogonality to round-off.
-            for _ in 0..2 {
-                for f in 0..self.nfixed {
-                    let fixed = &self.fixed[f * v..(f + 1) * v];
-                    let p = dot(fixed, e);
-                    for j in 0..v {
-                        e[j] -= p * fixed[j];
-                    }
-                }
-            }
-            let norm = sqrt(dot(e, e));
-            if norm <= STAGE_RANK_TOL * top {
-                continue;
-            }
-            let mut value = 0.0;
-            for j in 0..v {
-                e[j] /= norm;
-                value += e[j] * self.z[j] / self.scale[j];
-            }
-            self.fixed[self.nfixed * v..(self.nfixed + 1) * v].copy_from_slice(e);
-            self.nfixed += 1;
+        for f in self.nfixed..self.nfixed + self.fresh {
+            let e = &self.fixed[f * v..(f + 1) * v];
+            let value: f64 = (0..v).map(|j| e[j] * self.z[j] / self.scale[j]).sum();
             let room = FIX_ROOM * (1.0 + value.abs());
             let (up, down) = (self.rows, self.rows + 1);
             for j in 0..v {
-                let c = self.work[j] / self.scale[j];
+                let c = e[j] / self.scale[j];
                 self.g[up * v + j] = c;
                 self.g[down * v + j] = -c;
             }
@@ -456,6 +560,9 @@ impl ExtendedGovernor {
             self.h[down] = -value + room;
             self.rows += 2;
         }
+        self.nfixed += self.fresh;
+        self.fresh = 0;
+        self.curved = 0;
         Ok(())
     }
 }
@@ -470,20 +577,33 @@ impl ExtendedGovernor {
 /// of an `s*` the runtime never computed, matters: along a row nearly
 /// parallel to `ũ` (|Fv B| = 1e-3 on the double integrator) 3e-13 of
 /// relaxation moves `ũ` by 5e-10, and the closed loop carries that. With one
-/// variable the solver's excess is `s*` itself; with more it is only the
-/// excess of the row that blocked, which can exceed `s*` many times (the
-/// steps then drift from the online ones, and the constraints are met only
-/// to the larger relaxation), so `s*` is found by bisection on
-/// feasibility, to BISECTION_TOL: at most ~25 more solves, on the rare
-/// steps that need them.
+/// variable the solver gives `s*` itself; with more, the excess of the row
+/// that blocked can exceed `s*` many times (the steps then drift from the
+/// online ones, and the constraints are met only to the larger
+/// relaxation), so `s*` is bracketed to BISECTION_TOL by solves: near the
+/// lower bounds of the solver's infeasibility certificates first (two to
+/// four solves), by bisection where they leave it open (~25 more; before
+/// the certificates, a sixth of the paper scenario's extended steps spent
+/// 15–25 solves here). `feasible_at`, when given, is a point that may
+/// satisfy every row as written: when it does, the rows need no first
+/// solve to be known feasible.
 pub(crate) fn solve_relaxed(
     qp: &mut QpWorkspace,
     (hess, lin, g): (&[f64], &[f64], &[f64]),
     h: &mut [f64],
     relaxed: &mut f64,
     room: f64,
+    feasible_at: Option<&[f64]>,
 ) -> Result<(), StepError> {
-    let first = match qp.solve(hess, lin, g, h) {
+    // A point at which every row holds as written proves them feasible
+    // without a solve (the rows are relaxed by `room` alone then, as when
+    // the solve succeeds).
+    let known = feasible_at.is_some_and(|z| holds_at(g, h, z));
+    let first = match if known {
+        Ok(())
+    } else {
+        qp.solve(hess, lin, g, h).map(|_| ())
+    } {
         Ok(_) if room == 0.0 => return Ok(()),
         Ok(_) => {
             h.iter_mut().for_each(|h| *h += room);
@@ -494,36 +614,77 @@ pub(crate) fn solve_relaxed(
                 Err(e) => Err(StepError::Solver(e)),
             };
         }
-        Err(QpError::Infeasible { excess, .. }) => excess,
+        Err(QpError::Infeasible { least, .. }) => least,
         Err(e) => return Err(StepError::Solver(e)),
     };
     let budget = RESTORE_TOL - *relaxed;
     // Whether the rows relaxed by `s` (beyond what `h` held on entry) have
-    // a common point; `applied` is the relaxation `h` holds now.
+    // a common point: `None` when they do, else the lower bound on `s*`
+    // that the solver's certificate gives. `applied` is the relaxation `h`
+    // holds now.
     let mut applied = 0.0;
     let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
         h.iter_mut().for_each(|h| *h += s - applied);
         applied = s;
         match qp.solve(hess, lin, g, h) {
-            Ok(_) => Ok(true),
-            Err(QpError::Infeasible { .. }) => Ok(false),
+            Ok(_) => Ok(None),
+            Err(QpError::Infeasible { least, .. }) => Ok(Some(s + least)),
             Err(e) => Err(StepError::Solver(e)),
         }
     };
     let mut least = first.max(0.0);
     if lin.len() > 1 {
-        let mut hi = least.max(EXACT_ROOM);
-        while !feasible(hi, h, qp)? {
-            hi *= 2.0;
-            if hi > budget {
-                feasible(0.0, h, qp)?;
-                return Err(StepError::GovernorInfeasible);
+        // `s*` bracketed: `s* ≥ lo`, the rows feasible at `hi`. Each
+        // infeasible solve's certificate bounds `s*` from below (Farkas;
+        // the exact simplex of the online restoration finds the best such
+        // bound, which is `s*`), so the next try is just above that bound:
+        // cutting planes on the dual, the bounds rise to `s*` in one or two
+        // solves. Bisection closes a bracket the certificates leave open —
+        // and bisection alone, before, stopped where the QP's feasibility
+        // tolerance let it, 7e-15 below the online `s*`.
+        let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+        let mut guess = least;
+        for _ in 0..CERTIFICATE_TRIES {
+            let up = guess + 0.5 * BISECTION_TOL;
+            if up > budget {
+                break;
+            }
+            match feasible(up, h, qp)? {
+                None => {
+                    hi = up;
+                    break;
+                }
+                Some(bound) => {
+                    lo = up;
+                    // No progress (or a NaN bound): bisection takes over.
+                    if bound.partial_cmp(&up) != Some(core::cmp::Ordering::Greater) {
+                        break;
+                    }
+                    guess = bound;
+                }
             }
         }
-        let mut lo = 0.0;
+        if hi.is_finite() {
+            // Feasible just above a certificate's bound: s* is that bound
+            // (the last `guess`) to BISECTION_TOL / 2. A try just below
+            // would prove nothing: the QP calls rows feasible to
+            // QP_FEASIBILITY_TOL of their scale, ~1e-14 here, wider than
+            // the bracket.
+            lo = guess;
+        } else {
+            hi = lo.max(EXACT_ROOM);
+            while feasible(hi, h, qp)?.is_some() {
+                lo = hi;
+                hi *= 2.0;
+                if hi > budget {
+                    feasible(0.0, h, qp)?;
+                    return Err(StepError::GovernorInfeasible);
+                }
+            }
+        }
         while hi - lo > BISECTION_TOL {
             let mid = 0.5 * (lo + hi);
-            if feasible(mid, h, qp)? {
+            if feasible(mid, h, qp)?.is_none() {
                 hi = mid;
             } else {
                 lo = mid;
@@ -532,9 +693,16 @@ pub(crate) fn solve_relaxed(
         least = hi;
     }
     let total = least + room.max(EXACT_ROOM);
-    if total > budget || !feasible(total, h, qp)? {
+    if total > budget || feasible(total, h, qp)?.is_some() {
         return Err(StepError::GovernorInfeasible);
     }
     *relaxed += total;
     Ok(())
+}
+
+/// Whether every row `g_i'z ≤ h_i` holds at `z`, exactly as computed.
+fn holds_at(g: &[f64], h: &[f64], z: &[f64]) -> bool {
+    g.chunks_exact(z.len())
+        .zip(h)
+        .all(|(row, &hi)| dot(row, z) <= hi)
 }

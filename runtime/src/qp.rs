@@ -60,7 +60,14 @@ pub enum QpError {
     /// rows through a point than variables) round-off can end here with an
     /// excess of ~1e-17: the caller decides what is round-off, and relaxes
     /// by it (the control step does).
-    Infeasible { row: usize, excess: f64 },
+    ///
+    /// `least` is a lower bound on the least uniform relaxation `s*` (every
+    /// `h_i` raised by `s*`) that leaves the rows a common point, read off
+    /// the certificate the solver stopped with (Farkas: `y ≥ 0`, `G'y = 0`,
+    /// so `s* ≥ −h'y / 1'y`); with one variable it is `s*` itself. Being
+    /// read from a computed certificate it is a guess to confirm by a
+    /// solve, not a proof.
+    Infeasible { row: usize, excess: f64, least: f64 },
     /// The iteration cap was reached.
     IterationLimit,
     /// A problem larger than the workspace, or non-finite data.
@@ -71,7 +78,7 @@ impl core::fmt::Display for QpError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             QpError::NotConvex => write!(f, "QP Hessian not positive definite"),
-            QpError::Infeasible { row, excess } => {
+            QpError::Infeasible { row, excess, .. } => {
                 write!(f, "QP infeasible (row {row} exceeded by {excess:.2e})")
             }
             QpError::IterationLimit => write!(f, "QP iteration limit reached"),
@@ -236,9 +243,11 @@ impl QpWorkspace {
         }
         let flat_infeasible = (0..h.len()).any(|i| g[i] == 0.0 && h[i] < 0.0);
         if lo > hi || flat_infeasible {
+            let least = least_relaxation(g, h);
             return Err(QpError::Infeasible {
                 row: if lo > hi { hi_row } else { lo_row },
-                excess: least_relaxation(g, h),
+                excess: least,
+                least,
             });
         }
         let free = -q / hess;
@@ -332,8 +341,8 @@ impl QpWorkspace {
     fn excess(&self, g: &[f64], h: &[f64], v: usize, i: usize) -> Option<f64> {
         let row = &g[i * v..(i + 1) * v];
         let (mut value, mut scale) = (0.0, h[i].abs());
-        for j in 0..v {
-            let t = row[j] * self.z[j];
+        for (a, b) in row.iter().zip(&self.z[..v]) {
+            let t = a * b;
             value += t;
             scale += t.abs();
         }
@@ -394,7 +403,19 @@ impl QpWorkspace {
                 }
             }
             if full == f64::INFINITY && partial == f64::INFINITY {
-                return Err(QpError::Infeasible { row: p, excess });
+                // The certificate: row p plus the active rows with the
+                // multipliers dλ ≥ 0 of the step (g_p + G_A'dλ = 0).
+                let (mut hy, mut ones) = (h[p], 1.0);
+                for k in 0..q {
+                    hy += self.dl[k] * h[self.active[k]];
+                    ones += self.dl[k];
+                }
+                let least = -hy / ones;
+                return Err(QpError::Infeasible {
+                    row: p,
+                    excess,
+                    least,
+                });
             }
             let step = full.min(partial).max(0.0);
             for i in 0..v {

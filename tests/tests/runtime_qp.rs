@@ -104,6 +104,93 @@ fn dense_qp_is_clarabel_on_random_problems() {
     );
 }
 
+/// The least uniform relaxation `s*` that makes `G z ≤ h` feasible, by the
+/// generator's exact simplex (min s over (z, s), s ≥ −1), as the online
+/// restoration computes it.
+fn least_relaxation_lp(g: &DMatrix<f64>, h: &DVector<f64>) -> f64 {
+    let (r, v) = g.shape();
+    let mut gs = DMatrix::zeros(r + 1, v + 1);
+    gs.view_mut((0, 0), (r, v)).copy_from(g);
+    for i in 0..=r {
+        gs[(i, v)] = -1.0;
+    }
+    let mut hs = DVector::zeros(r + 1);
+    hs.rows_mut(0, r).copy_from(h);
+    hs[r] = 1.0;
+    let mut c = DVector::zeros(v + 1);
+    c[v] = 1.0;
+    let s = ibt::lp::Lp::inequalities(c, gs, hs)
+        .solve()
+        .expect("LP solves");
+    assert_eq!(s.status, ibt::lp::LpStatus::Optimal);
+    s.x[v]
+}
+
+/// What the control step builds on when it relaxes an empty governor set:
+/// the `least` an infeasible solve reports is a lower bound on `s*` (its
+/// certificate is a Farkas one), and following those bounds — relax to
+/// the bound, solve again — reaches `s*` (cutting planes on the LP's
+/// dual). Checked against the exact simplex's `s*` on random empty sets.
+#[test]
+fn infeasibility_certificates_bound_the_least_relaxation() {
+    let mut rng = Rng::new(43);
+    let (mut checked, mut solves, mut worst_below) = (0, 0, 0.0f64);
+    for trial in 0..3000 {
+        let v = 1 + trial % 5;
+        let rows = 2 + rng.below(25);
+        let l = rng.matrix(v, v);
+        let hess = &l * l.transpose() + DMatrix::identity(v, v) * 0.1;
+        let q = rng.vector(v);
+        let g = rng.matrix(rows, v);
+        let h = DVector::from_fn(rows, |_, _| rng.range(-1.5, 0.5));
+        let flat: Vec<f64> = (0..rows)
+            .flat_map(|i| (0..v).map(move |j| (i, j)))
+            .map(|(i, j)| g[(i, j)])
+            .collect();
+        let hess_flat: Vec<f64> = hess.transpose().as_slice().to_vec();
+        let mut ws = QpWorkspace::new(v, rows);
+        let Err(QpError::Infeasible { least, .. }) =
+            ws.solve(&hess_flat, q.as_slice(), &flat, h.as_slice())
+        else {
+            continue;
+        };
+        let s_star = least_relaxation_lp(&g, &h);
+        let scale = 1e-12 * (1.0 + h.amax() + s_star.abs());
+        assert!(
+            least <= s_star + scale,
+            "trial {trial}: the bound {least:e} exceeds s* = {s_star:e}"
+        );
+        // Follow the bounds: relax to each, solve again.
+        let mut bound = least;
+        let mut reached = false;
+        for _ in 0..20 {
+            solves += 1;
+            let relaxed = h.add_scalar(bound + scale);
+            match ws.solve(&hess_flat, q.as_slice(), &flat, relaxed.as_slice()) {
+                Ok(_) => {
+                    reached = true;
+                    break;
+                }
+                Err(QpError::Infeasible { least, .. }) => {
+                    assert!(least > -scale, "trial {trial}: no progress ({least:e})");
+                    bound += scale + least;
+                    assert!(bound <= s_star + 2.0 * scale, "trial {trial}: past s*");
+                }
+                Err(e) => panic!("trial {trial}: {e}"),
+            }
+        }
+        assert!(
+            reached,
+            "trial {trial}: 20 bounds did not reach s* = {s_star:e}"
+        );
+        worst_below = worst_below.max(s_star - bound);
+        checked += 1;
+    }
+    println!("{checked} empty sets, {solves} solves to reach s*, worst bound below s* when feasible {worst_below:.1e}");
+    assert!(checked > 1000, "only {checked} empty sets");
+    assert!(worst_below <= 1e-9, "feasible {worst_below:e} below s*");
+}
+
 #[test]
 fn dense_qp_refuses_what_it_cannot_solve() {
     let mut ws = QpWorkspace::new(2, 2);

@@ -37,9 +37,10 @@ fn scenario_of(sys: &System) -> Scenario {
 /// ten to `EXTENDED_TYPICAL`, every step to `EXTENDED_WORST`. Not yet the
 /// design's 1e-9 at every step (standard IBT meets it over whole
 /// trajectories, to 1e-13). Measured (160 steps of each shipped scenario,
-/// `-- --nocapture` prints them): 90th percentiles ≤ 1.3e-9, worst steps
-/// 2e-13 … 1.0e-8, except the triple integrator without smoothing, 1.3e-7
-/// at one step.
+/// `-- --nocapture` prints them): 90th percentiles ≤ 1.3e-9 online and
+/// 1e-11 in the runtime, worst steps 2e-13 … 1.0e-8, except the triple
+/// integrator without smoothing: 90th percentiles 2.8e-10 / 4.6e-9, worst
+/// steps 5.2e-7 online, 4.6e-8 in the runtime.
 const EXTENDED_TYPICAL: f64 = 1e-8;
 const EXTENDED_WORST: f64 = 1e-5;
 
