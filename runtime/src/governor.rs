@@ -75,6 +75,9 @@ pub const PROX_TOL: f64 = 1e-13;
 /// below this: the ratio `ε/(ε + λ)` in a direction of curvature `λ` is
 /// ~3e-5 on the shipped systems; one near 1 predicts nothing.
 pub const PROX_RATIO: f64 = 1e-2;
+/// Two proximal steps within this factor of each other are taken for a
+/// slide along a face at constant slope, and the centre is pushed ahead.
+pub const PROX_LINEAR: f64 = 2.0;
 /// Below this (relative to `1 + ‖ẑ‖∞`) an iteration that moved no less
 /// than the one before has stalled on the QP's round-off, and the
 /// iteration stops: a thousand times the QP's feasibility tolerance,
@@ -465,7 +468,7 @@ impl ExtendedGovernor {
                 self.hess_prox[i * v + j] += eps * p / (self.scale[i] * self.scale[j]);
             }
         }
-        let mut last = f64::INFINITY;
+        let (mut last, mut push) = (f64::INFINITY, 0.0f64);
         for _ in 0..PROX_MAX_ITER {
             // q − εS⁻¹PS⁻¹ z_c.
             for i in 0..v {
@@ -507,6 +510,21 @@ impl ExtendedGovernor {
                 || (step <= PROX_STALL * tol && step >= last)
             {
                 return Ok(());
+            }
+            // A step like the last: the answer slides along a face where
+            // the objective falls at a constant slope, `slope/ε` an
+            // iteration (a weight that is singular on the face: seen at
+            // 6.7e-4 an iteration for 280 iterations). The centre is
+            // pushed on along the move, twice as far each time, until a
+            // step differs; the push changes only the path, since the
+            // answer is taken at a fixed point alone.
+            push = if last.is_finite() && ratio > 1.0 / PROX_LINEAR && ratio < PROX_LINEAR {
+                (2.0 * push).max(1.0)
+            } else {
+                0.0
+            };
+            for j in 0..v {
+                self.centre[j] += push * self.work[j];
             }
             last = step;
         }

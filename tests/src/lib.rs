@@ -174,7 +174,7 @@ pub fn closed_loop(
 
 /// Propositions III.1–III.4 on a run's summary: no constraint violated and
 /// the error never outside `αΩv`, each beyond `tol`.
-fn assert_within(what: &str, s: &ibt::sim::simulate::Summary, tol: f64) {
+pub fn assert_within(what: &str, s: &ibt::sim::simulate::Summary, tol: f64) {
     assert!(
         s.max_violation <= tol,
         "{what}: violation {}",

@@ -76,10 +76,9 @@ fn closed_loop_quadruple_tank_extended() {
 }
 
 /// A positive semi-definite `Qg` (the set-point weight of docs/method.md:
-/// the position only), standard IBT: the closed-loop properties hold and no
-/// step needs a fallback. (Extended IBT with a singular `Qg` still refuses
-/// about 2 steps in 100 runs: its third stage, in the `‖Fv·‖` norm, meets
-/// working sets the exact methods give up on.)
+/// the position only), both modes (extended with and without smoothing,
+/// and so with the third stage in the `‖Fv·‖` norm): the closed-loop
+/// properties hold and no step needs a fallback.
 #[test]
 fn closed_loop_semidefinite_governor_weight() {
     let (mut sys, _) = shipped("four_state");
@@ -87,15 +86,9 @@ fn closed_loop_semidefinite_governor_weight() {
     q[(0, 0)] = 1.0;
     sys.q_gov = q;
     let d = ibt::sets::design::Design::compute(&sys).unwrap();
-    closed_loop(
-        "four_state, Qg = e1 e1'",
-        &sys,
-        &d,
-        Mode::Standard,
-        RUNS,
-        STEPS,
-        TOL,
-    );
+    for mode in [Mode::Standard, Mode::Extended] {
+        closed_loop("four_state, Qg = e1 e1'", &sys, &d, mode, RUNS, STEPS, TOL);
+    }
 }
 
 /// The paper's section V-B claim, on every shipped double-integrator

@@ -198,6 +198,42 @@ fn runtime_step_with_a_semidefinite_governor_weight() {
     }
 }
 
+/// The runtime alone, closed loop, with the semi-definite weight: 100
+/// random scenarios (starts all over `Ωv`, references far outside X),
+/// extended IBT with and without smoothing, every policy. Every step
+/// succeeds and the closed-loop properties hold. (Run 26 once stopped at
+/// k = 120: a stage's proximal iteration slid along a face at a constant
+/// 6.7e-4 an iteration and hit its cap of 200; the centre is now pushed on
+/// along such a slide.)
+#[test]
+fn runtime_extended_with_a_semidefinite_weight_never_refuses() {
+    let (mut sys, _) = ibt_tests::shipped("four_state");
+    let mut q = nalgebra::DMatrix::zeros(4, 4);
+    q[(0, 0)] = 1.0;
+    sys.q_gov = q;
+    let d = ibt::sets::design::Design::compute(&sys).unwrap();
+    let (_, _, t) = ibt_tests::loaded_table(&sys, &d);
+    for run in 0..100 {
+        let mut rng = ibt_tests::Rng::new((4u64 << 32) + run as u64);
+        let sc = ibt_tests::random_scenario(&mut rng, &d, run, 200);
+        let settings = ibt_runtime::control::Settings {
+            policy: AlphaPolicy::ALL[run % 3],
+            rate: 0.0,
+            mode: Mode::Extended,
+            smoothing: if run % 2 == 1 {
+                ibt::online::DEFAULT_SMOOTHING
+            } else {
+                0.0
+            },
+        };
+        let what = format!("four_state Qg = e1e1' runtime run {run} ({settings:?})");
+        let (_, s) =
+            ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
+                .unwrap_or_else(|e| panic!("{what}: {e}"));
+        ibt_tests::assert_within(&what, &s, 1e-9);
+    }
+}
+
 /// Whole trajectories must agree to this: `x` in units of `Ωv`
 /// (`max|Fv Δx|`, the same in any coordinates), `u` relative to `max|gu|`
 /// (issue 10's bar).
