@@ -4,7 +4,9 @@
 //! every weight transformed to match, gives the same trajectories: standard
 //! IBT over whole runs to 1e-9 relative, online and with the runtime's step
 //! on each unit's own table; extended and smoothed extended IBT
-//! step by step, on the same data, to `EXTENDED_TYPICAL` / `EXTENDED_WORST`.
+//! step by step, on the same data: online to 1e-9 at every step
+//! (`ONLINE_WORST`), the runtime's step to `RUNTIME_TYPICAL` /
+//! `RUNTIME_WORST`.
 
 use ibt::online::{AlphaPolicy, Mode, OnlineController, DEFAULT_SMOOTHING};
 use ibt::sets::design::Design;
@@ -33,16 +35,18 @@ fn scenario_of(sys: &System) -> Scenario {
     sc
 }
 
-/// Agreement of one extended step across units, relative: nine steps in
-/// ten to `EXTENDED_TYPICAL`, every step to `EXTENDED_WORST`. Not yet the
-/// design's 1e-9 at every step (standard IBT meets it over whole
-/// trajectories, to 1e-13). Measured (160 steps of each shipped scenario,
-/// `-- --nocapture` prints them): 90th percentiles ≤ 1.3e-9 online and
-/// 1e-11 in the runtime, worst steps 2e-13 … 1.0e-8, except the triple
-/// integrator without smoothing: 90th percentiles 2.8e-10 / 4.6e-9, worst
-/// steps 5.2e-7 online, 4.6e-8 in the runtime.
-const EXTENDED_TYPICAL: f64 = 1e-8;
-const EXTENDED_WORST: f64 = 1e-5;
+/// Agreement of one extended step across units, relative. The online
+/// controller, which solves every stage in dimensionless variables, meets
+/// the design's 1e-9 at every step (measured, 160 steps of each shipped
+/// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 1.1e-10,
+/// worst steps ≤ 4.2e-10, the triple integrator at k = 1; in raw variables
+/// it had been 5.2e-7). The runtime not yet at every step: nine in ten to
+/// `RUNTIME_TYPICAL`, every one to `RUNTIME_WORST` (measured: ≤ 1e-11 and
+/// 1e-10, except the triple integrator without smoothing, 1.5e-9 and
+/// 5.2e-8 at k = 3).
+const ONLINE_WORST: f64 = 1e-9;
+const RUNTIME_TYPICAL: f64 = 1e-8;
+const RUNTIME_WORST: f64 = 1e-6;
 
 #[test]
 fn trajectories_do_not_depend_on_units() {
@@ -186,8 +190,13 @@ fn trajectories_do_not_depend_on_units() {
                 let typical = gaps[gaps.len() * 9 / 10].0;
                 let (worst, at) = *gaps.last().expect("steps");
                 println!("{name} extended μ = {mu}, {who}: 90th percentile {typical:.1e}, worst {worst:.1e} at k = {at}");
+                let (typical_bar, worst_bar) = if who == "online" {
+                    (ONLINE_WORST, ONLINE_WORST)
+                } else {
+                    (RUNTIME_TYPICAL, RUNTIME_WORST)
+                };
                 assert!(
-                    typical <= EXTENDED_TYPICAL && worst <= EXTENDED_WORST,
+                    typical <= typical_bar && worst <= worst_bar,
                     "{name} extended μ = {mu}, {who}: 90th percentile {typical:.2e}, worst {worst:.2e} at k = {at} (relative)"
                 );
             }

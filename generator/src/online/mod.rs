@@ -708,6 +708,18 @@ impl OnlineController {
         let v = n + m + 1;
         let mut a = Assembled::new(problem::governor_extended_dims(d));
         problem::governor_extended(d, x.as_slice(), r.as_slice(), &mut a.buffers());
+        // Every stage is solved in the dimensionless variables ẑ = z / scale
+        // (x̃_j in units of 1/‖Fv e_j‖, ũ_j of 1/‖(Fu/gu) e_j‖, as the
+        // runtime does): the rows' columns, the stage objectives and the
+        // answers are scaled, so that clarabel, the active-set polish and
+        // its rank decisions see the same numbers in any units (in raw
+        // variables, states in thousandths beside inputs in thousands
+        // made the polish's KKT matrix 1e12 worse conditioned, and the
+        // triple integrator's extended steps differed by 5e-7 between units).
+        let scale = self.var_scale();
+        for row in a.g.chunks_exact_mut(v) {
+            row.iter_mut().zip(scale.iter()).for_each(|(g, s)| *g *= s);
+        }
         a.restore()?;
         let l = &self.qg_root;
         let ab = DMatrix::from_fn(n, v, |i, j| {
@@ -747,14 +759,15 @@ impl OnlineController {
             let fv = DMatrix::from_row_slice(d.outer.facets(), n, d.outer.f().data());
             stages.push((&fv * &pick, &fv * xt_pred));
         }
-        let scale = self.var_scale();
-        let mut fixed: Vec<DVector<f64>> = Vec::new(); // orthonormal, scaled vars
+        let unit = DVector::from_element(v, 1.0);
+        let mut fixed: Vec<DVector<f64>> = Vec::new(); // orthonormal, in ẑ
         let mut z: Option<DVector<f64>> = None;
         for (k, (mk, tk)) in stages.iter().enumerate() {
             let what = match k {
                 0 => "extended governor QP",
                 _ => "extended governor tie-break",
             };
+            let mk = &(mk * DMatrix::from_diagonal(&scale));
             let hess = mk.transpose() * mk * 2.0;
             let lin = -(mk.transpose() * tk) * 2.0;
             let solved = a.solve_with(Some(&hess), &lin);
@@ -769,11 +782,13 @@ impl OnlineController {
                 break;
             };
             if k + 1 < stages.len() {
-                self.fix_image(&mut a, mk, &s.x, &scale, &mut fixed)?;
+                self.fix_image(&mut a, mk, &s.x, &unit, &mut fixed)?;
             }
             z = Some(s.x);
         }
-        let z = z.expect("stage 1 either solved or returned");
+        let z = z
+            .expect("stage 1 either solved or returned")
+            .component_mul(&scale);
         Ok((z.rows(0, n).into_owned(), z.rows(n, m).into_owned()))
     }
 
