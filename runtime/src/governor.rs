@@ -146,8 +146,11 @@ pub struct ExtendedGovernor {
     /// The proximal term's projector `P` (vars × vars, dimensionless).
     proj: Vec<f64>,
     work: Vec<f64>,
+    /// The current iterate and the proximal centre, in ẑ; the answer in
+    /// the user's units.
     z: Vec<f64>,
     centre: Vec<f64>,
+    answer: Vec<f64>,
 }
 
 impl ExtendedGovernor {
@@ -173,8 +176,15 @@ impl ExtendedGovernor {
         let mut work = vec![0.0; (n * n).max(vars)];
         let qg_rank = psd_root(d.qg.data(), n, QG_RANK_TOL, &mut qg_root, &mut work);
         let stage_rows = (3 * n).max(pv);
+        // The rows in the dimensionless variables ẑ = z / scale: every
+        // solve, tolerance and rank decision then sees the same numbers in
+        // any units (in raw variables the triple integrator's steps
+        // differed between unit systems by 5e-8).
         let mut g = vec![0.0; rows * vars];
         problem::governor_extended_rows(d, &mut g);
+        for row in g[..dims.rows * vars].chunks_exact_mut(vars) {
+            row.iter_mut().zip(&scale).for_each(|(g, s)| *g *= s);
+        }
         ExtendedGovernor {
             n,
             m,
@@ -207,17 +217,18 @@ impl ExtendedGovernor {
             work,
             z: vec![0.0; vars],
             centre: vec![0.0; vars],
+            answer: vec![0.0; vars],
         }
     }
 
     /// The selected virtual state `x̃` of the last solve.
     pub fn virtual_state(&self) -> &[f64] {
-        &self.z[..self.n]
+        &self.answer[..self.n]
     }
 
     /// The selected virtual input `ũ` of the last solve.
     pub fn virtual_input(&self) -> &[f64] {
-        &self.z[self.n..self.n + self.m]
+        &self.answer[self.n..self.n + self.m]
     }
 
     /// (11) at state `x`, previous prediction `xt_pred`, reference `r`,
@@ -272,6 +283,9 @@ impl ExtendedGovernor {
             self.work[j] = x[j] - xt_pred[j];
         }
         self.centre[n + m] = d.outer.gauge(&self.work[..n]).clamp(0.0, 1.0);
+        for (c, s) in self.centre.iter_mut().zip(&self.scale) {
+            *c /= s;
+        }
         let smoothed = mu > 0.0;
         let stages = 1 + usize::from(!smoothed) + usize::from(self.qg_rank < n);
         for k in 0..stages {
@@ -298,6 +312,9 @@ impl ExtendedGovernor {
             if k + 1 < stages {
                 self.fix_image()?;
             }
+        }
+        for ((a, z), s) in self.answer.iter_mut().zip(&self.z).zip(&self.scale) {
+            *a = z * s;
         }
         Ok(())
     }
@@ -369,12 +386,15 @@ impl ExtendedGovernor {
         self.stage_rows = k;
     }
 
-    /// `H = 2M'M`, `q = −2M't` of the stage's rows.
+    /// `H = 2M̂'M̂`, `q = −2M̂'t` of the stage's rows, in ẑ: the rows,
+    /// written in the user's units, are scaled first (`M̂ = M·S`).
     fn stage_objective(&mut self) {
         let v = self.vars;
         self.hess.fill(0.0);
         self.lin.fill(0.0);
         for k in 0..self.stage_rows {
+            let row = &mut self.stage[k * v..(k + 1) * v];
+            row.iter_mut().zip(&self.scale).for_each(|(r, s)| *r *= s);
             let row = &self.stage[k * v..(k + 1) * v];
             for i in 0..v {
                 if row[i] == 0.0 {
@@ -398,11 +418,8 @@ impl ExtendedGovernor {
         let v = self.vars;
         let mut top = 0.0f64;
         for k in 0..self.stage_rows {
-            let norm2: f64 = (0..v)
-                .map(|j| self.stage[k * v + j] * self.scale[j])
-                .map(|e| e * e)
-                .sum();
-            top = top.max(sqrt(norm2));
+            let row = &self.stage[k * v..(k + 1) * v];
+            top = top.max(sqrt(dot(row, row)));
         }
         self.fresh = 0;
         self.curved = 0;
@@ -415,9 +432,7 @@ impl ExtendedGovernor {
                     return;
                 }
                 let e = &mut self.work[..v];
-                for j in 0..v {
-                    e[j] = self.stage[k * v + j] * self.scale[j];
-                }
+                e.copy_from_slice(&self.stage[k * v..(k + 1) * v]);
                 // Twice, for orthogonality to round-off.
                 for _ in 0..2 {
                     for f in 0..known {
@@ -449,13 +464,9 @@ impl ExtendedGovernor {
     /// curved directions, in the dimensionless variables `ẑ = z / scale`.
     fn prox_solve(&mut self) -> Result<(), StepError> {
         let v = self.vars;
-        let top = (0..v)
-            .map(|j| self.hess[j * v + j] * self.scale[j] * self.scale[j])
-            .fold(0.0, f64::max);
+        let top = (0..v).map(|j| self.hess[j * v + j]).fold(0.0, f64::max);
         let eps = if top > 0.0 { PROX_WEIGHT * top } else { 1.0 };
-        // P = I − E'E in ẑ. In z the term is (ε/2)(z − z_c)'S⁻¹PS⁻¹(z − z_c):
-        // `proj` holds PS⁻¹ (the move in ẑ's proximal directions is
-        // PS⁻¹(z − z_c)), and the Hessian gets εS⁻¹PS⁻¹.
+        // P = I − E'E; the Hessian gets εP.
         let curved = &self.fixed[self.nfixed * v..(self.nfixed + self.curved) * v];
         self.hess_prox.copy_from_slice(&self.hess);
         for i in 0..v {
@@ -464,16 +475,16 @@ impl ExtendedGovernor {
                 for e in curved.chunks_exact(v) {
                     p -= e[i] * e[j];
                 }
-                self.proj[i * v + j] = p / self.scale[j];
-                self.hess_prox[i * v + j] += eps * p / (self.scale[i] * self.scale[j]);
+                self.proj[i * v + j] = p;
+                self.hess_prox[i * v + j] += eps * p;
             }
         }
         let (mut last, mut push) = (f64::INFINITY, 0.0f64);
         for _ in 0..PROX_MAX_ITER {
-            // q − εS⁻¹PS⁻¹ z_c.
+            // q − εP ẑ_c.
             for i in 0..v {
                 let pc = dot(&self.proj[i * v..(i + 1) * v], &self.centre);
-                self.lin_prox[i] = self.lin[i] - eps * pc / self.scale[i];
+                self.lin_prox[i] = self.lin[i] - eps * pc;
             }
             self.solve_relaxed()?;
             // The move in the proximal term's directions (in the strongly
@@ -486,7 +497,7 @@ impl ExtendedGovernor {
             for i in 0..v {
                 let pd = dot(&self.proj[i * v..(i + 1) * v], &self.work[..v]);
                 step = step.max(pd.abs());
-                size = size.max((self.z[i] / self.scale[i]).abs());
+                size = size.max(self.z[i].abs());
             }
             // Converged, or stalled on the QP's own round-off: in exact
             // arithmetic the proximal steps never grow (the proximal map
@@ -566,13 +577,12 @@ impl ExtendedGovernor {
         }
         for f in self.nfixed..self.nfixed + self.fresh {
             let e = &self.fixed[f * v..(f + 1) * v];
-            let value: f64 = (0..v).map(|j| e[j] * self.z[j] / self.scale[j]).sum();
+            let value = dot(e, &self.z);
             let room = FIX_ROOM * (1.0 + value.abs());
             let (up, down) = (self.rows, self.rows + 1);
             for j in 0..v {
-                let c = e[j] / self.scale[j];
-                self.g[up * v + j] = c;
-                self.g[down * v + j] = -c;
+                self.g[up * v + j] = e[j];
+                self.g[down * v + j] = -e[j];
             }
             self.h[up] = value + room;
             self.h[down] = -value + room;

@@ -40,13 +40,16 @@ fn scenario_of(sys: &System) -> Scenario {
 /// the design's 1e-9 at every step (measured, 160 steps of each shipped
 /// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 1.1e-10,
 /// worst steps ≤ 4.2e-10, the triple integrator at k = 1; in raw variables
-/// it had been 5.2e-7). The runtime not yet at every step: nine in ten to
-/// `RUNTIME_TYPICAL`, every one to `RUNTIME_WORST` (measured: ≤ 1e-11 and
-/// 1e-10, except the triple integrator without smoothing, 1.5e-9 and
-/// 5.2e-8 at k = 3).
+/// it had been 5.2e-7). The runtime, which also solves in dimensionless
+/// variables, not yet at every step: nine in ten to `RUNTIME_TYPICAL`,
+/// every one to `RUNTIME_WORST` (measured: 90th percentiles ≤ 4.6e-11,
+/// worst steps ≤ 1.8e-10 except one of the triple integrator without
+/// smoothing, 2.9e-8 at k = 152, in `ũ` (3.4e-9 apart against inputs of
+/// ~0.1; `x̃` agrees to 6.7e-11 there); 5.2e-8 and a 90th percentile of
+/// 1.5e-9 when the runtime solved in raw variables).
 const ONLINE_WORST: f64 = 1e-9;
-const RUNTIME_TYPICAL: f64 = 1e-8;
-const RUNTIME_WORST: f64 = 1e-6;
+const RUNTIME_TYPICAL: f64 = 1e-9;
+const RUNTIME_WORST: f64 = 1e-7;
 
 #[test]
 fn trajectories_do_not_depend_on_units() {
