@@ -64,9 +64,10 @@ pub enum QpError {
     /// `least` is a lower bound on the least uniform relaxation `s*` (every
     /// `h_i` raised by `s*`) that leaves the rows a common point, read off
     /// the certificate the solver stopped with (Farkas: `y ≥ 0`, `G'y = 0`,
-    /// so `s* ≥ −h'y / 1'y`); with one variable it is `s*` itself. Being
-    /// read from a computed certificate it is a guess to confirm by a
-    /// solve, not a proof.
+    /// so `s* ≥ −h'y / 1'y`); with one variable it is `s*` itself. It is
+    /// read from a computed certificate, so true to round-off: the control
+    /// step takes it as the lower end of its bracket on `s*` and confirms
+    /// the upper end by a solve.
     Infeasible { row: usize, excess: f64, least: f64 },
     /// The iteration cap was reached.
     IterationLimit,
