@@ -164,18 +164,29 @@ fn step_by_step(
     }
 }
 
-/// A semi-definite governor weight (`Qg = e1 e1'` on four_state, the
-/// README's set-point advice): the extended governor's third stage, the
-/// `‖Fv(x̃ − x̃_pred)‖` norm, runs in both controllers, and the runtime's
-/// step is the online one from the same states, with each governor.
-#[test]
-fn runtime_step_with_a_semidefinite_governor_weight() {
+/// four_state with the governor weighing the position only (`Qg = e1 e1'`),
+/// its sets and its loaded table.
+fn four_state_position_weight() -> (
+    ibt::system::System,
+    ibt::sets::design::Design,
+    ibt_runtime::Table,
+) {
     let (mut sys, _) = ibt_tests::shipped("four_state");
     let mut q = nalgebra::DMatrix::zeros(4, 4);
     q[(0, 0)] = 1.0;
     sys.q_gov = q;
     let d = ibt::sets::design::Design::compute(&sys).unwrap();
     let (_, _, t) = ibt_tests::loaded_table(&sys, &d);
+    (sys, d, t)
+}
+
+/// A semi-definite governor weight (`Qg = e1 e1'` on four_state, the
+/// README's set-point advice): the extended governor's third stage, the
+/// `‖Fv(x̃ − x̃_pred)‖` norm, runs in both controllers, and the runtime's
+/// step is the online one from the same states, with each governor.
+#[test]
+fn runtime_step_with_a_semidefinite_governor_weight() {
+    let (sys, d, t) = four_state_position_weight();
     let path = ibt_tests::data_dir().join("scenarios/four_state.toml");
     let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
     let vertex = &d.outer_vertices.vertices[0] * 0.9;
@@ -207,12 +218,7 @@ fn runtime_step_with_a_semidefinite_governor_weight() {
 /// along such a slide.)
 #[test]
 fn runtime_extended_with_a_semidefinite_weight_never_refuses() {
-    let (mut sys, _) = ibt_tests::shipped("four_state");
-    let mut q = nalgebra::DMatrix::zeros(4, 4);
-    q[(0, 0)] = 1.0;
-    sys.q_gov = q;
-    let d = ibt::sets::design::Design::compute(&sys).unwrap();
-    let (_, _, t) = ibt_tests::loaded_table(&sys, &d);
+    let (sys, d, t) = four_state_position_weight();
     for run in 0..100 {
         let mut rng = ibt_tests::Rng::new((4u64 << 32) + run as u64);
         let sc = ibt_tests::random_scenario(&mut rng, &d, run, 200);
