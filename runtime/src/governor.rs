@@ -499,16 +499,14 @@ impl ExtendedGovernor {
                 step = step.max(pd.abs());
                 size = size.max(self.z[i].abs());
             }
-            // Converged, or stalled on the QP's own round-off: in exact
-            // arithmetic the proximal steps never grow (the proximal map
-            // is firmly non-expansive), but the QP's rows hold only to
-            // QP_FEASIBILITY_TOL, wider than a fixed image's slab, and the
-            // answer wanders by that much between iterations.
-            // Converged also when the steps shrink geometrically (the
-            // proximal iteration converges linearly once its active set
-            // settles) and the distance left to the fixed point they
-            // predict, `step·ρ/(1 − ρ)` at ratio `ρ`, is below PROX_TOL:
-            // the iteration that would only confirm it is saved.
+            // Converged; or converging geometrically (linearly, once the
+            // active set settles) with the distance left that the steps
+            // predict, `step·ρ/(1 − ρ)` at ratio `ρ`, below PROX_TOL, which
+            // saves the iteration that would only confirm it; or stalled on
+            // the QP's own round-off: in exact arithmetic the proximal steps
+            // never grow (the proximal map is firmly non-expansive), but
+            // the QP's rows hold only to QP_FEASIBILITY_TOL, wider than a
+            // fixed image's slab, and the answer wanders by that much.
             let tol = 1.0 + size;
             let ratio = step / last;
             let left = if last.is_finite() && ratio < PROX_RATIO {
@@ -561,8 +559,9 @@ impl ExtendedGovernor {
 
     /// Ends a stage: the directions of its rows not yet fixed
     /// ([`Self::stage_directions`]) are fixed at their values at the
-    /// stage's optimizer, each by a slab of half-width FIX_ROOM. The rows so far are relaxed only by
-    /// the optimizer's own residual (none, for an exact one), as online.
+    /// stage's optimizer, each by a slab of half-width FIX_ROOM. The rows
+    /// so far are relaxed only by the optimizer's own residual (none, for
+    /// an exact one), as online.
     fn fix_image(&mut self) -> Result<(), StepError> {
         let v = self.vars;
         let mut residual = 0.0f64;
