@@ -49,6 +49,20 @@ impl QpBuffers<'_> {
 }
 
 /// `out = A x̃ + B ũ` (n).
+/// Row `i` of the input set over its bound, `Fu,ᵢ / gu,ᵢ` (`gu > 0` by
+/// `ControllerData::validate`): every row of every problem then has a
+/// right-hand side of order 1, like the gauge rows of `Ωv`, whatever the
+/// input's units. With `Fu ũ ≤ gu` as written, one yaw-moment bound of
+/// 2000 N·m set `‖h‖∞` and, through it, every tolerance relative to
+/// `1 + ‖h‖∞` (the polish's, the active-set method's), 2000× too loose
+/// for all the other rows: a degenerate vertex of the extended governor
+/// could not be certified.
+fn input_row(d: &ControllerData, i: usize, out: &mut [f64]) {
+    for (o, f) in out.iter_mut().zip(d.fu.row(i)) {
+        *o = f / d.gu[i];
+    }
+}
+
 pub fn predict(d: &ControllerData, x: &[f64], u: &[f64], out: &mut [f64]) {
     let (n, m) = (d.n(), d.m());
     for i in 0..n {
@@ -112,7 +126,9 @@ pub fn governor_reduced_dims(d: &ControllerData) -> Dims {
 ///                                 Fv B ũ ≤ (1 − α)·1 − Fv A x̃   (7f)
 /// ```
 ///
-/// (7c) and (7d) do not involve `ũ`; the caller checks them.
+/// (7c) and (7d) do not involve `ũ`; the caller checks them. The input
+/// rows, here and in every problem below, are written over `gu`
+/// ([`input_row`]).
 pub fn governor_reduced(
     d: &ControllerData,
     xt: &[f64],
@@ -130,7 +146,7 @@ pub fn governor_reduced_rows(d: &ControllerData, g: &mut [f64]) {
     let (n, m) = (d.n(), d.m());
     let pu = d.gu.len();
     for i in 0..pu {
-        g[i * m..(i + 1) * m].copy_from_slice(d.fu.row(i));
+        input_row(d, i, &mut g[i * m..(i + 1) * m]);
     }
     for i in 0..d.outer.facets() {
         let fv = d.outer.f().row(i);
@@ -157,7 +173,7 @@ pub fn governor_reduced_data(
     governor_objective(d, xt, r, dims.vars, 0, b);
     let pu = d.gu.len();
     for i in 0..pu {
-        b.h[i] = (1.0 - alpha) * d.gu[i];
+        b.h[i] = 1.0 - alpha;
     }
     // A x̃ once, not once per row (the rows are most of the step's cost),
     // in a stack buffer when n fits (always for a loaded table).
@@ -207,11 +223,11 @@ pub fn governor_full(d: &ControllerData, x: &[f64], xt: &[f64], r: &[f64], b: &m
         b.h[row] = 1.0 - dot(d.outer.f().row(i), &xt[..n]);
         row += 1;
     }
-    // (7e) Fu ũ + α gu ≤ gu.
+    // (7e) Fu ũ + α gu ≤ gu, over gu.
     for i in 0..d.gu.len() {
-        b.g[row * vars..row * vars + m].copy_from_slice(d.fu.row(i));
-        b.g[row * vars + m] = d.gu[i];
-        b.h[row] = d.gu[i];
+        input_row(d, i, &mut b.g[row * vars..row * vars + m]);
+        b.g[row * vars + m] = 1.0;
+        b.h[row] = 1.0;
         row += 1;
     }
     // (7f) Fv B ũ + α ≤ 1 − Fv A x̃.
@@ -303,10 +319,10 @@ pub fn governor_extended_rows(d: &ControllerData, g: &mut [f64]) {
         g[row * vars + al] = 1.0;
         row += 1;
     }
-    // (11e) Fu ũ + α gu ≤ gu.
+    // (11e) Fu ũ + α gu ≤ gu, over gu.
     for i in 0..d.gu.len() {
-        g[row * vars + n..row * vars + n + m].copy_from_slice(d.fu.row(i));
-        g[row * vars + al] = d.gu[i];
+        input_row(d, i, &mut g[row * vars + n..row * vars + n + m]);
+        g[row * vars + al] = 1.0;
         row += 1;
     }
     // (11f) Fv (A x̃ + B ũ) + α ≤ 1.
@@ -340,8 +356,8 @@ pub fn governor_extended_rhs(d: &ControllerData, x: &[f64], h: &mut [f64]) {
         h[row] = 1.0;
         row += 1;
     }
-    for i in 0..d.gu.len() {
-        h[row] = d.gu[i];
+    for _ in 0..d.gu.len() {
+        h[row] = 1.0;
         row += 1;
     }
     for _ in 0..pv {
@@ -419,8 +435,8 @@ pub fn vertex_lp(d: &ControllerData, y: &[f64], b: &mut QpBuffers<'_>) {
         row += 1;
     }
     for i in 0..d.gu.len() {
-        b.g[row * vars..row * vars + m].copy_from_slice(d.fu.row(i));
-        b.h[row] = d.gu[i];
+        input_row(d, i, &mut b.g[row * vars..row * vars + m]);
+        b.h[row] = 1.0;
         row += 1;
     }
     b.g[row * vars + m] = -1.0;

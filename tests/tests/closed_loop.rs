@@ -141,3 +141,95 @@ fn soak_standard() {
 fn soak_extended() {
     soak(Mode::Extended);
 }
+
+/// `data/bench/vehicle_lateral.toml` and its sets.
+fn vehicle() -> (ibt::system::System, ibt::sets::design::Design) {
+    let path = ibt_tests::data_dir().join("bench/vehicle_lateral.toml");
+    let sys = ibt::system::System::from_file(&path).expect("vehicle_lateral");
+    let d = ibt::sets::design::Design::compute(&sys).expect("vehicle_lateral: sets");
+    (sys, d)
+}
+
+/// Random scenarios on `data/bench/vehicle_lateral.toml`, whose inputs
+/// differ by 2·10⁴ in size, both modes (extended with and without
+/// smoothing, with and without the rate term). Without the simplex's
+/// clean-up pivots (`ibt::lp::simplex::CLEAN_TOL`), 2 of these 40 extended
+/// runs left X by 3e-9 and 1.6e-8: a vertex LP (17) put the yaw moment
+/// 3e-9 of its size beyond its bound, and on ∂Ωv nothing contracts it away.
+#[test]
+fn closed_loop_vehicle_lateral() {
+    let (sys, d) = vehicle();
+    for mode in [Mode::Standard, Mode::Extended] {
+        closed_loop("vehicle_lateral", &sys, &d, mode, 40, STEPS, TOL);
+    }
+}
+
+/// A lane change on a system nobody shipped, whose inputs differ by 2·10⁴
+/// in size (`data/bench/vehicle_lateral.toml`: steering in rad, yaw moment
+/// in N·m): extended IBT, plain and smoothed (μ = 0.1, 1, 10), makes every
+/// selection exactly — no step refused, none with a fallback — and each
+/// step's `(x̃, ũ)` is the runtime's extended governor's on the same data
+/// (its own active-set QP, no clarabel). With the input rows written as
+/// `Fu ũ ≤ gu`, the 2000 N·m bound set every tolerance relative to
+/// `1 + ‖h‖∞` 2000× too loose, and at the degenerate vertex where the car
+/// reaches ∂Ωv (214 rows tight, α = 0) the online controller refused the
+/// step (k = 58 at μ = 1, 66 at μ = 0.1, 41 at μ = 10).
+#[test]
+fn vehicle_lane_change_is_exact_in_extended_mode() {
+    let (sys, d) = vehicle();
+    let scenario = "steps = 150\nx0 = [0.0, 0.0, 0.0, 0.0]\nvirtual0 = \"state\"\n\
+        [reference]\nkind = \"steps\"\nat = [0, 80]\n\
+        values = [[1.5, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]\n";
+    let sc = Scenario::from_toml(scenario, std::path::Path::new("."), &sys.a, &sys.b)
+        .expect("lane change");
+    let data = d.controller_data(&sys);
+    // The size of each input: its largest bound (a box here).
+    let (fu, gu) = (sys.input.f(), sys.input.g());
+    let bound = nalgebra::DVector::from_fn(sys.m(), |j, _| {
+        (0..fu.nrows())
+            .filter(|&i| fu[(i, j)] != 0.0)
+            .map(|i| gu[i] / fu[(i, j)].abs())
+            .fold(0.0, f64::max)
+    });
+    let mut worst = 0.0f64;
+    for mu in [0.0, 0.1, 1.0, 10.0] {
+        let ctl = OnlineController::new(data.clone(), Mode::Extended, AlphaPolicy::NearestInner)
+            .with_smoothing(mu)
+            .with_rate(ibt::online::DEFAULT_RATE);
+        let (rows, summary) = simulate(&ctl, &sys.state, &sys.input, &sc)
+            .unwrap_or_else(|e| panic!("vehicle lane change, μ = {mu}: {e}"));
+        assert_eq!(summary.fallback_steps, 0, "μ = {mu}");
+        // The runtime's governor on each step's data: the previous
+        // prediction and ũ as the online loop had them.
+        let mut gov = ibt_runtime::governor::ExtendedGovernor::new(&data);
+        let mut pred = sc.x0.clone();
+        let mut prev: Option<nalgebra::DVector<f64>> = None;
+        for row in &rows {
+            let r = &sc.reference[row.k + 1];
+            gov.solve(
+                &data,
+                row.x.as_slice(),
+                pred.as_slice(),
+                r.as_slice(),
+                prev.as_ref().map(|p| p.as_slice()),
+                ibt::online::DEFAULT_RATE,
+                mu,
+            )
+            .unwrap_or_else(|e| panic!("runtime governor, μ = {mu}, k = {}: {e}", row.k));
+            let xt = nalgebra::DVector::from_column_slice(gov.virtual_state());
+            let ut = nalgebra::DVector::from_column_slice(gov.virtual_input());
+            // x̃ relative to the state's size, each ũ_j to its bound.
+            let gx = (&xt - &row.xt).amax() / (1.0 + row.x.amax());
+            let gu = (&ut - &row.ut).component_div(&bound).amax();
+            worst = worst.max(gx.max(gu));
+            pred = &sys.a * &row.xt + &sys.b * &row.ut;
+            prev = Some(row.ut.clone());
+        }
+    }
+    // Measured 9.9e-11 (`-- --nocapture`); the design's per-step bar.
+    println!("vehicle lane change: online vs runtime governor, worst step {worst:.1e}");
+    assert!(
+        worst <= 1e-9,
+        "online and runtime governors differ by {worst:.2e}"
+    );
+}

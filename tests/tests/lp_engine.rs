@@ -384,3 +384,58 @@ fn rows_of_round_off_beside_their_right_hand_side_do_not_set_the_scales() {
         }
     }
 }
+
+/// Rows of a vertex LP (17) of `data/bench/vehicle_lateral.toml` at a state
+/// on ∂Ωv (`w` = steering in rad and yaw moment in N·m, then `λ`): the
+/// yaw moment's column is 1e-5 of the steering's, and at the optimum both
+/// inputs sit on their bounds while two facet rows nearly tie. A basis
+/// that is optimal to the simplex's `OPT_TOL` there put the yaw moment
+/// 3e-9 of its size beyond its bound, for an objective better by 4e-12,
+/// and the verification, a backward error of 1e-9, passed it. The
+/// clean-up pivots (`CLEAN_TOL`) must leave every row feasible to
+/// round-off, at clarabel's optimum.
+const WEAK_COLUMN_ROWS: [[f64; 4]; 9] = [
+    [0.06281864425, 1.757062116e-08, -1.0, -1.00624672266486],
+    [-3.340931074, -3.407032462e-05, -1.0, -0.7340475415344724],
+    [
+        0.13215186388586916,
+        -2.689978980341751e-07,
+        -1.0,
+        -1.0073646225382302,
+    ],
+    [10.0, 0.0, 0.0, 1.0],
+    [-10.0, 0.0, 0.0, 1.0],
+    [0.0, 0.0005, 0.0, 1.0],
+    [0.0, -0.0005, 0.0, 1.0],
+    [0.0, 0.0, -1.0, 0.0],
+    [0.0, 0.0, 1.0, 1.0],
+];
+
+/// Largest violation of `a x ≤ b` over the rows, each relative to its
+/// terms `|b_i| + Σ|a_ij x_j|`.
+fn relative_violation(lp: &Lp, x: &DVector<f64>) -> f64 {
+    (0..lp.a.nrows())
+        .map(|i| {
+            let size = lp.b[i].abs() + lp.a.row(i).abs().dot(&x.abs().transpose());
+            (lp.a.row(i).dot(&x.transpose()) - lp.b[i]) / size.max(f64::MIN_POSITIVE)
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// A violation above this, relative to a row's terms, is not round-off.
+const ROUND_OFF: f64 = 1e-13;
+
+#[test]
+fn a_weak_column_at_a_degenerate_optimum_stays_feasible() {
+    let r = &WEAK_COLUMN_ROWS;
+    let a = DMatrix::from_fn(r.len(), 3, |i, j| r[i][j]);
+    let b = DVector::from_fn(r.len(), |i, _| r[i][3]);
+    let lp = Lp::inequalities(DVector::from_vec(vec![0.0, 0.0, 1.0]), a, b);
+    let ours = lp.solve().expect("solves");
+    assert_eq!(ours.status, LpStatus::Optimal);
+    let v = relative_violation(&lp, &ours.x);
+    assert!(v <= ROUND_OFF, "x = {}: a row violated by {v:.2e}", ours.x);
+    let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
+    assert_eq!(theirs.status, RefStatus::Optimal);
+    assert!((ours.objective - theirs.objective).abs() <= 1e-12);
+}

@@ -14,7 +14,10 @@
 //! `BLAND_AFTER · rows` consecutive degenerate pivots (steps of length zero)
 //! the next degenerate pivots are chosen by Bland's rule until one makes
 //! progress. A cycle consists of degenerate pivots only, and Bland's rule
-//! admits no cycle, so the method terminates.
+//! admits no cycle, so the method terminates. An optimum to `OPT_TOL` is
+//! then cleaned up: a few more pivots on any reduced cost below
+//! `-CLEAN_TOL`, so that the primal point crosses no row by more than
+//! round-off (kept only if they finish).
 
 /// Entries of magnitude below this are not used as pivots. The tableau data
 /// are O(1) after the front end's scaling, so this is far above round-off
@@ -22,6 +25,22 @@
 pub const PIVOT_TOL: f64 = 1e-9;
 /// A reduced cost above `-OPT_TOL` counts as non-negative (optimality).
 pub const OPT_TOL: f64 = 1e-10;
+/// After phase two, the clean-up pivots take every reduced cost below
+/// `-CLEAN_TOL`: about ten times the round-off of a reduced cost on the
+/// scaled data. A reduced cost of the dual is the slack of a primal row,
+/// so one in `(-OPT_TOL, -CLEAN_TOL)` is a primal point outside a row by
+/// more than round-off. Seen: a vertex LP (17) of `vehicle_lateral` with
+/// the yaw moment 3e-9 of its size beyond its bound (for an objective
+/// better by 4e-12), which the closed loop, where nothing contracts on
+/// ∂Ωv, carried out of X by 1.6e-8; and at 1e-13 still, a restoration of
+/// the double integrator's governor whose `s*` came out 2.3e-14 against
+/// an exact 3.5e-14, so that the online and the runtime's relaxation
+/// differed and their closed loops drifted apart by 5e-8 over `paper.toml`.
+pub const CLEAN_TOL: f64 = 1e-15;
+/// Pivots the clean-up may take, per row (plus ten): it starts at an
+/// optimum to `OPT_TOL`, so a few pivots finish it; if it does not
+/// finish, the phase-two basis stands.
+const CLEAN_PIVOTS: usize = 2;
 /// Phase one ends infeasible when the artificial sum exceeds this, relative
 /// to `1 + ‖b‖∞`.
 pub const FEAS_TOL: f64 = 1e-9;
@@ -198,6 +217,7 @@ impl Revised<'_> {
         cost: &dyn Fn(usize) -> f64,
         allowed: &dyn Fn(usize) -> bool,
         budget: &mut usize,
+        opt_tol: f64,
     ) -> Result<Point, IterEnd> {
         let ncand = self.cols + self.rows;
         let mut in_basis = vec![false; ncand];
@@ -220,7 +240,7 @@ impl Revised<'_> {
             }
             // Dantzig's candidate.
             let mut q = None;
-            let mut best = -OPT_TOL;
+            let mut best = -opt_tol;
             for (j, &d) in reduced.iter().enumerate() {
                 if d < best {
                     best = d;
@@ -241,7 +261,7 @@ impl Revised<'_> {
                     // which the run cannot cycle.
                     q = reduced
                         .iter()
-                        .position(|&d| d < -OPT_TOL)
+                        .position(|&d| d < -opt_tol)
                         .expect("a candidate exists");
                     leave = self.leaving(&pt, q, true);
                 }
@@ -317,7 +337,7 @@ pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) ->
 
     // Phase one: minimize the sum of the artificials.
     let phase1 = |j: usize| if j >= cols { 1.0 } else { 0.0 };
-    let pt = match lp.iterate(&phase1, &|j| j < cols, &mut budget) {
+    let pt = match lp.iterate(&phase1, &|j| j < cols, &mut budget, OPT_TOL) {
         Ok(pt) => pt,
         // Phase one is bounded below by zero: anything else is numerical.
         Err(_) => return fail(StdStatus::IterationLimit),
@@ -369,12 +389,22 @@ pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) ->
 
     // Phase two on the true costs; artificials may not re-enter.
     let phase2 = |j: usize| if j < cols { c[j] } else { 0.0 };
-    let mut end = lp.iterate(&phase2, &|j| j < cols, &mut budget);
+    let mut end = lp.iterate(&phase2, &|j| j < cols, &mut budget, OPT_TOL);
     if pricing == Pricing::Perturbed {
         // The optimal basis of the perturbed problem, on the true data.
         lp.b = &sb;
         if end.is_ok() {
             end = lp.factor(&phase2).ok_or(IterEnd::Singular);
+        }
+    }
+    // Clean-up (CLEAN_TOL): on from the optimal basis with the tight
+    // tolerance; the phase-two basis stands if it does not finish.
+    if end.is_ok() {
+        let kept = lp.basis.clone();
+        let mut pivots = CLEAN_PIVOTS * rows + 10;
+        match lp.iterate(&phase2, &|j| j < cols, &mut pivots, CLEAN_TOL) {
+            Ok(pt) => end = Ok(pt),
+            Err(_) => lp.basis = kept,
         }
     }
     let basis: Vec<Option<usize>> = lp.basis.iter().map(|&j| (j < cols).then_some(j)).collect();
