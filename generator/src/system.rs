@@ -157,6 +157,13 @@ impl System {
                 only_keys(g, "governor.", &["q", "smoothing", "rate"])?;
                 let q = match g.get("q") {
                     None => DMatrix::identity(n, n),
+                    Some(Value::String(k)) if k == "lqr" => lqr_weight(&a, &b, &q_lqr, &r_lqr)?,
+                    Some(Value::String(k)) => {
+                        return Err(key_err(
+                            "governor.q",
+                            format!("must be a matrix or \"lqr\" (got \"{k}\")"),
+                        ))
+                    }
                     Some(_) => governor_weight(g, &b)?,
                 };
                 let mu = non_negative(g, "smoothing", "governor.smoothing")?;
@@ -307,6 +314,30 @@ fn governor_weight(g: &Table, b: &DMatrix<f64>) -> Result<DMatrix<f64>, SystemEr
         ));
     }
     Ok(w)
+}
+
+/// `[governor] q = "lqr"`: `Qg = P`, the LQR's cost-to-go (the DARE's
+/// solution for the file's `[lqr]` weights). Then `‖x̃+ − r‖²_P` is the
+/// cost of the LQR bringing `x̃+` to a steady state `r` of the model, a
+/// control Lyapunov function: unconstrained, the governor's one-step
+/// minimizer lowers it at least as much as the LQR's own input does, so
+/// `x̃` converges to a set-point instead of creeping (a chain of
+/// integrators with `Qg = I` buys no velocity: a velocity error weighs as
+/// much as the position error it would remove). `P ≻ 0`, so `B'PB ≻ 0`.
+fn lqr_weight(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, SystemError> {
+    let key = "governor.q";
+    let l = crate::sets::lqr::lqr(a, b, q, r)
+        .map_err(|e| key_err(key, format!("\"lqr\": the DARE has no solution ({e})")))?;
+    let p = (&l.p + l.p.transpose()) * 0.5;
+    if !positive_definite(&(b.transpose() * &p * b)) {
+        return Err(key_err(key, "\"lqr\": B'·P·B is not positive definite"));
+    }
+    Ok(p)
 }
 
 fn symmetric(w: &DMatrix<f64>, key: &str) -> Result<(), SystemError> {

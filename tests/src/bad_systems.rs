@@ -133,6 +133,12 @@ pub const CASES: &[(&str, &str, &str, &str)] = &[
         "governor.q",
     ),
     (
+        "governor q an unknown name",
+        "steps = 10",
+        "steps = 10\n[governor]\nq = \"lq\"",
+        "governor.q",
+    ),
+    (
         "missing input",
         "[input]\nlower = [-5.0]\nupper = [5.0]\n",
         "",

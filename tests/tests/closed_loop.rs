@@ -233,3 +233,95 @@ fn vehicle_lane_change_is_exact_in_extended_mode() {
         "online and runtime governors differ by {worst:.2e}"
     );
 }
+
+/// Issue 8's set-points: on each shipped system's own set-point scenario
+/// (`data/scenarios/<system>.toml`, standard IBT, the system file's `Qg`),
+/// the state reaches a constraint and stops there — for `STOP_STEPS`
+/// steps running before the set-point changes (or the run ends), a row of
+/// X or U is active to `ACTIVE_TOL` of its scale and the state moves less
+/// than `STILL_TOL` of its size per step (the other tank levels of
+/// `quadruple_tank` still settle, by 1e-4). Not the chains of integrators,
+/// which creep with `Qg = I` and chatter at their bound with the weights
+/// that reach it, nor `two_input`, whose state wanders near (0.75, −0.08)
+/// while its inputs saturate (README, "Set-points": the open part of the
+/// item).
+#[test]
+fn set_points_reach_a_constraint_and_stop_there() {
+    const STOP_STEPS: usize = 10;
+    const ACTIVE_TOL: f64 = 1e-6;
+    const STILL_TOL: f64 = 1e-3;
+    let mut checked = 0;
+    for (name, sys) in ibt_tests::shipped_systems() {
+        let open = ["triple_integrator", "four_state", "five_state", "two_input"];
+        if name == "double_integrator" || open.contains(&name.as_str()) {
+            continue;
+        }
+        let d = ibt::sets::design::Design::compute(&sys).unwrap();
+        let path = ibt_tests::data_dir().join(format!("scenarios/{name}.toml"));
+        let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
+        let ctl = OnlineController::new(
+            d.controller_data(&sys),
+            Mode::Standard,
+            AlphaPolicy::NearestInner,
+        )
+        .with_rate(sys.rate.unwrap_or(ibt::online::DEFAULT_RATE));
+        let (rows, _) = simulate(&ctl, &sys.state, &sys.input, &sc).unwrap();
+        // The steps at which the set-point changes, and the end.
+        let mut ends: Vec<usize> = (1..rows.len())
+            .filter(|&k| (&sc.reference[k] - &sc.reference[k - 1]).amax() > 0.0)
+            .collect();
+        ends.push(rows.len());
+        let stopped_at_a_constraint = |k: usize| {
+            let (x, next) = (&rows[k].x, &rows[k + 1].x);
+            let active = sys.state.relative_violation(x) >= -ACTIVE_TOL
+                || sys.input.relative_violation(&rows[k].u) >= -ACTIVE_TOL;
+            active && (next - x).amax() <= STILL_TOL * (1.0 + x.amax())
+        };
+        let held = ends.iter().any(|&end| {
+            end > STOP_STEPS + 1 && (end - 1 - STOP_STEPS..end - 1).all(stopped_at_a_constraint)
+        });
+        assert!(
+            held,
+            "{name}: the state never stops at a constraint before a set-point change"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2, "unstable and quadruple_tank");
+}
+
+/// `[governor] q = "lqr"` (`Qg = P`, the LQR's cost-to-go): the triple
+/// integrator, asked for the set-point `(−1, 0, 0)` inside X from rest at
+/// the origin, is within 1e-2 of it by step `SETTLED` and stays there;
+/// with `Qg = I` it is not (it creeps: the velocity it needs weighs as
+/// much as the position error).
+#[test]
+fn the_lqr_weight_settles_a_chain_of_integrators_on_its_set_point() {
+    const SETTLED: usize = 150;
+    let (sys, _) = shipped("triple_integrator");
+    let text =
+        std::fs::read_to_string(ibt_tests::data_dir().join("systems/triple_integrator.toml"))
+            .unwrap()
+            .replace("[outer]", "[governor]\nq = \"lqr\"\n\n[outer]");
+    let lqr = ibt::system::System::from_toml(&text, "triple_lqr").unwrap();
+    let scenario = "steps = 200\nx0 = [0.0, 0.0, 0.0]\nvirtual0 = \"state\"\n\
+        [reference]\nkind = \"steps\"\nat = [0]\nvalues = [[-1.0, 0.0, 0.0]]\n";
+    let sc = Scenario::from_toml(scenario, std::path::Path::new("."), &sys.a, &sys.b).unwrap();
+    let target = nalgebra::DVector::from_vec(vec![-1.0, 0.0, 0.0]);
+    let settled = |s: &ibt::system::System| {
+        let d = ibt::sets::design::Design::compute(s).unwrap();
+        let ctl = OnlineController::new(
+            d.controller_data(s),
+            Mode::Standard,
+            AlphaPolicy::NearestInner,
+        );
+        let (rows, _) = simulate(&ctl, &s.state, &s.input, &sc).unwrap();
+        rows[SETTLED..]
+            .iter()
+            .all(|r| (&r.x - &target).amax() <= 1e-2)
+    };
+    assert!(settled(&lqr), "q = \"lqr\": not settled on the set-point");
+    assert!(
+        !settled(&sys),
+        "Qg = I settles too: the test would not tell"
+    );
+}
