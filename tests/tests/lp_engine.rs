@@ -393,7 +393,7 @@ fn rows_of_round_off_beside_their_right_hand_side_do_not_set_the_scales() {
 /// 3e-9 of its size beyond its bound, for an objective better by 4e-12,
 /// and the verification, a backward error of 1e-9, passed it. The
 /// clean-up pivots (`CLEAN_TOL`) must leave every row feasible to
-/// round-off, at clarabel's optimum.
+/// round-off, at clarabel's optimum (to its accuracy, 1e-9).
 const WEAK_COLUMN_ROWS: [[f64; 4]; 9] = [
     [0.06281864425, 1.757062116e-08, -1.0, -1.00624672266486],
     [-3.340931074, -3.407032462e-05, -1.0, -0.7340475415344724],
@@ -437,5 +437,66 @@ fn a_weak_column_at_a_degenerate_optimum_stays_feasible() {
     assert!(v <= ROUND_OFF, "x = {}: a row violated by {v:.2e}", ours.x);
     let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
     assert_eq!(theirs.status, RefStatus::Optimal);
-    assert!((ours.objective - theirs.objective).abs() <= 1e-12);
+    // Clarabel's accuracy (its point is not polished on this degenerate
+    // vertex: four rows meet in three variables).
+    assert!(
+        (ours.objective - theirs.objective).abs() <= 1e-9,
+        "ours {} at {}, clarabel {} at {} (polished: {})",
+        ours.objective,
+        ours.x,
+        theirs.objective,
+        theirs.x,
+        theirs.polished
+    );
+}
+
+/// The same structure at random: one input column 1e-3 … 1e-7 the size of
+/// the other, inputs boxed at bounds 2·10⁴ apart in size, twenty facet
+/// rows with right-hand sides near one another. Every optimum of ours is
+/// feasible to round-off, and clarabel (which solves in variables scaled
+/// to unit columns) finds the same objective to 1e-9 relative: on the raw
+/// variables its polish accepted a point 8e-6 short of the optimum (HiGHS
+/// agreed with ours), the weak column's fall below its flat-direction bar.
+#[test]
+fn weak_columns_leave_no_row_violated() {
+    let mut rng = Rng::new(31);
+    for t in 0..2000 {
+        let p = 20;
+        let weak = 10f64.powf(rng.range(-7.0, -3.0));
+        let mut a = DMatrix::zeros(p + 6, 3);
+        let mut b = DVector::zeros(p + 6);
+        for i in 0..p {
+            a[(i, 0)] = rng.range(-4.0, 4.0);
+            a[(i, 1)] = rng.range(-1.0, 1.0) * weak;
+            a[(i, 2)] = -1.0;
+            b[i] = -1.0 + 0.01 * rng.range(-1.0, 1.0);
+        }
+        for (k, (col, bound)) in [(0, 0.1), (1, 2000.0)].into_iter().enumerate() {
+            a[(p + 2 * k, col)] = 1.0 / bound;
+            a[(p + 2 * k + 1, col)] = -1.0 / bound;
+            b[p + 2 * k] = 1.0;
+            b[p + 2 * k + 1] = 1.0;
+        }
+        a[(p + 4, 2)] = -1.0;
+        a[(p + 5, 2)] = 1.0;
+        b[p + 5] = 10.0;
+        let lp = Lp::inequalities(DVector::from_vec(vec![0.0, 0.0, 1.0]), a, b);
+        let ours = lp.solve().unwrap_or_else(|e| panic!("LP {t}: {e}"));
+        assert_eq!(ours.status, LpStatus::Optimal, "LP {t}");
+        let v = relative_violation(&lp, &ours.x);
+        assert!(
+            v <= ROUND_OFF,
+            "LP {t}: x = {}, a row violated by {v:.2e}",
+            ours.x
+        );
+        let theirs = solve_lp(&lp.c, &lp.a, &lp.b, &lp.e, &lp.f);
+        assert_eq!(theirs.status, RefStatus::Optimal, "LP {t}: clarabel");
+        let rel = (ours.objective - theirs.objective).abs() / ours.objective.abs().max(1.0);
+        assert!(
+            rel <= 1e-9,
+            "LP {t}: {} vs clarabel {}",
+            ours.objective,
+            theirs.objective
+        );
+    }
 }

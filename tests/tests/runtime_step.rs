@@ -254,7 +254,7 @@ const TRAJECTORY_TOL: f64 = 1e-6;
 /// constraint x1 = 2.6 while the reference lies outside X, and there
 /// nothing contracts: the per-step differences (≤ 5e-10 in ũ, the two
 /// governors' round-off on a face nearly parallel to ũ) grow steadily,
-/// past the bar at k = 343 and to 5.4e-6 by the end: with α down to 1e-15
+/// past the bar at k = 342 and to 6.2e-6 by the end: with α down to 1e-15
 /// there, the step's u moves 75–100 times as far as the state it is given
 /// (k = 245: states 1.7e-8 apart, inputs 2.0e-6). The smoothed governor
 /// (the default) and standard IBT stay within the bar on the same scenario

@@ -38,13 +38,13 @@ fn scenario_of(sys: &System) -> Scenario {
 /// Agreement of one extended step across units, relative. The online
 /// controller, which solves every stage in dimensionless variables, meets
 /// the design's 1e-9 at every step (measured, 160 steps of each shipped
-/// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 1.1e-10,
-/// worst steps ≤ 3.6e-10, the triple integrator at k = 12; in raw
+/// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 3.7e-10,
+/// worst steps ≤ 4.3e-10, the triple integrator smoothed at k = 66; in raw
 /// variables it had been 5.2e-7). The runtime, which also solves in
 /// dimensionless variables, not yet at every step: nine in ten to
 /// `RUNTIME_TYPICAL`, every one to `RUNTIME_WORST` (measured: 90th
-/// percentiles ≤ 1.8e-10, worst steps ≤ 2.9e-11 except one of the triple
-/// integrator without smoothing, 6.2e-8 at k = 1; with the input rows
+/// percentiles ≤ 1.0e-10, worst steps ≤ 2.3e-11 except one of the triple
+/// integrator without smoothing, 6.1e-8 at k = 1; with the input rows
 /// written as `Fu ũ ≤ gu` rather than over `gu` that step was 2.9e-8 at
 /// k = 152, and in raw variables 5.2e-8 with a 90th percentile of 1.5e-9).
 const ONLINE_WORST: f64 = 1e-9;

@@ -41,6 +41,46 @@ pub fn solve_qp(
     e: &DMatrix<f64>,
     f: &DVector<f64>,
 ) -> RefSolution {
+    // In variables x = D x̂ whose columns of the rows have unit size (D by
+    // powers of two, so the scaled data are exact): clarabel's tolerances
+    // and the polish's tests of stationarity and of flat directions are
+    // then about the problem, not the units of its variables. On an LP with
+    // one input in N·m beside one in rad, whose column is 1e-5 of the
+    // other's, the polish took a point 8e-6 short of the optimum for a
+    // verified KKT point: the objective's fall along the weak column was
+    // below its flat-direction bar.
+    let d = DVector::from_fn(q.len(), |j, _| {
+        let size = a.column(j).amax().max(e.column(j).amax());
+        let size = if size > 0.0 {
+            size
+        } else {
+            p.map_or(0.0, |p| p[(j, j)].abs().sqrt())
+        };
+        crate::lp::pow2(1.0 / size)
+    });
+    let dm = DMatrix::from_diagonal(&d);
+    let ps = p.map(|p| &dm * p * &dm);
+    let mut s = solve_qp_scaled(
+        ps.as_ref(),
+        &q.component_mul(&d),
+        &(a * &dm),
+        b,
+        &(e * &dm),
+        f,
+    );
+    s.x = s.x.component_mul(&d);
+    s
+}
+
+/// [`solve_qp`] on data already in scaled variables.
+fn solve_qp_scaled(
+    p: Option<&DMatrix<f64>>,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: &DMatrix<f64>,
+    f: &DVector<f64>,
+) -> RefSolution {
     let mut s = solve_qp_tol(p, q, a, b, e, f, REFERENCE_TOL);
     if s.status == RefStatus::Failed {
         // Degenerate problems (no strict interior) can stall at the tight
