@@ -48,7 +48,6 @@ impl QpBuffers<'_> {
     }
 }
 
-/// `out = A x̃ + B ũ` (n).
 /// Row `i` of the input set over its bound, `Fu,ᵢ / gu,ᵢ` (`gu > 0` by
 /// `ControllerData::validate`): every row of every problem then has a
 /// right-hand side of order 1, like the gauge rows of `Ωv`, whatever the
@@ -63,6 +62,7 @@ fn input_row(d: &ControllerData, i: usize, out: &mut [f64]) {
     }
 }
 
+/// `out = A x̃ + B ũ` (n).
 pub fn predict(d: &ControllerData, x: &[f64], u: &[f64], out: &mut [f64]) {
     let (n, m) = (d.n(), d.m());
     for i in 0..n {
