@@ -183,14 +183,8 @@ fn vehicle_lane_change_is_exact_in_extended_mode() {
     let sc = Scenario::from_toml(scenario, std::path::Path::new("."), &sys.a, &sys.b)
         .expect("lane change");
     let data = d.controller_data(&sys);
-    // The size of each input: its largest bound (a box here).
-    let (fu, gu) = (sys.input.f(), sys.input.g());
-    let bound = nalgebra::DVector::from_fn(sys.m(), |j, _| {
-        (0..fu.nrows())
-            .filter(|&i| fu[(i, j)] != 0.0)
-            .map(|i| gu[i] / fu[(i, j)].abs())
-            .fold(0.0, f64::max)
-    });
+    // The size of each input: U's half extent along it.
+    let size = ibt::sim::simulate::half_extents(&sys.input);
     let mut worst = 0.0f64;
     for mu in [0.0, 0.1, 1.0, 10.0] {
         let ctl = OnlineController::new(data.clone(), Mode::Extended, AlphaPolicy::NearestInner)
@@ -218,9 +212,9 @@ fn vehicle_lane_change_is_exact_in_extended_mode() {
             .unwrap_or_else(|e| panic!("runtime governor, μ = {mu}, k = {}: {e}", row.k));
             let xt = nalgebra::DVector::from_column_slice(gov.virtual_state());
             let ut = nalgebra::DVector::from_column_slice(gov.virtual_input());
-            // x̃ relative to the state's size, each ũ_j to its bound.
+            // x̃ relative to the state's size, each ũ_j to U's extent.
             let gx = (&xt - &row.xt).amax() / (1.0 + row.x.amax());
-            let gu = (&ut - &row.ut).component_div(&bound).amax();
+            let gu = (&ut - &row.ut).component_div(&size).amax();
             worst = worst.max(gx.max(gu));
             pred = &sys.a * &row.xt + &sys.b * &row.ut;
             prev = Some(row.ut.clone());
@@ -297,12 +291,12 @@ fn set_points_reach_a_constraint_and_stop_there() {
 #[test]
 fn the_lqr_weight_settles_a_chain_of_integrators_on_its_set_point() {
     const SETTLED: usize = 150;
-    let (sys, _) = shipped("triple_integrator");
     let text =
         std::fs::read_to_string(ibt_tests::data_dir().join("systems/triple_integrator.toml"))
-            .unwrap()
-            .replace("[outer]", "[governor]\nq = \"lqr\"\n\n[outer]");
-    let lqr = ibt::system::System::from_toml(&text, "triple_lqr").unwrap();
+            .unwrap();
+    let sys = ibt::system::System::from_toml(&text, "triple_integrator").unwrap();
+    let with_lqr = text.replace("[outer]", "[governor]\nq = \"lqr\"\n\n[outer]");
+    let lqr = ibt::system::System::from_toml(&with_lqr, "triple_lqr").unwrap();
     let scenario = "steps = 200\nx0 = [0.0, 0.0, 0.0]\nvirtual0 = \"state\"\n\
         [reference]\nkind = \"steps\"\nat = [0]\nvalues = [[-1.0, 0.0, 0.0]]\n";
     let sc = Scenario::from_toml(scenario, std::path::Path::new("."), &sys.a, &sys.b).unwrap();

@@ -266,7 +266,7 @@ fn run(
 }
 
 /// Half the extent of `U` along each input axis (from its bounding box).
-fn half_extents(input: &Polytope) -> DVector<f64> {
+pub fn half_extents(input: &Polytope) -> DVector<f64> {
     let m = input.dim();
     DVector::from_fn(m, |j, _| {
         let e = DVector::from_fn(m, |i, _| if i == j { 1.0 } else { 0.0 });
