@@ -4,6 +4,7 @@
 //! contain the origin in its interior``.
 
 use crate::geometry::polytope::{Polytope, PolytopeError};
+use ibt_runtime::control::Prefilter;
 use nalgebra::{Complex, DMatrix};
 use std::path::Path;
 use thiserror::Error;
@@ -61,6 +62,8 @@ pub struct System {
     pub smoothing: Option<f64>,
     /// `[governor] rate`: `ν` of the governor's rate term, when given.
     pub rate: Option<f64>,
+    /// `[governor] prefilter`: the reference pre-filter, when given.
+    pub prefilter: Option<Prefilter>,
 }
 
 impl System {
@@ -151,10 +154,10 @@ impl System {
                 format!("(A, B) is not stabilizable: the mode with eigenvalue {l} is uncontrollable and not stable"),
             ));
         }
-        let (q_gov, smoothing, rate) = match root.get("governor") {
-            None => (DMatrix::identity(n, n), None, None),
+        let (q_gov, smoothing, rate, prefilter) = match root.get("governor") {
+            None => (DMatrix::identity(n, n), None, None, None),
             Some(Value::Table(g)) => {
-                only_keys(g, "governor.", &["q", "smoothing", "rate"])?;
+                only_keys(g, "governor.", &["q", "smoothing", "rate", "prefilter"])?;
                 let q = match g.get("q") {
                     None => DMatrix::identity(n, n),
                     Some(Value::String(k)) if k == "lqr" => lqr_weight(&a, &b, &q_lqr, &r_lqr)?,
@@ -168,7 +171,22 @@ impl System {
                 };
                 let mu = non_negative(g, "smoothing", "governor.smoothing")?;
                 let nu = non_negative(g, "rate", "governor.rate")?;
-                (q, mu, nu)
+                let prefilter = match g.get("prefilter") {
+                    None => None,
+                    Some(Value::String(k)) => Some(Prefilter::parse(k).ok_or_else(|| {
+                        key_err(
+                            "governor.prefilter",
+                            format!("must be \"none\" or \"steady-state\" (got \"{k}\")"),
+                        )
+                    })?),
+                    Some(_) => {
+                        return Err(key_err(
+                            "governor.prefilter",
+                            "must be \"none\" or \"steady-state\"",
+                        ))
+                    }
+                };
+                (q, mu, nu, prefilter)
             }
             Some(_) => return Err(key_err("governor", "must be a table")),
         };
@@ -185,6 +203,7 @@ impl System {
             q_gov,
             smoothing,
             rate,
+            prefilter,
         })
     }
 }

@@ -299,6 +299,77 @@ fn governor_flags_and_semidefinite_weight() {
     assert_eq!(v["fallback_steps"].as_u64(), Some(0));
 }
 
+/// The steady-state pre-filter: on, it is named in the summary and every
+/// step is exact; with a `Qg` that does not see the steady states
+/// (`diag(0, 1)` on the double integrator, whose steady states are
+/// `(x1, 0)`) the projection is not unique: bad input, exit 2, the keys
+/// named, with the flag as with the file's `[governor] prefilter`; an
+/// unknown value of the flag is refused too.
+#[test]
+fn the_prefilter_flag_and_a_weight_blind_to_the_steady_states() {
+    let dir = std::env::temp_dir().join(format!("ibt-prefilter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let blind = dir.join("blind.toml");
+    std::fs::write(
+        &blind,
+        good().replace(
+            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+            "[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]",
+        ),
+    )
+    .unwrap();
+    let in_file = dir.join("in_file.toml");
+    std::fs::write(
+        &in_file,
+        good().replace(
+            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+            "[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]\nprefilter = \"steady-state\"",
+        ),
+    )
+    .unwrap();
+    let run = |sys: &std::path::Path, extra: &[&str]| {
+        ibt()
+            .arg("simulate")
+            .arg(sys)
+            .arg("--scenario")
+            .arg(data("scenarios/steps.toml"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let cases: [(&std::path::Path, &[&str], &str); 3] = [
+        (
+            &blind,
+            &["--prefilter", "steady-state"],
+            "governor.prefilter",
+        ),
+        (&in_file, &[], "governor.prefilter"),
+        (&blind, &["--prefilter", "steady"], "--prefilter"),
+    ];
+    for (sys, flags, needle) in cases {
+        let out = run(sys, flags);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(
+            err.contains(needle) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+    }
+    let out = run(
+        &data("systems/double_integrator.toml"),
+        &["--prefilter", "steady-state", "--json"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["prefilter"], "steady-state");
+    assert_eq!(v["fallback_steps"].as_u64(), Some(0));
+}
+
 #[test]
 fn plot_draws_three_svg_pictures() {
     let dir = std::env::temp_dir().join(format!("ibt-plot-{}", std::process::id()));

@@ -8,6 +8,8 @@
 //! extended IBT replaces 1–2 by the extended governor, which chooses `x̃`
 //! too, its previous prediction serving as the tie-break's anchor):
 //!
+//! 0. with [`Prefilter::SteadyState`], the reference replaced by the
+//!    admissible steady state nearest it ([`crate::steady_state`]);
 //! 1. `α_lo = γ_Ωv(x − x̃)`; (7c)–(7d) need `α_lo + γ_Ωv(x̃) ≤ 1`;
 //! 2. (7) is the strictly convex QP in `ũ` at `α = α_lo` (DESIGN.md §3),
 //!    plus the rate term `ν‖B(ũ − ũ_prev)‖²_Qg` after the first step, every
@@ -28,6 +30,7 @@ use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
 use crate::problem::{self, QpBuffers};
 use crate::qp::{QpError, QpWorkspace};
+use crate::steady_state::{SteadyStateError, SteadyStates};
 use crate::table::Table;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -112,6 +115,30 @@ impl AlphaPolicy {
     }
 }
 
+/// What the governor is given as its reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Prefilter {
+    /// The reference as it comes (the paper's governor).
+    None,
+    /// The admissible steady state nearest the reference in the `Qg` norm
+    /// ([`crate::steady_state`]): for set-points, which the state then
+    /// reaches and holds even when the set-point itself cannot be held.
+    SteadyState,
+}
+
+impl Prefilter {
+    pub const ALL: [Prefilter; 2] = [Prefilter::None, Prefilter::SteadyState];
+    pub fn name(self) -> &'static str {
+        match self {
+            Prefilter::None => "none",
+            Prefilter::SteadyState => "steady-state",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Prefilter> {
+        Prefilter::ALL.into_iter().find(|p| p.name() == s)
+    }
+}
+
 /// The controller's settings, with the online controller's defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Settings {
@@ -124,6 +151,8 @@ pub struct Settings {
     /// `μ ≥ 0` of smoothed extended IBT (extended mode only; 0 is (11)
     /// with its tie-break; default [`DEFAULT_SMOOTHING`]).
     pub smoothing: f64,
+    /// The reference pre-filter (default [`Prefilter::None`]).
+    pub prefilter: Prefilter,
 }
 
 impl Default for Settings {
@@ -133,6 +162,7 @@ impl Default for Settings {
             rate: 2.0,
             mode: Mode::Standard,
             smoothing: DEFAULT_SMOOTHING,
+            prefilter: Prefilter::None,
         }
     }
 }
@@ -155,6 +185,10 @@ pub enum StepError {
     ProxLimit,
     /// `θ` lies in no region of the table (a hole: never a guess).
     NotInTable,
+    /// The steady-state pre-filter cannot be built (at construction only).
+    SteadyStates(SteadyStateError),
+    /// The steady-state pre-filter's QP stopped.
+    Prefilter(QpError),
 }
 
 impl core::fmt::Display for StepError {
@@ -175,6 +209,8 @@ impl core::fmt::Display for StepError {
             StepError::NotInTable => {
                 write!(f, "the normalized error lies in no region of the table")
             }
+            StepError::SteadyStates(e) => write!(f, "steady-state pre-filter: {e}"),
+            StepError::Prefilter(e) => write!(f, "steady-state pre-filter: {e}"),
         }
     }
 }
@@ -197,6 +233,9 @@ pub struct Step<'a> {
     pub xt: &'a [f64],
     /// The new virtual state `x̃_(k+1) = A x̃ + B ũ`.
     pub xt_next: &'a [f64],
+    /// The reference the governor aimed at: `xref_next`, or its
+    /// steady-state projection ([`Prefilter::SteadyState`]).
+    pub reference: &'a [f64],
 }
 
 /// The deployed IBT controller over a loaded table.
@@ -206,6 +245,10 @@ pub struct Controller<'t> {
     settings: Settings,
     /// The extended governor's workspace (extended mode only).
     extended: Option<ExtendedGovernor>,
+    /// The reference pre-filter ([`Prefilter::SteadyState`] only).
+    steady: Option<SteadyStates>,
+    /// The reference the governor aims at this step.
+    reference: Vec<f64>,
     qp: QpWorkspace,
     hess: Vec<f64>,
     lin: Vec<f64>,
@@ -258,10 +301,16 @@ impl<'t> Controller<'t> {
         // The governor's rows do not move: written once.
         let mut g = vec![0.0; dims.rows * dims.vars];
         problem::governor_reduced_rows(d, &mut g);
+        let steady = match settings.prefilter {
+            Prefilter::None => None,
+            Prefilter::SteadyState => Some(SteadyStates::new(d).map_err(StepError::SteadyStates)?),
+        };
         Ok(Controller {
             table,
             settings,
             extended: (settings.mode == Mode::Extended).then(|| ExtendedGovernor::new(d)),
+            steady,
+            reference: vec![0.0; n],
             qp: QpWorkspace::new(dims.vars, dims.rows),
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
@@ -359,6 +408,7 @@ impl<'t> Controller<'t> {
             region,
             xt: &self.xt_used,
             xt_next: &self.xt,
+            reference: &self.reference,
         })
     }
 
@@ -380,6 +430,13 @@ impl<'t> Controller<'t> {
         let table = self.table;
         let d = &table.data;
         let (n, m) = (d.n(), d.m());
+        match self.steady.as_mut() {
+            None => self.reference.copy_from_slice(xref_next),
+            Some(s) => {
+                let xs = s.project(xref_next).map_err(StepError::Prefilter)?;
+                self.reference.copy_from_slice(xs);
+            }
+        }
         match self.extended.as_mut() {
             None => {
                 // α_lo and (7c)–(7d).
@@ -394,7 +451,7 @@ impl<'t> Controller<'t> {
                 }
                 // The QP in ũ (its rate term reads the previous ũ, which
                 // is replaced only once the step has succeeded).
-                self.governor(lo.min(1.0), xref_next)?;
+                self.governor(lo.min(1.0))?;
                 self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
                 self.xt_used.copy_from_slice(&self.xt);
                 Ok((lo, xt_gauge))
@@ -405,7 +462,7 @@ impl<'t> Controller<'t> {
                     d,
                     x,
                     &self.xt,
-                    xref_next,
+                    &self.reference,
                     prev,
                     self.settings.rate,
                     self.settings.smoothing,
@@ -420,16 +477,17 @@ impl<'t> Controller<'t> {
         }
     }
 
-    /// (7) at `α`: the reduced QP with the rate term, the rows relaxed as
-    /// the online restoration relaxes them ([`solve_relaxed`]).
-    fn governor(&mut self, alpha: f64, r: &[f64]) -> Result<(), StepError> {
+    /// (7) at `α` toward `self.reference`: the reduced QP with the rate
+    /// term, the rows relaxed as the online restoration relaxes them
+    /// ([`solve_relaxed`]).
+    fn governor(&mut self, alpha: f64) -> Result<(), StepError> {
         let table = self.table;
         let d = &table.data;
         let m = d.m();
         problem::governor_reduced_data(
             d,
             &self.xt,
-            r,
+            &self.reference,
             alpha,
             &mut QpBuffers {
                 hess: &mut self.hess,

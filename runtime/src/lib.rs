@@ -12,6 +12,8 @@
 //! - [`locate`]: the point-location tree;
 //! - [`qp`]: the dense QP solver of the governor;
 //! - [`governor`]: the extended governor's lexicographic stages;
+//! - [`steady_state`]: the admissible steady states, the reference
+//!   pre-filter;
 //! - [`control`]: the control step.
 #![no_std]
 
@@ -25,6 +27,7 @@ pub mod matrix;
 pub mod polytope;
 pub mod problem;
 pub mod qp;
+pub mod steady_state;
 pub mod table;
 
 pub use controller::{ControllerData, DataError};

@@ -145,6 +145,18 @@ pub const CASES: &[(&str, &str, &str, &str)] = &[
         "input",
     ),
     (
+        "governor prefilter an unknown name",
+        "steps = 10",
+        "steps = 10\n[governor]\nprefilter = \"steady\"",
+        "governor.prefilter",
+    ),
+    (
+        "governor prefilter not a string",
+        "steps = 10",
+        "steps = 10\n[governor]\nprefilter = true",
+        "governor.prefilter",
+    ),
+    (
         "typo in governor",
         "steps = 10",
         "steps = 10\n[governor]\nqq = [[1.0, 0.0], [0.0, 1.0]]",

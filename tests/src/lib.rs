@@ -5,7 +5,7 @@
 
 pub mod bad_systems;
 
-use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::online::{AlphaPolicy, Mode, OnlineController, Prefilter};
 use ibt::sets::design::Design;
 use ibt::sim::scenario::{Scenario, Virtual0};
 use ibt::sim::simulate::simulate;
@@ -172,6 +172,22 @@ pub fn closed_loop(
     })
 }
 
+/// The reference pre-filter of random run `run`: every third run aims at
+/// the steady-state projection of its reference (which the governor then
+/// sees move only where the projection does).
+pub fn random_prefilter(run: usize) -> Prefilter {
+    if run % 3 == 2 {
+        Prefilter::SteadyState
+    } else {
+        Prefilter::None
+    }
+}
+
+/// The pre-filter a system file asks for (none when it does not say).
+pub fn prefilter_of(sys: &System) -> Prefilter {
+    sys.prefilter.unwrap_or(Prefilter::None)
+}
+
 /// Propositions III.1–III.4 on a run's summary: no constraint violated and
 /// the error never outside `αΩv`, each beyond `tol`.
 pub fn assert_within(what: &str, s: &ibt::sim::simulate::Summary, tol: f64) {
@@ -212,12 +228,19 @@ fn closed_loop_run(
     } else {
         0.0
     };
+    let pre = random_prefilter(run);
     let ctl = OnlineController::new(d.controller_data(sys), mode, policy)
         .with_smoothing(mu)
-        .with_rate(nu);
+        .with_rate(nu)
+        .with_prefilter(pre)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
     let sc = random_scenario(&mut rng, d, run, steps);
-    let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
-        .unwrap_or_else(|e| panic!("{name} {mode:?} μ = {mu} ν = {nu} run {run}: {e}"));
+    let (_, s) = simulate(&ctl, &sys.state, &sys.input, &sc).unwrap_or_else(|e| {
+        panic!(
+            "{name} {mode:?} μ = {mu} ν = {nu} {} run {run}: {e}",
+            pre.name()
+        )
+    });
     // Without allow_fallback a fallback is an error above; the counter
     // says the same.
     assert_eq!(s.fallback_steps, 0, "{name} {mode:?} run {run}");
@@ -312,6 +335,7 @@ pub fn runtime_closed_loop(
             } else {
                 0.0
             },
+            prefilter: random_prefilter(run / 3),
         };
         let sc = random_scenario(&mut rng, d, run, steps);
         let (_, s) =
@@ -376,4 +400,41 @@ pub fn random_system_toml(rng: &mut Rng, n: usize, m: usize) -> String {
         eye(n, 1.0),
         eye(m, r_weight)
     )
+}
+
+/// The admissible steady state nearest `r` in the `Qg` norm, computed
+/// independently of `ibt_runtime::steady_state` (no basis, no reduction):
+/// clarabel on the problem as stated, in `(xs, us)` with its equality,
+/// `min ‖xs − r‖²_Qg s.t. (I − A) xs = B us, xs ∈ Ωv, us ∈ U`. Returns
+/// `(xs, us)`.
+pub fn steady_state_by_clarabel(
+    sys: &System,
+    d: &Design,
+    r: &DVector<f64>,
+) -> (DVector<f64>, DVector<f64>) {
+    let (n, m) = (sys.n(), sys.m());
+    let w = n + m;
+    let mut p = DMatrix::zeros(w, w);
+    p.view_mut((0, 0), (n, n)).copy_from(&(&sys.q_gov * 2.0));
+    let mut q = DVector::zeros(w);
+    q.rows_mut(0, n).copy_from(&(&sys.q_gov * r * -2.0));
+    let (fv, fu) = (d.outer.f(), sys.input.f());
+    let mut a = DMatrix::zeros(fv.nrows() + fu.nrows(), w);
+    a.view_mut((0, 0), (fv.nrows(), n)).copy_from(fv);
+    a.view_mut((fv.nrows(), n), (fu.nrows(), m)).copy_from(fu);
+    let mut b = DVector::zeros(fv.nrows() + fu.nrows());
+    b.rows_mut(0, fv.nrows()).copy_from(d.outer.g());
+    b.rows_mut(fv.nrows(), fu.nrows()).copy_from(sys.input.g());
+    let mut e = DMatrix::zeros(n, w);
+    e.view_mut((0, 0), (n, n))
+        .copy_from(&(DMatrix::identity(n, n) - &sys.a));
+    e.view_mut((0, n), (n, m)).copy_from(&-&sys.b);
+    let s = ibt::online::reference::solve_qp(Some(&p), &q, &a, &b, &e, &DVector::zeros(n));
+    assert_eq!(
+        s.status,
+        ibt::online::reference::RefStatus::Optimal,
+        "{}: the steady-state projection",
+        sys.name
+    );
+    (s.x.rows(0, n).into_owned(), s.x.rows(n, m).into_owned())
 }

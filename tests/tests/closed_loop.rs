@@ -2,7 +2,7 @@
 //! scenarios for every shipped system and mode, the paper's section V-B
 //! claim on the shipped scenarios, and the 10,000-scenario soak.
 
-use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::online::{AlphaPolicy, Mode, OnlineController, Prefilter, DEFAULT_SMOOTHING};
 use ibt::sim::scenario::Scenario;
 use ibt::sim::simulate::simulate;
 use ibt_tests::{closed_loop, shipped};
@@ -228,75 +228,122 @@ fn vehicle_lane_change_is_exact_in_extended_mode() {
     );
 }
 
-/// Issue 8's set-points: on each shipped system's own set-point scenario
-/// (`data/scenarios/<system>.toml`, standard IBT, the system file's `Qg`),
-/// the state reaches a constraint and stops there — for `STOP_STEPS`
-/// steps running before the set-point changes (or the run ends), a row of
-/// X or U is active to `ACTIVE_TOL` of its scale and the state moves less
-/// than `STILL_TOL` of its size per step (the other tank levels of
-/// `quadruple_tank` still settle, by 1e-4). Not the chains of integrators,
-/// which creep with `Qg = I` and chatter at their bound with the weights
-/// that reach it, nor `two_input`, whose state wanders near (0.75, −0.08)
-/// while its inputs saturate (README, "Set-points": the open part of the
-/// item).
+/// Issue 8 item 5: every shipped system's set-point scenario (standard IBT
+/// and the default smoothed extended IBT, the system file's settings)
+/// reaches a constraint and stops there.
+/// - With the steady-state pre-filter (`four_state`, `five_state`,
+///   `triple_integrator`, `two_input`): before each set-point change, and
+///   at the end, the state has settled on `xs`, the admissible steady
+///   state nearest the set-point — computed here independently, by
+///   clarabel on the problem in `(xs, us)` with its equality — within
+///   `SETTLE_TOL` of X's half extent in each coordinate, and moves less
+///   than `STILL_TOL` of it per step, for `STOP_STEPS` steps; and for at
+///   least one set-point `xs` lies on a constraint (a row of X active at
+///   `xs`, or of U at `us`).
+/// - Without it (`unstable`, `quadruple_tank`, whose set-points beyond X
+///   the governor meets at a bound by itself): for `STOP_STEPS` steps
+///   before a change a row of X or U is active to `ACTIVE_TOL` and the
+///   state still.
 #[test]
 fn set_points_reach_a_constraint_and_stop_there() {
     const STOP_STEPS: usize = 10;
     const ACTIVE_TOL: f64 = 1e-6;
+    const SETTLE_TOL: f64 = 1e-2;
     const STILL_TOL: f64 = 1e-3;
-    let mut checked = 0;
+    let mut checked = Vec::new();
     for (name, sys) in ibt_tests::shipped_systems() {
-        let open = ["triple_integrator", "four_state", "five_state", "two_input"];
-        if name == "double_integrator" || open.contains(&name.as_str()) {
+        if name == "double_integrator" {
             continue;
         }
         let d = ibt::sets::design::Design::compute(&sys).unwrap();
         let path = ibt_tests::data_dir().join(format!("scenarios/{name}.toml"));
         let sc = Scenario::from_file(&path, &sys.a, &sys.b).unwrap();
-        let ctl = OnlineController::new(
-            d.controller_data(&sys),
-            Mode::Standard,
-            AlphaPolicy::NearestInner,
-        )
-        .with_rate(sys.rate.unwrap_or(ibt::online::DEFAULT_RATE));
-        let (rows, _) = simulate(&ctl, &sys.state, &sys.input, &sc).unwrap();
+        let pre = ibt_tests::prefilter_of(&sys);
+        let half = ibt::sim::simulate::half_extents(&sys.state);
         // The steps at which the set-point changes, and the end.
-        let mut ends: Vec<usize> = (1..rows.len())
+        let mut ends: Vec<usize> = (1..=sc.steps)
             .filter(|&k| (&sc.reference[k] - &sc.reference[k - 1]).amax() > 0.0)
             .collect();
-        ends.push(rows.len());
-        let stopped_at_a_constraint = |k: usize| {
-            let (x, next) = (&rows[k].x, &rows[k + 1].x);
-            let active = sys.state.relative_violation(x) >= -ACTIVE_TOL
-                || sys.input.relative_violation(&rows[k].u) >= -ACTIVE_TOL;
-            active && (next - x).amax() <= STILL_TOL * (1.0 + x.amax())
+        ends.push(sc.steps);
+        let governors: &[(Mode, f64)] = match pre {
+            Prefilter::SteadyState => &[(Mode::Standard, 0.0), (Mode::Extended, DEFAULT_SMOOTHING)],
+            Prefilter::None => &[(Mode::Standard, 0.0)],
         };
-        let held = ends.iter().any(|&end| {
-            end > STOP_STEPS + 1 && (end - 1 - STOP_STEPS..end - 1).all(stopped_at_a_constraint)
-        });
-        assert!(
-            held,
-            "{name}: the state never stops at a constraint before a set-point change"
-        );
-        checked += 1;
+        for &(mode, mu) in governors {
+            let what = format!("{name} {} μ = {mu}", mode.name());
+            let ctl =
+                OnlineController::new(d.controller_data(&sys), mode, AlphaPolicy::NearestInner)
+                    .with_rate(sys.rate.unwrap_or(ibt::online::DEFAULT_RATE))
+                    .with_smoothing(mu)
+                    .with_prefilter(pre)
+                    .unwrap();
+            let (rows, _) = simulate(&ctl, &sys.state, &sys.input, &sc)
+                .unwrap_or_else(|e| panic!("{what}: {e}"));
+            let still =
+                |k: usize| (&rows[k + 1].x - &rows[k].x).component_div(&half).amax() <= STILL_TOL;
+            let window = |end: usize| end - 1 - STOP_STEPS..end - 1;
+            match pre {
+                Prefilter::SteadyState => {
+                    let mut on_a_constraint = false;
+                    for &end in &ends {
+                        let (xs, us) =
+                            ibt_tests::steady_state_by_clarabel(&sys, &d, &sc.reference[end - 1]);
+                        for k in window(end) {
+                            let off = (&rows[k].x - &xs).component_div(&half).amax();
+                            assert!(
+                                off <= SETTLE_TOL && still(k),
+                                "{what}, k = {k}: x = {} is {off:.1e} (of X) from the steady state {xs}",
+                                rows[k].x
+                            );
+                        }
+                        on_a_constraint |= sys.state.relative_violation(&xs) >= -ACTIVE_TOL
+                            || sys.input.relative_violation(&us) >= -ACTIVE_TOL;
+                    }
+                    assert!(
+                        on_a_constraint,
+                        "{what}: no set-point's steady state is on a constraint"
+                    );
+                }
+                Prefilter::None => {
+                    let active = |k: usize| {
+                        sys.state.relative_violation(&rows[k].x) >= -ACTIVE_TOL
+                            || sys.input.relative_violation(&rows[k].u) >= -ACTIVE_TOL
+                    };
+                    assert!(
+                        ends.iter()
+                            .any(|&end| window(end).all(|k| active(k) && still(k))),
+                        "{what}: the state never stops at a constraint before a set-point change"
+                    );
+                }
+            }
+            checked.push(name.clone());
+        }
     }
-    assert_eq!(checked, 2, "unstable and quadruple_tank");
+    checked.dedup();
+    assert_eq!(
+        checked.len(),
+        6,
+        "every shipped system but the paper's: {checked:?}"
+    );
 }
 
-/// `[governor] q = "lqr"` (`Qg = P`, the LQR's cost-to-go): the triple
-/// integrator, asked for the set-point `(−1, 0, 0)` inside X from rest at
-/// the origin, is within 1e-2 of it by step `SETTLED` and stays there;
-/// with `Qg = I` it is not (it creeps: the velocity it needs weighs as
-/// much as the position error).
+/// `[governor] q = "lqr"` (`Qg = P`, the LQR's cost-to-go), the shipped
+/// triple integrator's weight, without the pre-filter (the set-point is
+/// admissible): asked for `(−1, 0, 0)` inside X from rest at the origin,
+/// it is within 1e-2 of it by step `SETTLED` and stays there; with
+/// `Qg = I` it is not (it creeps: the velocity it needs weighs as much as
+/// the position error).
 #[test]
 fn the_lqr_weight_settles_a_chain_of_integrators_on_its_set_point() {
     const SETTLED: usize = 150;
     let text =
         std::fs::read_to_string(ibt_tests::data_dir().join("systems/triple_integrator.toml"))
             .unwrap();
-    let sys = ibt::system::System::from_toml(&text, "triple_integrator").unwrap();
-    let with_lqr = text.replace("[outer]", "[governor]\nq = \"lqr\"\n\n[outer]");
-    let lqr = ibt::system::System::from_toml(&with_lqr, "triple_lqr").unwrap();
+    let lqr = ibt::system::System::from_toml(&text, "triple_integrator").unwrap();
+    let without = text.replace("q = \"lqr\"\n", "");
+    assert_ne!(without, text, "the shipped file sets q = \"lqr\"");
+    let sys = ibt::system::System::from_toml(&without, "triple_identity").unwrap();
+    assert_eq!(sys.q_gov, nalgebra::DMatrix::identity(3, 3));
     let scenario = "steps = 200\nx0 = [0.0, 0.0, 0.0]\nvirtual0 = \"state\"\n\
         [reference]\nkind = \"steps\"\nat = [0]\nvalues = [[-1.0, 0.0, 0.0]]\n";
     let sc = Scenario::from_toml(scenario, std::path::Path::new("."), &sys.a, &sys.b).unwrap();

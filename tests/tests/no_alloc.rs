@@ -76,21 +76,25 @@ fn the_explicit_law_allocates_nothing() {
 
 #[test]
 fn the_control_step_allocates_nothing() {
-    use ibt_runtime::control::{Controller, Mode, Settings};
+    use ibt_runtime::control::{Controller, Mode, Prefilter, Settings};
     let governors = [
-        (Mode::Standard, 0.0),
-        (Mode::Extended, 0.0),
-        (Mode::Extended, 1.0),
+        (Mode::Standard, 0.0, Prefilter::None),
+        (Mode::Extended, 0.0, Prefilter::None),
+        (Mode::Extended, 1.0, Prefilter::None),
+        (Mode::Standard, 0.0, Prefilter::SteadyState),
+        (Mode::Extended, 1.0, Prefilter::SteadyState),
     ];
-    for (name, (mode, smoothing)) in ["double_integrator", "two_input", "triple_integrator"]
-        .into_iter()
-        .flat_map(|n| governors.map(|g| (n, g)))
+    for (name, (mode, smoothing, prefilter)) in
+        ["double_integrator", "two_input", "triple_integrator"]
+            .into_iter()
+            .flat_map(|n| governors.map(|g| (n, g)))
     {
         let (_, d, t) = shipped_table(name);
         let (n, m) = (t.n(), t.m());
         let settings = Settings {
             mode,
             smoothing,
+            prefilter,
             ..Settings::default()
         };
         let mut ctl = Controller::new(&t, settings, &vec![0.0; n]).expect("controller");

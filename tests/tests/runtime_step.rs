@@ -86,9 +86,12 @@ fn step_by_step(
     (x0, start): (DVector<f64>, Virtual0),
 ) {
     let gu = sys.input.g().amax();
+    let pre = ibt_tests::prefilter_of(sys);
     let online = OnlineController::new(d.controller_data(sys), mode, policy)
         .with_rate(2.0)
-        .with_smoothing(mu);
+        .with_smoothing(mu)
+        .with_prefilter(pre)
+        .unwrap();
     let xt0 = match start {
         Virtual0::Origin => DVector::zeros(sys.n()),
         Virtual0::State => x0.clone(),
@@ -98,6 +101,7 @@ fn step_by_step(
         rate: 2.0,
         mode,
         smoothing: mu,
+        prefilter: pre,
     };
     let mut runtime = Controller::new(t, settings, xt0.as_slice()).unwrap();
     let (mut x, mut xt) = (x0.clone(), xt0);
@@ -231,6 +235,7 @@ fn runtime_extended_with_a_semidefinite_weight_never_refuses() {
             } else {
                 0.0
             },
+            prefilter: ibt_tests::random_prefilter(run / 2),
         };
         let what = format!("four_state Qg = e1e1' runtime run {run} ({settings:?})");
         let (_, s) =
@@ -270,9 +275,12 @@ fn runtime_trajectories_are_the_online_ones() {
             for (mode, mu) in GOVERNORS {
                 let policy = AlphaPolicy::NearestInner;
                 let rate = ibt::online::DEFAULT_RATE;
+                let pre = ibt_tests::prefilter_of(&sys);
                 let online = OnlineController::new(d.controller_data(&sys), mode, policy)
                     .with_rate(rate)
-                    .with_smoothing(mu);
+                    .with_smoothing(mu)
+                    .with_prefilter(pre)
+                    .unwrap();
                 let what = format!("{name} {file} {} μ={mu}", mode.name());
                 let (a, _) = ibt::sim::simulate::simulate(&online, &sys.state, &sys.input, &sc)
                     .unwrap_or_else(|e| panic!("{what} online: {e}"));
@@ -281,6 +289,7 @@ fn runtime_trajectories_are_the_online_ones() {
                     rate,
                     mode,
                     smoothing: mu,
+                    prefilter: pre,
                 };
                 let (b, _) =
                     ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)

@@ -38,15 +38,16 @@ fn scenario_of(sys: &System) -> Scenario {
 /// Agreement of one extended step across units, relative. The online
 /// controller, which solves every stage in dimensionless variables, meets
 /// the design's 1e-9 at every step (measured, 160 steps of each shipped
-/// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 3.7e-10,
-/// worst steps ≤ 4.3e-10, the triple integrator smoothed at k = 66; in raw
-/// variables it had been 5.2e-7). The runtime, which also solves in
-/// dimensionless variables, not yet at every step: nine in ten to
-/// `RUNTIME_TYPICAL`, every one to `RUNTIME_WORST` (measured: 90th
-/// percentiles ≤ 1.0e-10, worst steps ≤ 2.3e-11 except one of the triple
-/// integrator without smoothing, 6.1e-8 at k = 1; with the input rows
-/// written as `Fu ũ ≤ gu` rather than over `gu` that step was 2.9e-8 at
-/// k = 152, and in raw variables 5.2e-8 with a 90th percentile of 1.5e-9).
+/// scenario, `-- --nocapture` prints them: 90th percentiles ≤ 9.8e-13,
+/// worst steps ≤ 8.0e-11, the triple integrator without smoothing at
+/// k = 65; in raw variables it had been 5.2e-7). The runtime, which also
+/// solves in dimensionless variables, is held to `RUNTIME_TYPICAL` in
+/// nine steps of ten and `RUNTIME_WORST` at every one (measured: 90th
+/// percentiles ≤ 8.8e-12, worst steps ≤ 1.6e-10, the triple integrator
+/// without smoothing at k = 18; the bar stays looser because with the
+/// triple integrator's earlier `Qg = I` one step, k = 1, was at 6.1e-8 —
+/// with the input rows as `Fu ũ ≤ gu` 2.9e-8 at k = 152, in raw variables
+/// 5.2e-8 — and the solver has not changed since).
 const ONLINE_WORST: f64 = 1e-9;
 const RUNTIME_TYPICAL: f64 = 1e-9;
 const RUNTIME_WORST: f64 = 1e-7;
@@ -72,12 +73,16 @@ fn trajectories_do_not_depend_on_units() {
         let d = Design::compute(&sys).unwrap();
         let e = Design::compute(&other).unwrap();
         // Standard IBT: the whole closed loop.
+        // The system file's pre-filter: its projection is in the units too.
+        let pre = ibt_tests::prefilter_of(&sys);
         let run = |d: &Design, s: &System, sc: &Scenario| {
             let ctl = OnlineController::new(
                 d.controller_data(s),
                 Mode::Standard,
                 AlphaPolicy::NearestInner,
-            );
+            )
+            .with_prefilter(pre)
+            .unwrap();
             simulate(&ctl, &s.state, &s.input, sc)
                 .unwrap_or_else(|err| panic!("{name} standard: {err}"))
                 .0
@@ -105,6 +110,7 @@ fn trajectories_do_not_depend_on_units() {
             let settings = ibt_runtime::control::Settings {
                 policy: AlphaPolicy::NearestInner,
                 rate: 0.0,
+                prefilter: pre,
                 ..Default::default()
             };
             simulate_runtime(t, settings, &s.state, &s.input, sc)
@@ -129,6 +135,8 @@ fn trajectories_do_not_depend_on_units() {
                     AlphaPolicy::NearestInner,
                 )
                 .with_smoothing(mu)
+                .with_prefilter(pre)
+                .unwrap()
             };
             let (ca, cb) = (make(&d, &sys), make(&e, &other));
             let (rows, _) = simulate(&ca, &sys.state, &sys.input, &sc)
@@ -143,6 +151,7 @@ fn trajectories_do_not_depend_on_units() {
                 rate: 0.0,
                 mode: Mode::Extended,
                 smoothing: mu,
+                prefilter: pre,
             };
             let runtime = |t| ibt_runtime::control::Controller::new(t, settings, &vec![0.0; n]);
             let (mut ra, mut rb) = (runtime(&ta).unwrap(), runtime(&tb).unwrap());

@@ -75,6 +75,8 @@ pub use ibt_runtime::control::AlphaPolicy;
 
 /// The governor modes, the same type the runtime uses.
 pub use ibt_runtime::control::Mode;
+/// The reference pre-filters, the same type the runtime uses.
+pub use ibt_runtime::control::Prefilter;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum StepError {
@@ -92,6 +94,9 @@ pub enum StepError {
     NotInTable,
     /// The runtime's control step refused (in a simulation with it).
     Runtime(ibt_runtime::control::StepError),
+    /// The steady-state pre-filter was asked for with `Qg` singular on the
+    /// steady states (the projection would not be unique).
+    SteadyStatesNotUnique,
 }
 
 impl fmt::Display for StepError {
@@ -115,6 +120,11 @@ impl fmt::Display for StepError {
                 write!(f, "the normalized error lies in no region of the table")
             }
             StepError::Runtime(e) => write!(f, "runtime step: {e}"),
+            StepError::SteadyStatesNotUnique => write!(
+                f,
+                "steady-state pre-filter: {}",
+                ibt_runtime::steady_state::SteadyStateError::NotUnique
+            ),
         }
     }
 }
@@ -135,6 +145,9 @@ pub struct Step {
     pub u: DVector<f64>,
     /// `x̃_{k+1} = A x̃ + B ũ`.
     pub xt_next: DVector<f64>,
+    /// The reference the governor aimed at: `xref_{k+1}`, or its
+    /// steady-state projection.
+    pub reference: DVector<f64>,
     /// The selections that fell back to a non-exact path (empty when the
     /// step is exact; never empty without `allow_fallback`).
     pub fallbacks: Vec<&'static str>,
@@ -410,6 +423,46 @@ fn ok(s: RefSolution, what: &'static str) -> Result<RefSolution, StepError> {
     }
 }
 
+/// The steady-state pre-filter's QP in `θ`, `(xs, us) = N θ`, assembled
+/// once by `ibt_runtime::steady_state` (the runtime's own problem), solved
+/// here by clarabel and our exact method.
+struct SteadyProjection {
+    /// `N`, `(n + m) × p`.
+    basis: DMatrix<f64>,
+    hess: DMatrix<f64>,
+    /// `2 Nx'Qg` (p × n): the linear term is `−qnx r`.
+    qnx: DMatrix<f64>,
+    /// The rows of `Ωv` and `U` (the objective is given at each solve).
+    problem: Assembled,
+}
+
+impl SteadyProjection {
+    fn new(d: &ControllerData) -> Result<SteadyProjection, StepError> {
+        use ibt_runtime::steady_state as ss;
+        let n = d.n();
+        let (p, nb) = ss::basis(d);
+        let mut problem = Assembled::new(Dims {
+            vars: p,
+            rows: d.outer.facets() + d.gu.len(),
+        });
+        ss::rows(d, p, &nb, &mut problem.g, &mut problem.h);
+        let (mut hess, mut qnx) = (vec![0.0; p * p], vec![0.0; p * n]);
+        ss::objective(d, p, &nb, &mut hess, &mut qnx);
+        let hess = DMatrix::from_row_slice(p, p, &hess);
+        // Definite, else the projection is not unique: the runtime's test
+        // (its factor), so that both controllers accept the same weights.
+        if ss::SteadyStates::new(d).is_err() {
+            return Err(StepError::SteadyStatesNotUnique);
+        }
+        Ok(SteadyProjection {
+            basis: DMatrix::from_row_slice(n + d.m(), p, &nb),
+            hess,
+            qnx: DMatrix::from_row_slice(p, n, &qnx),
+            problem,
+        })
+    }
+}
+
 /// The online controller: system data plus its choices.
 pub struct OnlineController {
     pub data: ControllerData,
@@ -438,6 +491,8 @@ pub struct OnlineController {
     /// The explicit law to take `c` and `κ` from instead of the LPs (10)
     /// and (17) (`None`: fully online).
     law: Option<std::sync::Arc<ibt_runtime::Table>>,
+    /// The steady-state pre-filter (`None`: the reference as it comes).
+    steady: Option<SteadyProjection>,
     /// The fallbacks taken during the current step: scratch that
     /// `step_after` clears at its start and hands to the `Step` at its end
     /// (one step at a time per controller; the problems themselves hold no
@@ -473,8 +528,32 @@ impl OnlineController {
             outer_f,
             input_f,
             law: None,
+            steady: None,
             log: std::sync::Mutex::new(Vec::new()),
         }
+    }
+
+    /// The same controller with the reference pre-filter `prefilter`;
+    /// refused when `Qg` is singular on the steady states.
+    pub fn with_prefilter(mut self, prefilter: Prefilter) -> Result<OnlineController, StepError> {
+        self.steady = match prefilter {
+            Prefilter::None => None,
+            Prefilter::SteadyState => Some(SteadyProjection::new(&self.data)?),
+        };
+        Ok(self)
+    }
+
+    /// The reference the governor aims at: `r`, or the admissible steady
+    /// state nearest it in the `Qg` norm (`ibt_runtime::steady_state`).
+    pub fn aimed_reference(&self, r: &DVector<f64>) -> Result<DVector<f64>, StepError> {
+        let Some(sp) = &self.steady else {
+            return Ok(r.clone());
+        };
+        let lin = -(&sp.qnx * r);
+        const WHAT: &str = "steady-state projection";
+        let s = self.exact(sp.problem.solve_with(Some(&sp.hess), &lin), WHAT)?;
+        let n = self.data.n();
+        Ok(sp.basis.rows(0, n) * s.x)
     }
 
     /// The same controller with smoothing `μ ≥ 0` (extended mode only).
@@ -555,6 +634,8 @@ impl OnlineController {
         }
         let prev = prev.filter(|_| self.rate > 0.0);
         self.log.lock().expect("not poisoned").clear();
+        let reference = self.aimed_reference(r)?;
+        let r = &reference;
         let (xt, ut) = match self.mode {
             Mode::Standard => (xt.clone(), self.governor_standard_after(x, xt, r, prev)?),
             Mode::Extended => self.governor_extended_after(x, xt, r, prev)?,
@@ -607,6 +688,7 @@ impl OnlineController {
             kappa,
             u,
             xt_next: DVector::from_vec(xt_next),
+            reference,
             fallbacks: std::mem::take(&mut *self.log.lock().expect("not poisoned")),
         })
     }

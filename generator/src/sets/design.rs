@@ -267,6 +267,7 @@ impl Scaling {
             q_gov: &dx * &sys.q_gov * &dx,
             smoothing: sys.smoothing,
             rate: sys.rate,
+            prefilter: sys.prefilter,
         }
     }
 

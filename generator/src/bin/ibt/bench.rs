@@ -94,16 +94,18 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
     let mu = smoothing(None, &sys)?;
+    let pre = crate::simulate::prefilter(None, &sys);
     let controller = |mode, mu| {
-        OnlineController::new(
+        let c = OnlineController::new(
             design.controller_data(&sys),
             mode,
             policy(PolicyArg::NearestInner),
         )
         .with_rate(nu)
-        .with_smoothing(mu)
+        .with_smoothing(mu);
+        crate::simulate::with_prefilter(c, pre, &args.system)
     };
-    let online = controller(Mode::Standard, 0.0);
+    let online = controller(Mode::Standard, 0.0)?;
     let table = law_for(&args.table, &online.data)?;
     // Each governor: the online controller and the runtime's, side by side.
     let mut governors = Vec::new();
@@ -113,13 +115,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             rate: nu,
             mode,
             smoothing: mu,
+            prefilter: pre,
         };
         let runtime =
             ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])
                 .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
         governors.push(Governor {
             name,
-            online: controller(mode, mu),
+            online: controller(mode, mu)?,
             runtime,
             explicit_ns: Vec::new(),
             online_ns: Vec::new(),

@@ -30,6 +30,10 @@ pub struct Args {
     /// Which optimal α the governor takes.
     #[arg(long, value_enum, default_value = "nearest-inner")]
     alpha_policy: crate::simulate::PolicyArg,
+    /// What the governor aims at in every run. Default: `[governor]
+    /// prefilter` of the system file, else none.
+    #[arg(long, value_enum)]
+    prefilter: Option<crate::simulate::PrefilterArg>,
     /// Output folder for the CSVs and pictures.
     #[arg(short = 'o', long, default_value = "out")]
     output: PathBuf,
@@ -53,6 +57,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         .map_err(|e| Failure::Input(format!("{}: {e}", scenario.display())))?;
     let mu = crate::simulate::smoothing(args.smoothing, &sys)?;
     let nu = crate::simulate::rate(args.rate, &sys)?;
+    let pre = crate::simulate::prefilter(args.prefilter, &sys);
     let d = crate::design(&sys)?;
     println!(
         "system {} (n = {}, m = {}), scenario {}",
@@ -119,6 +124,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         )
         .with_smoothing(mu)
         .with_rate(nu);
+        let ctl = crate::simulate::with_prefilter(ctl, pre, &args.system)?;
         let (rows, s) = simulate(&ctl, &sys.state, &sys.input, &sc)
             .map_err(|e| crate::simulate::failure(e, &scenario))?;
         summary_row(name, &s);
@@ -126,7 +132,10 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     }
     // The deployed controller: the runtime's step on the table, each
     // governor, against the online run of the same governor.
-    println!("(rate term ν = {nu} in every run; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)");
+    println!(
+        "(rate term ν = {nu} in every run; prefilter {}; smoothed: extended IBT with μ = {mu}; |Δu|/du over the steps whose reference is outside X)",
+        pre.name()
+    );
     let gu = sys.input.g().amax();
     let mut explicit = Vec::new();
     for (i, (name, mode, mu)) in runs.into_iter().enumerate() {
@@ -135,6 +144,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             rate: nu,
             mode,
             smoothing: mu,
+            prefilter: pre,
         };
         let (rows, s) =
             ibt::sim::simulate::simulate_runtime(&table, settings, &sys.state, &sys.input, &sc)

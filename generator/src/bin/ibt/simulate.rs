@@ -1,7 +1,7 @@
 //! `ibt simulate SYSTEM --scenario S --mode standard|extended --solver online [-o CSV]`.
 
 use crate::Failure;
-use ibt::online::{AlphaPolicy, Mode, OnlineController};
+use ibt::online::{AlphaPolicy, Mode, OnlineController, Prefilter};
 use ibt::sim::scenario::Scenario;
 use ibt::sim::simulate::{simulate, write_csv, SimError};
 use ibt::system::System;
@@ -37,6 +37,16 @@ pub enum PolicyArg {
     NearestInner,
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum PrefilterArg {
+    /// The reference as it comes (the paper's governor).
+    None,
+    /// The admissible steady state nearest the reference in the Qg norm:
+    /// for set-points, which the state then reaches and holds even when
+    /// the set-point itself cannot be held (docs/method.md, set-points).
+    SteadyState,
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// System file (TOML).
@@ -65,6 +75,10 @@ pub struct Args {
     /// governor). Default: `[governor] rate` of the system file, else 2.
     #[arg(long)]
     rate: Option<f64>,
+    /// What the governor aims at. Default: `[governor] prefilter` of the
+    /// system file, else none.
+    #[arg(long, value_enum)]
+    prefilter: Option<PrefilterArg>,
     /// Accept a step whose selection could not be made exactly (a
     /// tie-break or second stage that no solver could finish) instead of
     /// stopping with exit status 1; such steps are counted in the summary.
@@ -118,6 +132,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     }
     let mu = smoothing(args.smoothing, &sys)?;
     let nu = rate(args.rate, &sys)?;
+    let pre = prefilter(args.prefilter, &sys);
     let ctl = OnlineController::new(
         design.controller_data(&sys),
         mode,
@@ -126,6 +141,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     .with_smoothing(if mode == Mode::Extended { mu } else { 0.0 })
     .with_rate(nu)
     .with_fallback(args.allow_fallback);
+    let ctl = with_prefilter(ctl, pre, &args.system)?;
     let law = table.map(|path| law_for(path, &ctl.data)).transpose()?;
     // Who decides each step: the runtime's whole step, or everything online.
     let (solver, stepper) = match &law {
@@ -139,6 +155,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 rate: nu,
                 mode,
                 smoothing: ctl.smoothing,
+                prefilter: pre,
             };
             ibt::sim::simulate::simulate_runtime(&t, settings, &sys.state, &sys.input, &sc)
         }
@@ -159,7 +176,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if args.json {
         let v = json!({
             "system": sys.name, "mode": mode.name(), "alpha_policy": ctl.policy.name(), "solver": solver, "step": stepper,
-            "smoothing": ctl.smoothing, "rate": ctl.rate,
+            "smoothing": ctl.smoothing, "rate": ctl.rate, "prefilter": pre.name(),
             "steps": s.steps, "tracking_cost": s.cost, "virtual_cost": s.virtual_cost,
             "max_violation": violation,
             "max_error_excess": s.max_error_excess.max(0.0), "mean_alpha": s.mean_alpha,
@@ -175,12 +192,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, solver {solver} ({stepper})",
+            "system {}, scenario {}, mode {}, α policy {}, smoothing {}, prefilter {}, solver {solver} ({stepper})",
             sys.name,
             args.scenario.display(),
             mode.name(),
             ctl.policy.name(),
-            ctl.smoothing
+            ctl.smoothing,
+            pre.name()
         );
         println!("steps                      {}", s.steps);
         println!("tracking cost Σ‖x_k−xref_k‖² {:.6}", s.cost);
@@ -229,6 +247,30 @@ pub fn smoothing(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {
     Ok(mu)
 }
 
+/// The reference pre-filter: the flag, else the system file's, else none.
+pub fn prefilter(flag: Option<PrefilterArg>, sys: &System) -> Prefilter {
+    match flag {
+        Some(PrefilterArg::None) => Prefilter::None,
+        Some(PrefilterArg::SteadyState) => Prefilter::SteadyState,
+        None => sys.prefilter.unwrap_or(Prefilter::None),
+    }
+}
+
+/// `ctl` with the pre-filter `pre`; a weight under which the projection is
+/// not unique is bad input in the system file.
+pub fn with_prefilter(
+    ctl: OnlineController,
+    pre: Prefilter,
+    system: &std::path::Path,
+) -> Result<OnlineController, Failure> {
+    ctl.with_prefilter(pre).map_err(|e| {
+        Failure::Input(format!(
+            "{}: governor.q, governor.prefilter: {e}",
+            system.display()
+        ))
+    })
+}
+
 /// The rate weight `ν`: the flag, else the system file's, else the default.
 pub fn rate(flag: Option<f64>, sys: &System) -> Result<f64, Failure> {
     let nu = flag.or(sys.rate).unwrap_or(ibt::online::DEFAULT_RATE);
@@ -249,9 +291,10 @@ pub fn failure(e: SimError, scenario: &std::path::Path) -> Failure {
     }
 }
 
-/// The table at `path`, refused unless it was built for this system (the
-/// same A, B, K and sets; the governor weight may differ, the governor
-/// being the controller's own).
+/// The table at `path`, refused unless it was built for this system: the
+/// same A, B, K and sets, and the same governor weight `Qg` (the runtime's
+/// governor reads the table's, so a system file with another `[governor]
+/// q` would run, or be verified against, a governor it does not describe).
 pub fn law_for(
     path: &std::path::Path,
     data: &ibt_runtime::ControllerData,
@@ -268,6 +311,13 @@ pub fn law_for(
     if !same {
         return Err(Failure::Input(format!(
             "{}: the table was built for another system (or other sets) than this one",
+            path.display()
+        )));
+    }
+    if d.qg != data.qg {
+        return Err(Failure::Input(format!(
+            "{}: the table was built with another governor weight Qg than the system file's \
+             ([governor] q); generate it again from this system file",
             path.display()
         )));
     }

@@ -72,6 +72,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
     let mu = smoothing(None, &sys)?;
+    let pre = crate::simulate::prefilter(None, &sys);
     let online = OnlineController::new(
         design.controller_data(&sys),
         Mode::Standard,
@@ -149,11 +150,13 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let online = OnlineController::new(online.data.clone(), mode, online.policy)
             .with_rate(nu)
             .with_smoothing(mu);
+        let online = crate::simulate::with_prefilter(online, pre, &args.system)?;
         let settings = Settings {
             policy: online.policy,
             rate: nu,
             mode,
             smoothing: mu,
+            prefilter: pre,
         };
         let mut runtime = Controller::new(&table, settings, xt0.as_slice())
             .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
