@@ -172,11 +172,13 @@ pub fn closed_loop(
     })
 }
 
-/// The reference pre-filter of random run `run`: every third run aims at
-/// the steady-state projection of its reference (which the governor then
-/// sees move only where the projection does).
-pub fn random_prefilter(run: usize) -> Prefilter {
-    if run % 3 == 2 {
+/// The reference pre-filter of random run `k`: every third aims at the
+/// steady-state projection of its reference (which the governor then sees
+/// move only where the projection does). Callers pass `run` divided so
+/// that the pre-filtered runs take every `α` policy (`run % 3`): `run / 3`
+/// gives runs 6–8, 15–17, …
+pub fn random_prefilter(k: usize) -> Prefilter {
+    if k % 3 == 2 {
         Prefilter::SteadyState
     } else {
         Prefilter::None
@@ -228,7 +230,8 @@ fn closed_loop_run(
     } else {
         0.0
     };
-    let pre = random_prefilter(run);
+    // run / 3, so that the pre-filtered runs take every policy.
+    let pre = random_prefilter(run / 3);
     let ctl = OnlineController::new(d.controller_data(sys), mode, policy)
         .with_smoothing(mu)
         .with_rate(nu)

@@ -235,7 +235,7 @@ fn runtime_extended_with_a_semidefinite_weight_never_refuses() {
             } else {
                 0.0
             },
-            prefilter: ibt_tests::random_prefilter(run / 2),
+            prefilter: ibt_tests::random_prefilter(run / 6),
         };
         let what = format!("four_state Qg = e1e1' runtime run {run} ({settings:?})");
         let (_, s) =
