@@ -663,6 +663,76 @@ fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
     (dir, table)
 }
 
+/// A table holds the governor weight the runtime uses: a system file with
+/// another `[governor] q` (the same A, B and sets) is refused with it by
+/// `simulate --solver explicit`, `verify` and `bench` (exit 2, the weight
+/// named), and accepted with its own.
+#[test]
+fn a_table_built_with_another_governor_weight_is_refused() {
+    let (dir, table) = double_integrator_table("qg-mismatch");
+    let other = dir.join("other_qg.toml");
+    let text = good().replace(
+        "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
+        "[governor]\nq = [[2.0, 0.0], [0.0, 1.0]]",
+    );
+    assert!(
+        text.contains("[[2.0, 0.0]"),
+        "the governor weight was replaced"
+    );
+    std::fs::write(&other, text).unwrap();
+    let scenario = data("scenarios/steps.toml");
+    let runs: [Vec<std::ffi::OsString>; 3] = [
+        vec![
+            "simulate".into(),
+            other.clone().into(),
+            "--scenario".into(),
+            scenario.clone().into(),
+            "--solver".into(),
+            "explicit".into(),
+            "--table".into(),
+            table.clone().into(),
+        ],
+        vec![
+            "verify".into(),
+            other.clone().into(),
+            table.clone().into(),
+            "--points".into(),
+            "10".into(),
+        ],
+        vec![
+            "bench".into(),
+            other.clone().into(),
+            table.clone().into(),
+            "--points".into(),
+            "10".into(),
+        ],
+    ];
+    for args in &runs {
+        let out = ibt().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("governor weight") && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    let own = ibt()
+        .arg("simulate")
+        .arg(data("systems/double_integrator.toml"))
+        .arg("--scenario")
+        .arg(&scenario)
+        .args(["--solver", "explicit", "--table"])
+        .arg(&table)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(
+        own.status.success(),
+        "{}",
+        String::from_utf8_lossy(&own.stderr)
+    );
+}
+
 /// `ibt verify`: the double integrator's own table passes (exit 0, every
 /// difference within its bar); the same table with the vertex inputs of
 /// its law moved by 1 % of `max|gu|` fails (exit 1) on the law and on the
