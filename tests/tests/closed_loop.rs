@@ -35,6 +35,26 @@ fn closed_loop_double_integrator_extended() {
     closed_loop_properties("double_integrator", Mode::Extended, RUNS, STEPS, TOL);
 }
 #[test]
+fn closed_loop_double_integrator_setpoints_standard() {
+    closed_loop_properties(
+        "double_integrator_setpoints",
+        Mode::Standard,
+        RUNS,
+        STEPS,
+        TOL,
+    );
+}
+#[test]
+fn closed_loop_double_integrator_setpoints_extended() {
+    closed_loop_properties(
+        "double_integrator_setpoints",
+        Mode::Extended,
+        RUNS,
+        STEPS,
+        TOL,
+    );
+}
+#[test]
 fn closed_loop_two_input_standard() {
     closed_loop_properties("two_input", Mode::Standard, RUNS, STEPS, TOL);
 }
@@ -232,7 +252,8 @@ fn vehicle_lane_change_is_exact_in_extended_mode() {
 /// and the default smoothed extended IBT, the system file's settings)
 /// reaches a constraint and stops there.
 /// - With the steady-state pre-filter (`four_state`, `five_state`,
-///   `triple_integrator`, `two_input`): before each set-point change, and
+///   `triple_integrator`, `two_input`, `double_integrator_setpoints`):
+///   before each set-point change, and
 ///   at the end, the state has settled on `xs`, the admissible steady
 ///   state nearest the set-point — computed here independently, by
 ///   clarabel on the problem in `(xs, us)` with its equality — within
@@ -322,7 +343,7 @@ fn set_points_reach_a_constraint_and_stop_there() {
     checked.dedup();
     assert_eq!(
         checked.len(),
-        6,
+        7,
         "every shipped system but the paper's: {checked:?}"
     );
 }

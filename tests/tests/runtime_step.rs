@@ -22,6 +22,7 @@ fn scenarios(name: &str) -> Vec<&'static str> {
         "triple_integrator" => vec!["triple_integrator"],
         "two_input" => vec!["two_input"],
         "unstable" => vec!["unstable"],
+        "double_integrator_setpoints" => vec!["double_integrator_setpoints"],
         other => panic!("no scenario listed for {other}"),
     }
 }
