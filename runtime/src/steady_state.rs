@@ -205,6 +205,10 @@ pub struct SteadyStates {
     h: Vec<f64>,
     qp: QpWorkspace,
     xs: Vec<f64>,
+    /// The reference `xs` was computed for (set-points repeat for many
+    /// steps: the same `r` gives the same `xs` without a solve).
+    last: Vec<f64>,
+    has_last: bool,
 }
 
 impl SteadyStates {
@@ -232,13 +236,23 @@ impl SteadyStates {
             h,
             qp: QpWorkspace::new(p, rows_count),
             xs: vec![0.0; n],
+            last: vec![0.0; n],
+            has_last: false,
         })
     }
 
     /// The admissible steady state nearest `r` in the `Qg` norm (`r` of
-    /// length n, finite: the caller checks). No allocation.
+    /// length n, else `BadProblem`; finite: the QP refuses it otherwise).
+    /// No allocation; no solve when `r` is the previous call's.
     pub fn project(&mut self, r: &[f64]) -> Result<&[f64], QpError> {
         let (n, p) = (self.xs.len(), self.p);
+        if r.len() != n {
+            return Err(QpError::BadProblem);
+        }
+        if self.has_last && self.last[..] == r[..] {
+            return Ok(&self.xs);
+        }
+        self.has_last = false;
         for c in 0..p {
             self.lin[c] = -dot(&self.qnx[c * n..(c + 1) * n], r);
         }
@@ -246,6 +260,8 @@ impl SteadyStates {
         for i in 0..n {
             self.xs[i] = dot(&self.nb[i * p..(i + 1) * p], theta);
         }
+        self.last.copy_from_slice(r);
+        self.has_last = true;
         Ok(&self.xs)
     }
 }

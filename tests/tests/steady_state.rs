@@ -159,3 +159,28 @@ fn a_weight_blind_to_the_steady_states_is_refused() {
     // (B'QgB = 0.08² > 0).
     assert!(Controller::new(&t, Settings::default(), &[0.0, 0.0]).is_ok());
 }
+
+/// A reference of the wrong length is an error, not a panic; a repeated
+/// reference (a set-point, step after step) gives the same projection
+/// without a solve, and a new one is solved again.
+#[test]
+fn the_projection_refuses_a_wrong_length_and_repeats_itself() {
+    let (sys, d) = ibt_tests::shipped("four_state");
+    let data = d.controller_data(&sys);
+    let mut s = SteadyStates::new(&data).unwrap();
+    assert_eq!(
+        s.project(&[1.0, 0.0]).unwrap_err(),
+        ibt_runtime::qp::QpError::BadProblem
+    );
+    let far = [3.0, 0.0, 0.0, 0.0];
+    let first = s.project(&far).unwrap().to_vec();
+    assert_eq!(s.project(&far).unwrap(), &first[..]);
+    let inside = [-1.0, 0.0, 0.0, 0.0];
+    let (xs, _) = steady_state_by_clarabel(&sys, &d, &DVector::from_column_slice(&inside));
+    let again = DVector::from_column_slice(s.project(&inside).unwrap());
+    assert!(
+        (again - xs).amax() <= AGREE_TOL,
+        "a new reference is solved again"
+    );
+    assert!(s.project(&[f64::NAN, 0.0, 0.0, 0.0]).is_err());
+}
