@@ -160,17 +160,11 @@ impl ExtendedGovernor {
         let vars = dims.vars;
         let rows = dims.rows + 2 * vars;
         let pv = d.outer.facets();
-        let column_norm = |j: usize, of: &dyn Fn(usize, usize) -> f64, count: usize| {
-            sqrt((0..count).map(|i| of(i, j) * of(i, j)).sum::<f64>())
-        };
         let mut scale = vec![1.0; vars];
-        for j in 0..n {
-            let norm = column_norm(j, &|i, j| d.outer.f().get(i, j), pv);
-            scale[j] = 1.0 / norm.max(f64::MIN_POSITIVE);
-        }
-        for j in 0..m {
-            let norm = column_norm(j, &|i, j| d.fu.get(i, j) / d.gu[i], d.gu.len());
-            scale[n + j] = 1.0 / norm.max(f64::MIN_POSITIVE);
+        let (dx, du) = scale[..n + m].split_at_mut(n);
+        problem::unit_sizes(d, dx, du);
+        for s in &mut scale[..n + m] {
+            *s = 1.0 / *s;
         }
         let mut qg_root = vec![0.0; n * n];
         let mut work = vec![0.0; (n * n).max(vars)];

@@ -62,6 +62,25 @@ fn input_row(d: &ControllerData, i: usize, out: &mut [f64]) {
     }
 }
 
+/// The size of one unit of each variable in the problems' own units: state
+/// `j` in gauge units, `‖Fv e_j‖`, input `j` in units of its bounds,
+/// `‖diag(gu)⁻¹ Fu e_j‖` (2-norms; positive, `Ωv` and `U` being bounded,
+/// floored at the smallest positive number). Dividing by them makes the
+/// variables dimensionless: the extended governor solves its stages in
+/// them, and the steady-state basis decides its rank in them, so that
+/// neither depends on the units of the file.
+pub fn unit_sizes(d: &ControllerData, dx: &mut [f64], du: &mut [f64]) {
+    let column_norm = |j: usize, of: &dyn Fn(usize, usize) -> f64, count: usize| {
+        crate::matrix::sqrt((0..count).map(|i| of(i, j) * of(i, j)).sum::<f64>())
+    };
+    for (j, s) in dx.iter_mut().enumerate().take(d.n()) {
+        *s = column_norm(j, &|i, j| d.outer.f().get(i, j), d.outer.facets()).max(f64::MIN_POSITIVE);
+    }
+    for (j, s) in du.iter_mut().enumerate().take(d.m()) {
+        *s = column_norm(j, &|i, j| d.fu.get(i, j) / d.gu[i], d.gu.len()).max(f64::MIN_POSITIVE);
+    }
+}
+
 /// `out = A x̃ + B ũ` (n).
 pub fn predict(d: &ControllerData, x: &[f64], u: &[f64], out: &mut [f64]) {
     let (n, m) = (d.n(), d.m());

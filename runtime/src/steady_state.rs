@@ -29,6 +29,7 @@
 
 use crate::controller::ControllerData;
 use crate::matrix::{dot, psd_root};
+use crate::problem;
 use crate::qp::{QpError, QpWorkspace};
 use alloc::vec;
 use alloc::vec::Vec;
@@ -61,31 +62,17 @@ impl core::fmt::Display for SteadyStateError {
     }
 }
 
-/// The size of one unit of state `i` in gauge units, `‖Fv e_i‖∞`, and of
-/// input `j`, `‖diag(gu)⁻¹ Fu e_j‖∞` (both positive: `Ωv` and `U` are
-/// bounded).
-fn unit_sizes(d: &ControllerData) -> (Vec<f64>, Vec<f64>) {
-    let (n, m) = (d.n(), d.m());
-    let f = d.outer.f();
-    let dx = (0..n)
-        .map(|i| (0..f.rows()).fold(0.0, |s: f64, k| s.max(f.get(k, i).abs())))
-        .collect();
-    let du = (0..m)
-        .map(|j| (0..d.gu.len()).fold(0.0, |s: f64, k| s.max((d.fu.get(k, j) / d.gu[k]).abs())))
-        .collect();
-    (dx, du)
-}
-
 /// A basis `N` of the steady states, `{(xs, us) : (I − A) xs = B us}`:
 /// `(n + m) × p`, row-major, the state part in rows `0..n`. Gauss–Jordan
-/// elimination with complete pivoting on the equations in gauge units
-/// (state `i` in units of `1/‖Fv e_i‖∞`, input `j` of `1/‖(Fu/gu) e_j‖∞`,
-/// each equation `i` in the units of state `i`), so that the rank decision
-/// is the same whatever units the file is in. Returns `(p, N)`.
+/// elimination with complete pivoting on the equations in dimensionless
+/// variables ([`problem::unit_sizes`]; each equation `i` in the units of
+/// state `i`), so that the rank decision is the same whatever units the
+/// file is in. Returns `(p, N)`.
 pub fn basis(d: &ControllerData) -> (usize, Vec<f64>) {
     let (n, m) = (d.n(), d.m());
     let w = n + m;
-    let (dx, du) = unit_sizes(d);
+    let (mut dx, mut du) = (vec![0.0; n], vec![0.0; m]);
+    problem::unit_sizes(d, &mut dx, &mut du);
     let scale = |j: usize| if j < n { dx[j] } else { du[j - n] };
     let mut e = vec![0.0; n * w];
     for i in 0..n {
