@@ -29,7 +29,7 @@
 use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
 use crate::problem::{self, QpBuffers};
-use crate::qp::{QpError, QpWorkspace};
+use crate::qp::{Curvature, QpError, QpWorkspace};
 use crate::steady_state::{SteadyStateError, SteadyStates};
 use crate::table::Table;
 use alloc::vec;
@@ -507,7 +507,7 @@ impl<'t> Controller<'t> {
         }
         solve_relaxed(
             &mut self.qp,
-            (&self.hess, &self.lin, &self.g),
+            (Curvature::Hessian(&self.hess), &self.lin, &self.g),
             &mut self.h,
             &mut 0.0,
             EXACT_ROOM,

@@ -29,6 +29,13 @@
 //! or two QPs, not three to seven. The directions fixed by earlier stages
 //! keep the term: their slabs pin them, and the centre holds their values.
 //!
+//! What depends on the data and the settings alone — each stage's rows,
+//! their directions, the proximal Hessians and their Cholesky factors, the
+//! slabs' rows — is built once per configuration (a `Plan`: with or
+//! without the rate term); a step computes only targets, linear terms and
+//! right-hand sides, and solves (on the double integrator this halved the
+//! extended step: the stages had been rebuilt and refactored every step).
+//!
 //! Everything is allocated by [`ExtendedGovernor::new`]; solving allocates
 //! nothing.
 
@@ -39,7 +46,7 @@ use crate::control::{StepError, EXACT_ROOM, RESTORE_TOL};
 use crate::controller::ControllerData;
 use crate::matrix::{dot, psd_root, sqrt};
 use crate::problem;
-use crate::qp::{QpError, QpWorkspace};
+use crate::qp::{cholesky, Curvature, QpError, QpWorkspace};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -98,6 +105,61 @@ pub const CERTIFICATE_TRIES: usize = 8;
 /// never a silent answer); a few suffice (1–4 along the paper scenario).
 pub const PROX_MAX_ITER: usize = 200;
 
+/// Most stages a step solves: tracking, nearest to the prediction, and the
+/// `Fv` norm when `Qg` is singular.
+const MAX_STAGES: usize = 3;
+
+/// Where a stage row's target `t_k = c_k · w` takes its `w` from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Source {
+    /// The reference `r` (n).
+    Reference,
+    /// The previous virtual input `ũ_prev` (m).
+    Previous,
+    /// The previous prediction `x̃_pred` (n).
+    Prediction,
+}
+
+/// One stage of a [`Plan`]: its least-squares rows `M̂` (dimensionless),
+/// how their targets are made, and its proximal QP's Hessian, factored.
+#[derive(Debug, Clone, Default)]
+struct Stage {
+    rows: usize,
+    /// `M̂` (rows × vars): the rows in the user's units times `scale`.
+    lsq: Vec<f64>,
+    /// `c_k` of each row's target `t_k = c_k · w` (rows × max(n, m)), with
+    /// `w` from `source`.
+    coef: Vec<f64>,
+    source: Vec<Option<Source>>,
+    /// The proximal weight `ε`, the projector `P` (vars × vars) of the
+    /// proximal term, and the Cholesky factor of `H + εP`.
+    eps: f64,
+    proj: Vec<f64>,
+    factor: Vec<f64>,
+    /// The directions this stage fixes for the next: the plan's `fixed`
+    /// rows `first..first + fresh`.
+    first: usize,
+    fresh: usize,
+}
+
+/// What the stages of one configuration share at every step: the stage
+/// rows, their directions, the proximal Hessians and their factors, the
+/// slabs' rows. They depend on the data, `ν`, `μ` and whether the rate
+/// term is on, never on the step's state or reference, so they are built
+/// once (the first step of a configuration) and each step computes only
+/// the targets, the linear terms and the right-hand sides.
+#[derive(Debug, Clone, Default)]
+struct Plan {
+    /// `(ν, μ)` (as bits) it was built for; `None`: not built.
+    built_for: Option<(u64, u64)>,
+    stages: usize,
+    stage: Vec<Stage>,
+    /// Orthonormal directions fixed by the stages (dimensionless), vars × vars.
+    fixed: Vec<f64>,
+    /// The slabs' rows `±e` (2 per fixed direction, after the base rows).
+    slabs: Vec<f64>,
+}
+
 /// The workspace of the extended governor.
 #[derive(Debug, Clone)]
 pub struct ExtendedGovernor {
@@ -109,42 +171,33 @@ pub struct ExtendedGovernor {
     rows: usize,
     g: Vec<f64>,
     h: Vec<f64>,
-    /// `(x̃, ũ, α) = (0, 0, 1)`: the virtual state at the origin and all of
-    /// the state the error. It satisfies every row of (11) whenever
-    /// `x ∈ Ωv` ((11c) is `Fv x ≤ 1`; the others hold with equality, and
-    /// are computed exactly there), so a step whose rows hold at it needs
-    /// no solve to learn that they are feasible as written.
-    origin: Vec<f64>,
+    /// The plan whose slabs `g` holds now.
+    g_plan: Option<usize>,
+    /// `(x̃, ũ, α) = (0, 0, 1)`, the unit point `e_(n+m)`: the virtual state
+    /// at the origin and all of the state the error. It satisfies every row
+    /// of (11) whenever `x ∈ Ωv` ((11c) is `Fv x ≤ 1`; the others hold with
+    /// equality, and are computed exactly there), so a step whose rows hold
+    /// at it needs no solve to learn that they are feasible as written.
+    origin: usize,
     /// Total relaxation of the rows so far (bounded by RESTORE_TOL), and
     /// whether this step's first solve (the restoration) is done.
     relaxed: f64,
     restored: bool,
     qp: QpWorkspace,
-    /// The stage objective `½z'Hz + q'z` and the same with the proximal term.
-    hess: Vec<f64>,
+    /// Plans without and with the rate term.
+    plans: [Plan; 2],
+    /// The stage's targets, its linear term `q = −2M̂'t` and the same with
+    /// the proximal term; a Hessian while a plan is built.
+    target: Vec<f64>,
     lin: Vec<f64>,
-    hess_prox: Vec<f64>,
     lin_prox: Vec<f64>,
+    hess: Vec<f64>,
     /// Dimensionless variables `ẑ = z / scale`: `x̃_j` in units of
     /// `1/‖Fv e_j‖`, `ũ_j` of `1/‖(Fu/gu) e_j‖`, `α` as it is.
     scale: Vec<f64>,
     /// `L` (rank × n) with `L'L = Qg`.
     qg_root: Vec<f64>,
     qg_rank: usize,
-    /// The stage's least-squares rows `M` (stage_rows × vars) and target `t`.
-    stage: Vec<f64>,
-    target: Vec<f64>,
-    stage_rows: usize,
-    /// Orthonormal directions fixed so far (dimensionless), vars × vars;
-    /// those of the current stage follow them (`fresh` of them, `curved`
-    /// the first of those: the strongly curved ones, which get no proximal
-    /// term — see [`CURVED_TOL`]).
-    fixed: Vec<f64>,
-    nfixed: usize,
-    fresh: usize,
-    curved: usize,
-    /// The proximal term's projector `P` (vars × vars, dimensionless).
-    proj: Vec<f64>,
     work: Vec<f64>,
     /// The current iterate and the proximal centre, in ẑ; the answer in
     /// the user's units.
@@ -179,6 +232,20 @@ impl ExtendedGovernor {
         for row in g[..dims.rows * vars].chunks_exact_mut(vars) {
             row.iter_mut().zip(&scale).for_each(|(g, s)| *g *= s);
         }
+        let stage = || Stage {
+            lsq: vec![0.0; stage_rows * vars],
+            coef: vec![0.0; stage_rows * n.max(m)],
+            source: vec![None; stage_rows],
+            proj: vec![0.0; vars * vars],
+            factor: vec![0.0; vars * vars],
+            ..Stage::default()
+        };
+        let plan = || Plan {
+            stage: (0..MAX_STAGES).map(|_| stage()).collect(),
+            fixed: vec![0.0; vars * vars],
+            slabs: vec![0.0; 2 * vars * vars],
+            ..Plan::default()
+        };
         ExtendedGovernor {
             n,
             m,
@@ -187,27 +254,19 @@ impl ExtendedGovernor {
             rows: dims.rows,
             g,
             h: vec![0.0; rows],
-            origin: (0..vars)
-                .map(|j| if j == n + m { 1.0 } else { 0.0 })
-                .collect(),
+            g_plan: None,
+            origin: n + m,
             relaxed: 0.0,
             restored: false,
             qp: QpWorkspace::new(vars, rows),
-            hess: vec![0.0; vars * vars],
+            plans: [plan(), plan()],
+            target: vec![0.0; stage_rows],
             lin: vec![0.0; vars],
-            hess_prox: vec![0.0; vars * vars],
             lin_prox: vec![0.0; vars],
+            hess: vec![0.0; vars * vars],
             scale,
             qg_root,
             qg_rank,
-            stage: vec![0.0; stage_rows * vars],
-            target: vec![0.0; stage_rows],
-            stage_rows: 0,
-            fixed: vec![0.0; vars * vars],
-            nfixed: 0,
-            fresh: 0,
-            curved: 0,
-            proj: vec![0.0; vars * vars],
             work,
             z: vec![0.0; vars],
             centre: vec![0.0; vars],
@@ -228,6 +287,9 @@ impl ExtendedGovernor {
     /// (11) at state `x`, previous prediction `xt_pred`, reference `r`,
     /// with the rate term `rate·‖LB(ũ − prev)‖²` when `prev` is given and
     /// smoothing `mu`. The rows are relaxed as online ([`solve_relaxed`]).
+    /// The first solve with a given `rate`, `mu` and rate term builds its
+    /// `Plan` into the buffers of [`ExtendedGovernor::new`]: no solve
+    /// allocates.
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
@@ -257,11 +319,38 @@ impl ExtendedGovernor {
         if prev.is_some_and(|p| p.len() != m) {
             return Err(StepError::Length("previous virtual input"));
         }
-        // The rows of (11) were written once (new); only h moves. The
-        // objective is each stage's own.
+        let prev = prev.filter(|_| rate > 0.0);
+        let slot = usize::from(prev.is_some());
+        if self.plans[slot].built_for != Some((rate.to_bits(), mu.to_bits())) {
+            self.build_plan(d, slot, rate, mu)?;
+        }
+        let v = self.vars;
+        let plan = core::mem::take(&mut self.plans[slot]);
+        if self.g_plan != Some(slot) {
+            let slabs = &plan.slabs;
+            self.g[base * v..base * v + slabs.len()].copy_from_slice(slabs);
+            self.g_plan = Some(slot);
+        }
+        let solved = self.solve_plan(d, &plan, x, xt_pred, r, prev);
+        self.plans[slot] = plan;
+        solved
+    }
+
+    /// The stages of `plan` at this step's data.
+    fn solve_plan(
+        &mut self,
+        d: &ControllerData,
+        plan: &Plan,
+        x: &[f64],
+        xt_pred: &[f64],
+        r: &[f64],
+        prev: Option<&[f64]>,
+    ) -> Result<(), StepError> {
+        let (n, m, base) = (self.n, self.m, self.base);
+        // The rows of (11) were written once (new) and the slabs' with the
+        // plan; only h moves.
         problem::governor_extended_rhs(d, x, &mut self.h[..base]);
         self.rows = base;
-        self.nfixed = 0;
         self.relaxed = 0.0;
         self.restored = false;
         // The first centre: the previous prediction and input, and the
@@ -280,31 +369,12 @@ impl ExtendedGovernor {
         for (c, s) in self.centre.iter_mut().zip(&self.scale) {
             *c /= s;
         }
-        let smoothed = mu > 0.0;
-        let stages = 1 + usize::from(!smoothed) + usize::from(self.qg_rank < n);
-        for k in 0..stages {
-            match k {
-                0 => {
-                    self.stage_rows = 0;
-                    self.push_tracking(d, r, prev.filter(|_| rate > 0.0), rate);
-                    if smoothed {
-                        self.push_nearest(xt_pred, mu);
-                    }
-                }
-                1 if !smoothed => {
-                    self.stage_rows = 0;
-                    self.push_nearest(xt_pred, 1.0);
-                }
-                _ => {
-                    self.stage_rows = 0;
-                    self.push_outer_norm(d, xt_pred);
-                }
-            }
-            self.stage_objective();
-            self.stage_directions();
-            self.prox_solve()?;
-            if k + 1 < stages {
-                self.fix_image()?;
+        for k in 0..plan.stages {
+            let stage = &plan.stage[k];
+            self.stage_linear(stage, r, prev, xt_pred);
+            self.prox_solve(stage)?;
+            if k + 1 < plan.stages {
+                self.fix_image(plan, stage)?;
             }
         }
         for ((a, z), s) in self.answer.iter_mut().zip(&self.z).zip(&self.scale) {
@@ -313,14 +383,82 @@ impl ExtendedGovernor {
         Ok(())
     }
 
-    /// Stage rows `L(A x̃ + B ũ) ≈ L r`, then `√ν LB ũ ≈ √ν LB ũ_prev`.
-    fn push_tracking(&mut self, d: &ControllerData, r: &[f64], prev: Option<&[f64]>, rate: f64) {
+    /// Builds the plan of slot `slot` (0: no rate term, 1: with it) for
+    /// `rate` and `mu`: each stage's rows, directions and proximal Hessian,
+    /// and the slabs' rows.
+    fn build_plan(
+        &mut self,
+        d: &ControllerData,
+        slot: usize,
+        rate: f64,
+        mu: f64,
+    ) -> Result<(), StepError> {
+        let (n, v) = (self.n, self.vars);
+        let mut plan = core::mem::take(&mut self.plans[slot]);
+        plan.built_for = None;
+        self.g_plan = None;
+        let smoothed = mu > 0.0;
+        plan.stages = 1 + usize::from(!smoothed) + usize::from(self.qg_rank < n);
+        let mut nfixed = 0;
+        let mut built = Ok(());
+        for k in 0..plan.stages {
+            let stage = &mut plan.stage[k];
+            stage.rows = 0;
+            match k {
+                0 => {
+                    self.push_tracking(d, stage, (slot == 1).then_some(rate));
+                    if smoothed {
+                        self.push_nearest(stage, mu);
+                    }
+                }
+                1 if !smoothed => self.push_nearest(stage, 1.0),
+                _ => push_outer_norm(d, stage, v),
+            }
+            self.stage_hessian(stage);
+            stage.first = nfixed;
+            let curved = stage_directions(stage, v, &mut plan.fixed, nfixed, &mut self.work);
+            built = self.prox_hessian(stage, &plan.fixed[nfixed * v..(nfixed + curved) * v]);
+            if built.is_err() {
+                break;
+            }
+            if k + 1 < plan.stages {
+                for f in nfixed..nfixed + stage.fresh {
+                    let e = &plan.fixed[f * v..(f + 1) * v];
+                    let (up, down) = (2 * f * v, (2 * f + 1) * v);
+                    for j in 0..v {
+                        plan.slabs[up + j] = e[j];
+                        plan.slabs[down + j] = -e[j];
+                    }
+                }
+            }
+            nfixed += stage.fresh;
+        }
+        // The rows the QP will trust (QpWorkspace::solve_factored), checked
+        // once: data of absurd size could overflow them.
+        let finite = self.g[..self.base * v]
+            .iter()
+            .chain(&plan.slabs)
+            .all(|x| x.is_finite());
+        if built.is_ok() && !finite {
+            built = Err(StepError::Solver(QpError::BadProblem));
+        }
+        if built.is_ok() {
+            plan.built_for = Some((rate.to_bits(), mu.to_bits()));
+        }
+        self.plans[slot] = plan;
+        built
+    }
+
+    /// Stage rows `L(A x̃ + B ũ) ≈ L r`, then, with `rate` `ν`,
+    /// `√ν LB ũ ≈ √ν LB ũ_prev`.
+    fn push_tracking(&self, d: &ControllerData, stage: &mut Stage, rate: Option<f64>) {
         let (n, m, v) = (self.n, self.m, self.vars);
-        let (l, stage, target) = (&self.qg_root, &mut self.stage, &mut self.target);
-        let mut k = self.stage_rows;
+        let w = n.max(m);
+        let l = &self.qg_root;
+        let mut k = stage.rows;
         for i in 0..self.qg_rank {
             let li = &l[i * n..(i + 1) * n];
-            let row = &mut stage[k * v..(k + 1) * v];
+            let row = &mut stage.lsq[k * v..(k + 1) * v];
             row.fill(0.0);
             for j in 0..n {
                 row[j] = (0..n).map(|q| li[q] * d.a.get(q, j)).sum();
@@ -328,68 +466,54 @@ impl ExtendedGovernor {
             for j in 0..m {
                 row[n + j] = (0..n).map(|q| li[q] * d.b.get(q, j)).sum();
             }
-            target[k] = dot(li, r);
+            stage.coef[k * w..k * w + n].copy_from_slice(li);
+            stage.source[k] = Some(Source::Reference);
             k += 1;
         }
-        if let Some(prev) = prev {
+        if let Some(rate) = rate {
             let s = sqrt(rate);
             for i in 0..self.qg_rank {
                 let li = &l[i * n..(i + 1) * n];
-                let row = &mut stage[k * v..(k + 1) * v];
+                let row = &mut stage.lsq[k * v..(k + 1) * v];
                 row.fill(0.0);
                 for j in 0..m {
                     row[n + j] = s * (0..n).map(|q| li[q] * d.b.get(q, j)).sum::<f64>();
                 }
-                target[k] = dot(&row[n..n + m], prev);
+                stage.coef[k * w..k * w + m].copy_from_slice(&row[n..n + m]);
+                stage.source[k] = Some(Source::Previous);
                 k += 1;
             }
         }
-        self.stage_rows = k;
+        stage.rows = k;
     }
 
     /// Stage rows `√w L x̃ ≈ √w L x̃_pred`.
-    fn push_nearest(&mut self, xt_pred: &[f64], weight: f64) {
-        let (n, v) = (self.n, self.vars);
+    fn push_nearest(&self, stage: &mut Stage, weight: f64) {
+        let (n, v, w) = (self.n, self.vars, self.n.max(self.m));
         let s = sqrt(weight);
-        let mut k = self.stage_rows;
+        let mut k = stage.rows;
         for i in 0..self.qg_rank {
             let li = &self.qg_root[i * n..(i + 1) * n];
-            let row = &mut self.stage[k * v..(k + 1) * v];
+            let row = &mut stage.lsq[k * v..(k + 1) * v];
             row.fill(0.0);
             for j in 0..n {
                 row[j] = s * li[j];
             }
-            self.target[k] = dot(&row[..n], xt_pred);
+            stage.coef[k * w..k * w + n].copy_from_slice(&row[..n]);
+            stage.source[k] = Some(Source::Prediction);
             k += 1;
         }
-        self.stage_rows = k;
+        stage.rows = k;
     }
 
-    /// Stage rows `Fv x̃ ≈ Fv x̃_pred` (a norm no change of coordinates
-    /// alters, for a semi-definite `Qg`).
-    fn push_outer_norm(&mut self, d: &ControllerData, xt_pred: &[f64]) {
-        let (n, v) = (self.n, self.vars);
-        let mut k = self.stage_rows;
-        for i in 0..d.outer.facets() {
-            let row = &mut self.stage[k * v..(k + 1) * v];
-            row.fill(0.0);
-            row[..n].copy_from_slice(d.outer.f().row(i));
-            self.target[k] = dot(&row[..n], xt_pred);
-            k += 1;
-        }
-        self.stage_rows = k;
-    }
-
-    /// `H = 2M̂'M̂`, `q = −2M̂'t` of the stage's rows, in ẑ: the rows,
-    /// written in the user's units, are scaled first (`M̂ = M·S`).
-    fn stage_objective(&mut self) {
+    /// The stage's rows scaled to ẑ (`M̂ = M·S`, the rows having been
+    /// written in the user's units) and its Hessian `H = 2M̂'M̂` into `hess`.
+    fn stage_hessian(&mut self, stage: &mut Stage) {
         let v = self.vars;
         self.hess.fill(0.0);
-        self.lin.fill(0.0);
-        for k in 0..self.stage_rows {
-            let row = &mut self.stage[k * v..(k + 1) * v];
+        for k in 0..stage.rows {
+            let row = &mut stage.lsq[k * v..(k + 1) * v];
             row.iter_mut().zip(&self.scale).for_each(|(r, s)| *r *= s);
-            let row = &self.stage[k * v..(k + 1) * v];
             for i in 0..v {
                 if row[i] == 0.0 {
                     continue;
@@ -397,57 +521,50 @@ impl ExtendedGovernor {
                 for j in 0..v {
                     self.hess[i * v + j] += 2.0 * row[i] * row[j];
                 }
-                self.lin[i] -= 2.0 * row[i] * self.target[k];
             }
         }
     }
 
-    /// The directions of the stage's rows new to it: orthonormal (in the
-    /// dimensionless variables) by Gram–Schmidt against those fixed before
-    /// and each other, rows whose remainder is below STAGE_RANK_TOL of the
-    /// largest left out. Stored after the fixed ones, the strongly curved
-    /// (remainder ≥ CURVED_TOL of the largest) first. The directions are
-    /// the same at every step of a mode: they depend on the data alone.
-    fn stage_directions(&mut self) {
+    /// The proximal term of the stage: `ε` (PROX_WEIGHT of the largest
+    /// curvature), `P = I − E'E` with `E` the stage's strongly curved
+    /// directions `curved`, and the factor of `H + εP`.
+    fn prox_hessian(&mut self, stage: &mut Stage, curved: &[f64]) -> Result<(), StepError> {
         let v = self.vars;
-        let mut top = 0.0f64;
-        for k in 0..self.stage_rows {
-            let row = &self.stage[k * v..(k + 1) * v];
-            top = top.max(sqrt(dot(row, row)));
+        let top = (0..v).map(|j| self.hess[j * v + j]).fold(0.0, f64::max);
+        stage.eps = if top > 0.0 { PROX_WEIGHT * top } else { 1.0 };
+        for i in 0..v {
+            for j in 0..v {
+                let mut p = if i == j { 1.0 } else { 0.0 };
+                for e in curved.chunks_exact(v) {
+                    p -= e[i] * e[j];
+                }
+                stage.proj[i * v + j] = p;
+                self.hess[i * v + j] += stage.eps * p;
+            }
         }
-        self.fresh = 0;
-        self.curved = 0;
-        // Two passes: the strong directions first (the proximal term's
-        // projector needs them together), then the weak ones.
-        for strong in [true, false] {
-            for k in 0..self.stage_rows {
-                let known = self.nfixed + self.fresh;
-                if known == v {
-                    return;
-                }
-                let e = &mut self.work[..v];
-                e.copy_from_slice(&self.stage[k * v..(k + 1) * v]);
-                // Twice, for orthogonality to round-off.
-                for _ in 0..2 {
-                    for f in 0..known {
-                        let fixed = &self.fixed[f * v..(f + 1) * v];
-                        let p = dot(fixed, e);
-                        for j in 0..v {
-                            e[j] -= p * fixed[j];
-                        }
-                    }
-                }
-                let norm = sqrt(dot(e, e));
-                let is_strong = norm >= CURVED_TOL * top;
-                if norm <= STAGE_RANK_TOL * top || is_strong != strong {
+        cholesky(&self.hess, v, &mut stage.factor).map_err(StepError::Solver)
+    }
+
+    /// This step's targets `t_k = c_k · w` of the stage's rows and its
+    /// linear term `q = −2M̂'t`.
+    fn stage_linear(&mut self, stage: &Stage, r: &[f64], prev: Option<&[f64]>, xt_pred: &[f64]) {
+        let (v, w) = (self.vars, self.n.max(self.m));
+        self.lin.fill(0.0);
+        for k in 0..stage.rows {
+            let input = match stage.source[k] {
+                Some(Source::Reference) => r,
+                Some(Source::Previous) => prev.unwrap_or(&[]),
+                Some(Source::Prediction) => xt_pred,
+                None => &[],
+            };
+            let coef = &stage.coef[k * w..k * w + input.len()];
+            self.target[k] = dot(coef, input);
+            let row = &stage.lsq[k * v..(k + 1) * v];
+            for i in 0..v {
+                if row[i] == 0.0 {
                     continue;
                 }
-                e.iter_mut().for_each(|x| *x /= norm);
-                self.fixed[known * v..(known + 1) * v].copy_from_slice(e);
-                self.fresh += 1;
-                if strong {
-                    self.curved += 1;
-                }
+                self.lin[i] -= 2.0 * row[i] * self.target[k];
             }
         }
     }
@@ -456,31 +573,17 @@ impl ExtendedGovernor {
     /// answer is left in `z` and `centre`. The proximal term is
     /// `(ε/2)‖P(ẑ − ẑ_c)‖²` with `P = I − E'E`, `E` the stage's strongly
     /// curved directions, in the dimensionless variables `ẑ = z / scale`.
-    fn prox_solve(&mut self) -> Result<(), StepError> {
+    fn prox_solve(&mut self, stage: &Stage) -> Result<(), StepError> {
         let v = self.vars;
-        let top = (0..v).map(|j| self.hess[j * v + j]).fold(0.0, f64::max);
-        let eps = if top > 0.0 { PROX_WEIGHT * top } else { 1.0 };
-        // P = I − E'E; the Hessian gets εP.
-        let curved = &self.fixed[self.nfixed * v..(self.nfixed + self.curved) * v];
-        self.hess_prox.copy_from_slice(&self.hess);
-        for i in 0..v {
-            for j in 0..v {
-                let mut p = if i == j { 1.0 } else { 0.0 };
-                for e in curved.chunks_exact(v) {
-                    p -= e[i] * e[j];
-                }
-                self.proj[i * v + j] = p;
-                self.hess_prox[i * v + j] += eps * p;
-            }
-        }
+        let (eps, proj) = (stage.eps, &stage.proj);
         let (mut last, mut push) = (f64::INFINITY, 0.0f64);
         for _ in 0..PROX_MAX_ITER {
             // q − εP ẑ_c.
             for i in 0..v {
-                let pc = dot(&self.proj[i * v..(i + 1) * v], &self.centre);
+                let pc = dot(&proj[i * v..(i + 1) * v], &self.centre);
                 self.lin_prox[i] = self.lin[i] - eps * pc;
             }
-            self.solve_relaxed()?;
+            self.solve_relaxed(&stage.factor)?;
             // The move in the proximal term's directions (in the strongly
             // curved ones the answer moves freely: no term pulls it back).
             let (mut step, mut size) = (0.0f64, 0.0f64);
@@ -489,7 +592,7 @@ impl ExtendedGovernor {
                 *c = *z;
             }
             for i in 0..v {
-                let pd = dot(&self.proj[i * v..(i + 1) * v], &self.work[..v]);
+                let pd = dot(&proj[i * v..(i + 1) * v], &self.work[..v]);
                 step = step.max(pd.abs());
                 size = size.max(self.z[i].abs());
             }
@@ -534,17 +637,22 @@ impl ExtendedGovernor {
         Err(StepError::ProxLimit)
     }
 
-    /// One strictly convex QP on the current rows (see [`solve_relaxed`]).
-    fn solve_relaxed(&mut self) -> Result<(), StepError> {
+    /// One strictly convex QP on the current rows, `H + εP` given by its
+    /// factor (see [`solve_relaxed`]).
+    fn solve_relaxed(&mut self, factor: &[f64]) -> Result<(), StepError> {
         let (v, rows) = (self.vars, self.rows);
         let room = if self.restored { 0.0 } else { EXACT_ROOM };
         solve_relaxed(
             &mut self.qp,
-            (&self.hess_prox, &self.lin_prox, &self.g[..rows * v]),
+            (
+                Curvature::Factor(factor),
+                &self.lin_prox,
+                &self.g[..rows * v],
+            ),
             &mut self.h[..rows],
             &mut self.relaxed,
             room,
-            (!self.restored).then_some(&self.origin[..]),
+            (!self.restored).then_some(self.origin),
         )?;
         self.restored = true;
         self.z.copy_from_slice(self.qp.solution());
@@ -552,15 +660,22 @@ impl ExtendedGovernor {
     }
 
     /// Ends a stage: the directions of its rows not yet fixed
-    /// ([`Self::stage_directions`]) are fixed at their values at the
-    /// stage's optimizer, each by a slab of half-width FIX_ROOM. The rows
-    /// so far are relaxed only by the optimizer's own residual (none, for
-    /// an exact one), as online.
-    fn fix_image(&mut self) -> Result<(), StepError> {
+    /// ([`stage_directions`]) are fixed at their values at the stage's
+    /// optimizer, each by a slab of half-width FIX_ROOM (the slabs' rows
+    /// are the plan's, in `g` already). The rows so far are relaxed only
+    /// by the optimizer's own residual (none, for an exact one), as online.
+    fn fix_image(&mut self, plan: &Plan, stage: &Stage) -> Result<(), StepError> {
         let v = self.vars;
+        // The QP's final check computed every row's excess at `z` already
+        // (the last solve was on these rows and this `h`).
         let mut residual = 0.0f64;
-        for i in 0..self.rows {
-            residual = residual.max(dot(&self.g[i * v..(i + 1) * v], &self.z) - self.h[i]);
+        match self.qp.largest_excess() {
+            Some(largest) => residual = residual.max(largest),
+            None => {
+                for i in 0..self.rows {
+                    residual = residual.max(dot(&self.g[i * v..(i + 1) * v], &self.z) - self.h[i]);
+                }
+            }
         }
         if residual > RESTORE_TOL {
             return Err(StepError::GovernorInfeasible);
@@ -568,24 +683,89 @@ impl ExtendedGovernor {
         if residual > 0.0 {
             self.h[..self.rows].iter_mut().for_each(|h| *h += residual);
         }
-        for f in self.nfixed..self.nfixed + self.fresh {
-            let e = &self.fixed[f * v..(f + 1) * v];
-            let value = dot(e, &self.z);
+        for f in stage.first..stage.first + stage.fresh {
+            let value = dot(&plan.fixed[f * v..(f + 1) * v], &self.z);
             let room = FIX_ROOM * (1.0 + value.abs());
-            let (up, down) = (self.rows, self.rows + 1);
-            for j in 0..v {
-                self.g[up * v + j] = e[j];
-                self.g[down * v + j] = -e[j];
-            }
-            self.h[up] = value + room;
-            self.h[down] = -value + room;
+            self.h[self.rows] = value + room;
+            self.h[self.rows + 1] = -value + room;
             self.rows += 2;
         }
-        self.nfixed += self.fresh;
-        self.fresh = 0;
-        self.curved = 0;
         Ok(())
     }
+}
+
+/// Stage rows `Fv x̃ ≈ Fv x̃_pred` (a norm no change of coordinates
+/// alters, for a semi-definite `Qg`).
+fn push_outer_norm(d: &ControllerData, stage: &mut Stage, v: usize) {
+    let n = d.n();
+    let w = n.max(d.m());
+    let mut k = stage.rows;
+    for i in 0..d.outer.facets() {
+        let row = &mut stage.lsq[k * v..(k + 1) * v];
+        row.fill(0.0);
+        row[..n].copy_from_slice(d.outer.f().row(i));
+        stage.coef[k * w..k * w + n].copy_from_slice(&row[..n]);
+        stage.source[k] = Some(Source::Prediction);
+        k += 1;
+    }
+    stage.rows = k;
+}
+
+/// The directions of the stage's rows new to it: orthonormal (in the
+/// dimensionless variables) by Gram–Schmidt against the `nfixed` fixed
+/// before (rows of `fixed`) and each other, rows whose remainder is below
+/// STAGE_RANK_TOL of the largest left out. Stored after the fixed ones,
+/// the strongly curved (remainder ≥ CURVED_TOL of the largest) first;
+/// their count is returned, the stage's `fresh` set. The directions depend
+/// on the data alone.
+fn stage_directions(
+    stage: &mut Stage,
+    v: usize,
+    fixed: &mut [f64],
+    nfixed: usize,
+    work: &mut [f64],
+) -> usize {
+    let mut top = 0.0f64;
+    for k in 0..stage.rows {
+        let row = &stage.lsq[k * v..(k + 1) * v];
+        top = top.max(sqrt(dot(row, row)));
+    }
+    stage.fresh = 0;
+    let mut curved = 0;
+    // Two passes: the strong directions first (the proximal term's
+    // projector needs them together), then the weak ones.
+    for strong in [true, false] {
+        for k in 0..stage.rows {
+            let known = nfixed + stage.fresh;
+            if known == v {
+                return curved;
+            }
+            let e = &mut work[..v];
+            e.copy_from_slice(&stage.lsq[k * v..(k + 1) * v]);
+            // Twice, for orthogonality to round-off.
+            for _ in 0..2 {
+                for f in 0..known {
+                    let fixed = &fixed[f * v..(f + 1) * v];
+                    let p = dot(fixed, e);
+                    for j in 0..v {
+                        e[j] -= p * fixed[j];
+                    }
+                }
+            }
+            let norm = sqrt(dot(e, e));
+            let is_strong = norm >= CURVED_TOL * top;
+            if norm <= STAGE_RANK_TOL * top || is_strong != strong {
+                continue;
+            }
+            e.iter_mut().for_each(|x| *x /= norm);
+            fixed[known * v..(known + 1) * v].copy_from_slice(e);
+            stage.fresh += 1;
+            if strong {
+                curved += 1;
+            }
+        }
+    }
+    curved
 }
 
 /// Solves the QP `(hess, lin, g)` on the rows' right-hand side `h`,
@@ -605,31 +785,31 @@ impl ExtendedGovernor {
 /// lower bounds of the solver's infeasibility certificates first (two to
 /// four solves), by bisection where they leave it open (~25 more; before
 /// the certificates, a sixth of the paper scenario's extended steps spent
-/// 15–25 solves here). `feasible_at`, when given, is a point that may
-/// satisfy every row as written: when it does, the rows need no first
-/// solve to be known feasible.
+/// 15–25 solves here). `feasible_at = Some(j)`, when given, names a unit
+/// point `e_j` that may satisfy every row as written: when it does, the
+/// rows need no first solve to be known feasible.
 pub(crate) fn solve_relaxed(
     qp: &mut QpWorkspace,
-    (hess, lin, g): (&[f64], &[f64], &[f64]),
+    (hess, lin, g): (Curvature<'_>, &[f64], &[f64]),
     h: &mut [f64],
     relaxed: &mut f64,
     room: f64,
-    feasible_at: Option<&[f64]>,
+    feasible_at: Option<usize>,
 ) -> Result<(), StepError> {
     // A point at which every row holds as written proves them feasible
     // without a solve (the rows are relaxed by `room` alone then, as when
     // the solve succeeds).
-    let known = feasible_at.is_some_and(|z| holds_at(g, h, z));
+    let known = feasible_at.is_some_and(|j| holds_at_unit(g, h, lin.len(), j));
     let first = match if known {
         Ok(())
     } else {
-        qp.solve(hess, lin, g, h).map(|_| ())
+        qp.solve_with(hess, lin, g, h).map(|_| ())
     } {
         Ok(_) if room == 0.0 => return Ok(()),
         Ok(_) => {
             h.iter_mut().for_each(|h| *h += room);
             *relaxed += room;
-            return match qp.solve(hess, lin, g, h) {
+            return match qp.solve_with(hess, lin, g, h) {
                 Ok(_) => Ok(()),
                 Err(QpError::Infeasible { .. }) => Err(StepError::GovernorInfeasible),
                 Err(e) => Err(StepError::Solver(e)),
@@ -647,7 +827,7 @@ pub(crate) fn solve_relaxed(
     let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
         h.iter_mut().for_each(|h| *h += s - applied);
         applied = s;
-        match qp.solve(hess, lin, g, h) {
+        match qp.solve_with(hess, lin, g, h) {
             Ok(_) => Ok(None),
             Err(QpError::Infeasible { least, .. }) => Ok(Some(s + least)),
             Err(e) => Err(StepError::Solver(e)),
@@ -721,9 +901,9 @@ pub(crate) fn solve_relaxed(
     Ok(())
 }
 
-/// Whether every row `g_i'z ≤ h_i` holds at `z`, exactly as computed.
-fn holds_at(g: &[f64], h: &[f64], z: &[f64]) -> bool {
-    g.chunks_exact(z.len())
-        .zip(h)
-        .all(|(row, &hi)| dot(row, z) <= hi)
+/// Whether every row `g_i'z ≤ h_i` holds at the unit point `z = e_j`
+/// (rows of `v` entries): `g_i'e_j` is `g_ij` exactly (the other products
+/// are zeros, the rows being finite), so no product is formed.
+fn holds_at_unit(g: &[f64], h: &[f64], v: usize, j: usize) -> bool {
+    j < v && g.chunks_exact(v).zip(h).all(|(row, &hi)| row[j] <= hi)
 }

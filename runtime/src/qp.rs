@@ -88,6 +88,15 @@ impl core::fmt::Display for QpError {
     }
 }
 
+/// How a problem's Hessian is given to [`QpWorkspace::solve_with`].
+#[derive(Debug, Clone, Copy)]
+pub enum Curvature<'a> {
+    /// `H` itself ([`QpWorkspace::solve`]).
+    Hessian(&'a [f64]),
+    /// Its Cholesky factor, with rows checked once ([`QpWorkspace::solve_factored`]).
+    Factor(&'a [f64]),
+}
+
 /// Everything the solver needs, allocated once.
 #[derive(Debug, Clone)]
 pub struct QpWorkspace {
@@ -115,6 +124,9 @@ pub struct QpWorkspace {
     dz: Vec<f64>,
     dl: Vec<f64>,
     t: Vec<f64>,
+    /// The largest `g_i'z − h_i` at the last solution, when its final
+    /// check computed it.
+    largest: Option<f64>,
     /// Iterations of the last solve.
     pub iterations: usize,
     /// The cap on iterations (default `10·(vars + rows)`).
@@ -141,6 +153,7 @@ impl QpWorkspace {
             dz: vec![0.0; vars],
             dl: vec![0.0; vars],
             t: vec![0.0; vars],
+            largest: None,
             iterations: 0,
             max_iterations: 10 * (vars + rows),
         }
@@ -149,6 +162,15 @@ impl QpWorkspace {
     /// The solution of the last successful solve.
     pub fn solution(&self) -> &[f64] {
         &self.z
+    }
+
+    /// The largest excess `g_i'z − h_i` over the rows at the last
+    /// solution, as the solver's final check over every row computed it
+    /// (a caller that needs the residual is spared another pass); `None`
+    /// when the last solve did not end with that check (one variable, or
+    /// no solution).
+    pub fn largest_excess(&self) -> Option<f64> {
+        self.largest
     }
 
     /// The rows active at the last solution.
@@ -166,15 +188,11 @@ impl QpWorkspace {
         g: &[f64],
         h: &[f64],
     ) -> Result<&[f64], QpError> {
-        let v = q.len();
-        let r = h.len();
-        if v == 0 || v > self.vars || r > self.rows || hess.len() != v * v || g.len() != r * v {
+        let (v, r) = (q.len(), h.len());
+        self.largest = None;
+        if !self.fits(v, r) || hess.len() != v * v || g.len() != r * v {
             return Err(QpError::BadProblem);
         }
-        // Every entry, without a branch per entry (the solver is called
-        // many times per step on the same rows; a short-circuiting test
-        // cost a tenth of the extended governor's time).
-        let finite = |s: &[f64]| s.iter().fold(true, |ok, x| ok & x.is_finite());
         if !(finite(hess) && finite(q) && finite(g) && finite(h)) {
             return Err(QpError::BadProblem);
         }
@@ -185,10 +203,62 @@ impl QpWorkspace {
         // of the extended governor solve one Hessian with many `q`.
         if !(self.factored_vars == v && self.factored[..v * v] == *hess) {
             self.factored_vars = 0;
-            self.factor(hess, v)?;
+            cholesky(hess, v, &mut self.chol)?;
             self.factored[..v * v].copy_from_slice(hess);
             self.factored_vars = v;
         }
+        self.solve_from_factor(q, g, h)
+    }
+
+    /// [`QpWorkspace::solve`] with `H = LL'` given by its factor `L`
+    /// ([`cholesky`]) and rows `G` that the caller has checked finite once:
+    /// for a Hessian and rows that are the same at every step (the extended
+    /// governor's stages), only `q` and `h` are checked here, and nothing is
+    /// factored. The active-set method runs even for one variable (no
+    /// clipped scalar). No allocation.
+    pub fn solve_factored(
+        &mut self,
+        factor: &[f64],
+        q: &[f64],
+        g: &[f64],
+        h: &[f64],
+    ) -> Result<&[f64], QpError> {
+        let (v, r) = (q.len(), h.len());
+        self.largest = None;
+        if !self.fits(v, r) || factor.len() != v * v || g.len() != r * v {
+            return Err(QpError::BadProblem);
+        }
+        if !(finite(q) && finite(h)) {
+            return Err(QpError::BadProblem);
+        }
+        // The kept factor (of `factored`) is replaced.
+        self.factored_vars = 0;
+        self.chol[..v * v].copy_from_slice(factor);
+        self.solve_from_factor(q, g, h)
+    }
+
+    /// [`QpWorkspace::solve`] or [`QpWorkspace::solve_factored`].
+    pub fn solve_with(
+        &mut self,
+        curvature: Curvature<'_>,
+        q: &[f64],
+        g: &[f64],
+        h: &[f64],
+    ) -> Result<&[f64], QpError> {
+        match curvature {
+            Curvature::Hessian(hess) => self.solve(hess, q, g, h),
+            Curvature::Factor(factor) => self.solve_factored(factor, q, g, h),
+        }
+    }
+
+    /// Whether a problem of `v` variables and `r` rows fits the workspace.
+    fn fits(&self, v: usize, r: usize) -> bool {
+        v > 0 && v <= self.vars && r <= self.rows
+    }
+
+    /// The dual active-set method from `H`'s factor in `chol`.
+    fn solve_from_factor(&mut self, q: &[f64], g: &[f64], h: &[f64]) -> Result<&[f64], QpError> {
+        let (v, r) = (q.len(), h.len());
         // The unconstrained minimizer z = −H⁻¹q.
         for i in 0..v {
             self.w[i] = -q[i];
@@ -213,6 +283,8 @@ impl QpWorkspace {
             let Some(p) = self.most_violated(g, h, v) else {
                 return Ok(&self.z[..v]);
             };
+            // Not the solution's: the point moves.
+            self.largest = None;
             self.add(p, g, h, v)?;
         }
     }
@@ -264,34 +336,6 @@ impl QpWorkspace {
         Ok(&self.z[..1])
     }
 
-    /// `H = L L'` into `chol`.
-    fn factor(&mut self, hess: &[f64], v: usize) -> Result<(), QpError> {
-        let scale = (0..v).map(|i| hess[i * v + i].abs()).fold(0.0, f64::max);
-        if scale <= 0.0 {
-            return Err(QpError::NotConvex);
-        }
-        for i in 0..v {
-            for j in 0..=i {
-                let mut s = hess[i * v + j];
-                for k in 0..j {
-                    s -= self.chol[i * v + k] * self.chol[j * v + k];
-                }
-                if i == j {
-                    if s <= QP_PIVOT_TOL * scale {
-                        return Err(QpError::NotConvex);
-                    }
-                    self.chol[i * v + i] = sqrt(s);
-                } else {
-                    self.chol[i * v + j] = s / self.chol[j * v + j];
-                }
-            }
-            for j in i + 1..v {
-                self.chol[i * v + j] = 0.0;
-            }
-        }
-        Ok(())
-    }
-
     /// `w ← L⁻¹ w`.
     fn forward(&mut self, v: usize) {
         for i in 0..v {
@@ -321,33 +365,58 @@ impl QpWorkspace {
     }
 
     /// The row, not active, that the current point violates most relative
-    /// to its scale; `None` when every row holds.
-    fn most_violated(&self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
+    /// to its scale; `None` when every row holds. Records the largest raw
+    /// excess `g_i'z − h_i` on the way ([`QpWorkspace::largest_excess`]).
+    fn most_violated(&mut self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
         let mut best: Option<(usize, f64)> = None;
+        let mut largest = f64::NEG_INFINITY;
         for i in 0..h.len() {
-            let Some(excess) = self.excess(g, h, v, i) else {
+            let raw = self.raw_excess(g, h, v, i);
+            if raw > largest {
+                largest = raw;
+            }
+            let Some(excess) = self.relative_excess(g, h, v, i, raw) else {
                 continue;
             };
             if !self.active.contains(&i) && !matches!(best, Some((_, e)) if e >= excess) {
                 best = Some((i, excess));
             }
         }
+        self.largest = Some(largest);
         best.map(|(i, _)| i)
     }
 
     /// Row `i`'s excess at the current point relative to its scale, when
-    /// it is violated beyond QP_FEASIBILITY_TOL. `g_i'z` and the scale
-    /// `Σ|g_ij z_j| + |h_i|` in one pass, a division only for a violated
-    /// row: the scan runs over every row at every iteration.
+    /// it is violated beyond QP_FEASIBILITY_TOL.
     fn excess(&self, g: &[f64], h: &[f64], v: usize, i: usize) -> Option<f64> {
+        self.relative_excess(g, h, v, i, self.raw_excess(g, h, v, i))
+    }
+
+    /// `g_i'z − h_i` at the current point.
+    fn raw_excess(&self, g: &[f64], h: &[f64], v: usize, i: usize) -> f64 {
         let row = &g[i * v..(i + 1) * v];
-        let (mut value, mut scale) = (0.0, h[i].abs());
+        let mut value = 0.0;
         for (a, b) in row.iter().zip(&self.z[..v]) {
-            let t = a * b;
-            value += t;
-            scale += t.abs();
+            value += a * b;
         }
-        let raw = value - h[i];
+        value - h[i]
+    }
+
+    /// The relative excess of row `i`, whose raw excess is `raw`, when it
+    /// is beyond QP_FEASIBILITY_TOL of the row's scale `Σ|g_ij z_j| + |h_i|`.
+    /// The scale, a second pass over the row, only for a row that the point
+    /// violates at all (`raw > 0`; none, at most iterations of a scan that
+    /// runs over every row).
+    fn relative_excess(&self, g: &[f64], h: &[f64], v: usize, i: usize, raw: f64) -> Option<f64> {
+        // A NaN excess is no violation either.
+        if raw.is_nan() || raw <= 0.0 {
+            return None;
+        }
+        let row = &g[i * v..(i + 1) * v];
+        let mut scale = h[i].abs();
+        for (a, b) in row.iter().zip(&self.z[..v]) {
+            scale += (a * b).abs();
+        }
         (raw > QP_FEASIBILITY_TOL * scale).then(|| raw / scale.max(f64::MIN_POSITIVE))
     }
 
@@ -507,6 +576,46 @@ impl QpWorkspace {
             self.dl[a] = -self.dl[a];
         }
     }
+}
+
+/// Every entry finite, without a branch per entry (the solver is called
+/// many times per step on the same rows; a short-circuiting test cost a
+/// tenth of the extended governor's time).
+fn finite(s: &[f64]) -> bool {
+    s.iter().fold(true, |ok, x| ok & x.is_finite())
+}
+
+/// `H = L L'` (`hess` v², row-major) into `chol` (lower, row-major, zeros
+/// above the diagonal); [`QpError::NotConvex`] when a pivot falls below
+/// QP_PIVOT_TOL of the largest diagonal entry.
+pub fn cholesky(hess: &[f64], v: usize, chol: &mut [f64]) -> Result<(), QpError> {
+    if hess.len() < v * v || chol.len() < v * v {
+        return Err(QpError::BadProblem);
+    }
+    let scale = (0..v).map(|i| hess[i * v + i].abs()).fold(0.0, f64::max);
+    if scale <= 0.0 {
+        return Err(QpError::NotConvex);
+    }
+    for i in 0..v {
+        for j in 0..=i {
+            let mut s = hess[i * v + j];
+            for k in 0..j {
+                s -= chol[i * v + k] * chol[j * v + k];
+            }
+            if i == j {
+                if s <= QP_PIVOT_TOL * scale {
+                    return Err(QpError::NotConvex);
+                }
+                chol[i * v + i] = sqrt(s);
+            } else {
+                chol[i * v + j] = s / chol[j * v + j];
+            }
+        }
+        for j in i + 1..v {
+            chol[i * v + j] = 0.0;
+        }
+    }
+    Ok(())
 }
 
 /// For one variable, the least `s` such that every row relaxed by `s`,

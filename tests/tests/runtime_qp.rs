@@ -5,7 +5,7 @@
 //! the optimum, and infeasible ones.
 
 use ibt::online::reference::{solve_qp, RefStatus};
-use ibt_runtime::qp::{QpError, QpWorkspace};
+use ibt_runtime::qp::{cholesky, QpError, QpWorkspace};
 use ibt_tests::Rng;
 use nalgebra::{DMatrix, DVector};
 
@@ -191,6 +191,76 @@ fn infeasibility_certificates_bound_the_least_relaxation() {
     assert!(worst_below <= 1e-9, "feasible {worst_below:e} below s*");
 }
 
+/// The solve from a given Cholesky factor (the extended governor's stages
+/// factor their Hessians once) is the solve from the Hessian: the same
+/// answer bit for bit, or the same refusal, on random problems with two
+/// to five variables (with one, `solve` takes the clipped scalar, exact
+/// too: the two agree to round-off). Where it succeeds, the largest row
+/// excess it reports is the one computed here from its answer.
+#[test]
+fn a_factored_solve_is_the_solve() {
+    let mut rng = Rng::new(43);
+    let (mut optimal, mut refused) = (0, 0);
+    for trial in 0..3000 {
+        let v = 1 + trial % 5;
+        let rows = 1 + rng.below(30);
+        let l = rng.matrix(v, v);
+        let hess = &l * l.transpose() + DMatrix::identity(v, v) * 0.1;
+        let flat = |m: &DMatrix<f64>| -> Vec<f64> {
+            (0..m.nrows())
+                .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+                .collect()
+        };
+        let (hess, g) = (flat(&hess), rng.matrix(rows, v));
+        let (q, h) = (
+            rng.vector(v) * 3.0,
+            DVector::from_fn(rows, |_, _| rng.range(-0.5, 1.5)),
+        );
+        let mut factor = vec![0.0; v * v];
+        cholesky(&hess, v, &mut factor).expect("positive definite");
+        let (mut plain, mut factored) = (QpWorkspace::new(v, rows), QpWorkspace::new(v, rows));
+        let a = plain
+            .solve(&hess, q.as_slice(), &flat(&g), h.as_slice())
+            .map(<[f64]>::to_vec);
+        let b = factored
+            .solve_factored(&factor, q.as_slice(), &flat(&g), h.as_slice())
+            .map(<[f64]>::to_vec);
+        match (&a, &b) {
+            (Ok(a), Ok(b)) => {
+                if v > 1 {
+                    assert_eq!(a, b, "trial {trial}");
+                } else {
+                    assert!(
+                        (a[0] - b[0]).abs() <= 1e-12 * (1.0 + a[0].abs()),
+                        "trial {trial}"
+                    );
+                }
+                let z = DVector::from_column_slice(b);
+                let excess = &g * &z - &h;
+                let scale = 1.0 + (g.abs() * z.abs()).max() + h.amax();
+                let reported = factored
+                    .largest_excess()
+                    .expect("computed by the final check");
+                assert!(
+                    (reported - excess.max()).abs() <= 1e-14 * scale,
+                    "trial {trial}: reported {reported:e}, computed {:e}",
+                    excess.max()
+                );
+                optimal += 1;
+            }
+            (Err(QpError::Infeasible { .. }), Err(QpError::Infeasible { .. })) => {
+                assert!(factored.largest_excess().is_none(), "trial {trial}");
+                refused += 1;
+            }
+            _ => panic!("trial {trial}: solve {a:?}, factored {b:?}"),
+        }
+    }
+    assert!(
+        optimal > 1000 && refused > 200,
+        "{optimal} optimal, {refused} infeasible"
+    );
+}
+
 #[test]
 fn dense_qp_refuses_what_it_cannot_solve() {
     let mut ws = QpWorkspace::new(2, 2);
@@ -206,6 +276,20 @@ fn dense_qp_refuses_what_it_cannot_solve() {
     );
     assert_eq!(
         ws.solve(&[1.0, 0.0, 0.0, 1.0], &[f64::NAN, 0.0], &[1.0, 0.0], &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    // A factor of the wrong size, or a non-finite q or h, is refused too.
+    assert_eq!(
+        ws.solve_factored(&[1.0; 3], &[0.0, 0.0], &[1.0, 0.0], &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    assert_eq!(
+        ws.solve_factored(
+            &[1.0, 0.0, 0.0, 1.0],
+            &[0.0, 0.0],
+            &[1.0, 0.0],
+            &[f64::INFINITY]
+        ),
         Err(QpError::BadProblem)
     );
     // x ≤ −1 and −x ≤ −1 (x ≥ 1): infeasible, in one variable and in two.

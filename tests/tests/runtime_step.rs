@@ -342,6 +342,85 @@ fn runtime_closed_loop_properties_on_random_scenarios() {
     }
 }
 
+/// The extended governor builds each configuration's stages (their rows,
+/// directions and factored proximal Hessians) at its first solve with a
+/// given `ν`, `μ` and rate term, and reuses them. One governor switching
+/// among configurations at random must answer every call as a fresh
+/// governor does: a stale plan (another `ν`'s rate rows, another `μ`'s
+/// stages) moves `ũ` far beyond round-off, as the check that some calls'
+/// configurations matter shows.
+#[test]
+fn the_extended_governor_follows_its_settings_from_call_to_call() {
+    use ibt_runtime::governor::ExtendedGovernor;
+    let configs = [
+        (0.0, 0.0, false),
+        (2.0, 0.0, true),
+        (0.5, 0.0, true),
+        (2.0, 1.0, true),
+        (2.0, 1.0, false),
+        (0.5, 3.0, true),
+    ];
+    for name in [
+        "double_integrator",
+        "two_input",
+        "four_state",
+        "triple_integrator",
+    ] {
+        let (sys, d, t) = shipped_table(name);
+        let data = &t.data;
+        let size = ibt::sim::simulate::half_extents(&sys.input);
+        let mut shared = ExtendedGovernor::new(data);
+        let mut rng = ibt_tests::Rng::new(5);
+        let (mut worst, mut mattered) = (0.0f64, 0);
+        for call in 0..120 {
+            let which = rng.below(configs.len());
+            let (rate, mu, with_prev) = configs[which];
+            let t1 = 0.95 * rng.uniform();
+            let x = ibt_tests::point_in_outer(&mut rng, &d, t1);
+            let t2 = 0.5 * rng.uniform();
+            let pred = ibt_tests::point_in_outer(&mut rng, &d, t2);
+            let r = rng.vector(sys.n()) * 3.0;
+            let prev = rng.vector(sys.m()).component_mul(&size);
+            let (x, pred, r) = (x.as_slice(), pred.as_slice(), r.as_slice());
+            let solve = |gov: &mut ExtendedGovernor, (rate, mu, with_prev): (f64, f64, bool)| {
+                let prev = with_prev.then_some(prev.as_slice());
+                gov.solve(data, x, pred, r, prev, rate, mu)
+                    .unwrap_or_else(|e| panic!("{name} call {call}: {e}"));
+            };
+            solve(&mut shared, configs[which]);
+            let mut fresh = ExtendedGovernor::new(data);
+            solve(&mut fresh, (rate, mu, with_prev));
+            let du = |a: &[f64], b: &[f64]| {
+                (0..a.len())
+                    .map(|j| (a[j] - b[j]).abs() / size[j])
+                    .fold(0.0, f64::max)
+            };
+            let dx = |a: &[f64], b: &[f64]| {
+                let e = DVector::from_iterator(a.len(), (0..a.len()).map(|j| a[j] - b[j]));
+                (d.outer.f() * e).amax()
+            };
+            worst = worst
+                .max(du(shared.virtual_input(), fresh.virtual_input()))
+                .max(dx(shared.virtual_state(), fresh.virtual_state()));
+            // The same call in the next configuration: does it matter?
+            let mut other = ExtendedGovernor::new(data);
+            solve(&mut other, configs[(which + 1) % configs.len()]);
+            if du(other.virtual_input(), fresh.virtual_input()) > 1e-3 {
+                mattered += 1;
+            }
+        }
+        println!("{name}: shared vs fresh governor, worst {worst:.1e}; {mattered} of 120 calls differ by configuration");
+        assert!(
+            worst <= 1e-9,
+            "{name}: a shared governor's answer differs from a fresh one's by {worst:e}"
+        );
+        assert!(
+            mattered >= 30,
+            "{name}: the configurations barely matter ({mattered} of 120)"
+        );
+    }
+}
+
 /// The extended governor refuses inputs of the wrong length and data of
 /// another shape than its workspace's, with an error; the extended
 /// controller refuses non-finite input as the standard one does.
