@@ -109,11 +109,15 @@ pub struct QpWorkspace {
     /// Active rows and their multipliers.
     active: Vec<usize>,
     dual: Vec<f64>,
-    /// `L⁻¹ G_A'`, column k for active row k (vars × vars, column-major).
+    /// `L⁻¹ G_A'`, column k for active row k (vars × vars, column-major);
+    /// its first `projected` columns are current.
     proj: Vec<f64>,
-    /// The QR factors of `M`: `Q` (columns) and `R` (vars × vars each).
+    projected: usize,
+    /// The QR factors of `M`: `Q` (columns) and `R` (vars × vars each),
+    /// current for the first `orthogonal` columns.
     gram: Vec<f64>,
     tri: Vec<f64>,
+    orthogonal: usize,
     /// The Hessian `chol` factors (`factored_vars` = 0: none yet).
     factored: Vec<f64>,
     factored_vars: usize,
@@ -144,8 +148,10 @@ impl QpWorkspace {
             active: Vec::with_capacity(vars),
             dual: Vec::with_capacity(vars),
             proj: vec![0.0; vars * vars],
+            projected: 0,
             gram: vec![0.0; vars * vars],
             tri: vec![0.0; vars * vars],
+            orthogonal: 0,
             factored: vec![0.0; vars * vars],
             factored_vars: 0,
             warm: Vec::with_capacity(vars),
@@ -272,6 +278,7 @@ impl QpWorkspace {
         self.warm.extend_from_slice(&self.active);
         self.active.clear();
         self.dual.clear();
+        (self.projected, self.orthogonal) = (0, 0);
         self.iterations = 0;
         for k in 0..self.warm.len() {
             let p = self.warm[k];
@@ -368,6 +375,55 @@ impl QpWorkspace {
     /// to its scale; `None` when every row holds. Records the largest raw
     /// excess `g_i'z − h_i` on the way ([`QpWorkspace::largest_excess`]).
     fn most_violated(&mut self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
+        // The scan is most of a solve's time: for the sizes of the shipped
+        // governors (up to 8 variables) a copy with the row length known at
+        // compile time, whose inner loop the compiler unrolls — the same
+        // sums in the same order, so the same answer bit for bit.
+        let (best, largest) = match v {
+            2 => self.scan::<2>(g, h),
+            3 => self.scan::<3>(g, h),
+            4 => self.scan::<4>(g, h),
+            5 => self.scan::<5>(g, h),
+            6 => self.scan::<6>(g, h),
+            7 => self.scan::<7>(g, h),
+            8 => self.scan::<8>(g, h),
+            _ => self.scan_any(g, h, v),
+        };
+        self.largest = Some(largest);
+        best
+    }
+
+    /// [`QpWorkspace::most_violated`] for rows of `V` entries: the row not
+    /// active that the point violates most relative to its scale, and the
+    /// largest raw excess.
+    fn scan<const V: usize>(&self, g: &[f64], h: &[f64]) -> (Option<usize>, f64) {
+        let z: &[f64; V] = match self.z[..V].try_into() {
+            Ok(z) => z,
+            Err(_) => return self.scan_any(g, h, V),
+        };
+        let mut best: Option<(usize, f64)> = None;
+        let mut largest = f64::NEG_INFINITY;
+        for (i, (row, &hi)) in g.chunks_exact(V).zip(h).enumerate() {
+            let mut value = 0.0;
+            for j in 0..V {
+                value += row[j] * z[j];
+            }
+            let raw = value - hi;
+            if raw > largest {
+                largest = raw;
+            }
+            let Some(excess) = self.relative_excess(g, h, V, i, raw) else {
+                continue;
+            };
+            if !self.active.contains(&i) && !matches!(best, Some((_, e)) if e >= excess) {
+                best = Some((i, excess));
+            }
+        }
+        (best.map(|(i, _)| i), largest)
+    }
+
+    /// [`QpWorkspace::scan`] for any row length.
+    fn scan_any(&self, g: &[f64], h: &[f64], v: usize) -> (Option<usize>, f64) {
         let mut best: Option<(usize, f64)> = None;
         let mut largest = f64::NEG_INFINITY;
         for i in 0..h.len() {
@@ -382,8 +438,7 @@ impl QpWorkspace {
                 best = Some((i, excess));
             }
         }
-        self.largest = Some(largest);
-        best.map(|(i, _)| i)
+        (best.map(|(i, _)| i), largest)
     }
 
     /// Row `i`'s excess at the current point relative to its scale, when
@@ -500,8 +555,7 @@ impl QpWorkspace {
                 self.dual.push(lambda_p);
                 return Ok(());
             }
-            self.active.remove(blocking);
-            self.dual.remove(blocking);
+            self.drop_active(blocking, v);
         }
     }
 
@@ -512,7 +566,11 @@ impl QpWorkspace {
     /// governor give `H` a condition number of 1e6, `M'M` would square it
     /// and the dependence test would read round-off as a direction.
     fn project(&mut self, g: &[f64], v: usize, q: usize) {
-        for k in 0..q {
+        // Column k depends on active row k and `L` alone, and its QR
+        // column on the columns before it: the columns kept from the last
+        // call (`projected`, `orthogonal`) are what recomputing them would
+        // give, bit for bit, so only the new ones are computed.
+        for k in self.projected..q {
             let a = self.active[k];
             for i in 0..v {
                 let mut s = g[a * v + i];
@@ -522,7 +580,8 @@ impl QpWorkspace {
                 self.proj[k * v + i] = s / self.chol[i * v + i];
             }
         }
-        for k in 0..q {
+        self.projected = q;
+        for k in self.orthogonal..q {
             self.gram[k * v..(k + 1) * v].copy_from_slice(&self.proj[k * v..(k + 1) * v]);
             for j in 0..q {
                 self.tri[j * v + k] = 0.0;
@@ -549,6 +608,23 @@ impl QpWorkspace {
                 self.gram[k * v + i] /= norm;
             }
         }
+        self.orthogonal = q;
+    }
+
+    /// Drops active row `k`: the later columns of `M` move up one place
+    /// (each still `L⁻¹g` of its row), the QR factors hold up to `k`.
+    fn drop_active(&mut self, k: usize, v: usize) {
+        let q = self.active.len();
+        self.active.remove(k);
+        self.dual.remove(k);
+        let kept = self.projected.min(q);
+        if k < kept {
+            self.proj.copy_within((k + 1) * v..kept * v, k * v);
+            self.projected = kept - 1;
+        } else {
+            self.projected = self.projected.min(k);
+        }
+        self.orthogonal = self.orthogonal.min(k);
     }
 
     /// With `w` = `L⁻¹ g_p`: `t ← (I − QQ')w` (twice, for orthogonality to
