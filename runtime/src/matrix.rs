@@ -51,6 +51,47 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// `each(i, f_i · x)` for every row `f_i` of the row-major `f` (rows of
+/// `n` entries), each product summed as [`dot`] sums it (from −0.0, in
+/// order: the same value bit for bit). Gauges of `Ωv` and the rows'
+/// right-hand sides are most of a step: for `n ≤ 6` the row length is
+/// known at compile time and the inner loop unrolled.
+#[inline]
+pub fn row_dots(f: &[f64], n: usize, x: &[f64], mut each: impl FnMut(usize, f64)) {
+    match n {
+        1 => row_dots_fixed::<1>(f, x, &mut each),
+        2 => row_dots_fixed::<2>(f, x, &mut each),
+        3 => row_dots_fixed::<3>(f, x, &mut each),
+        4 => row_dots_fixed::<4>(f, x, &mut each),
+        5 => row_dots_fixed::<5>(f, x, &mut each),
+        6 => row_dots_fixed::<6>(f, x, &mut each),
+        _ => row_dots_any(f, n, x, &mut each),
+    }
+}
+
+/// [`row_dots`] for rows of `N` entries (`x` shorter than that: as
+/// [`row_dots_any`] takes it, [`dot`] stopping at the shorter).
+#[inline]
+fn row_dots_fixed<const N: usize>(f: &[f64], x: &[f64], each: &mut impl FnMut(usize, f64)) {
+    let Some(x) = x.get(..N).and_then(|x| <&[f64; N]>::try_from(x).ok()) else {
+        return row_dots_any(f, N, x, each);
+    };
+    for (i, row) in f.chunks_exact(N).enumerate() {
+        let mut v = -0.0;
+        for j in 0..N {
+            v += row[j] * x[j];
+        }
+        each(i, v);
+    }
+}
+
+/// [`row_dots`] for rows of any length.
+fn row_dots_any(f: &[f64], n: usize, x: &[f64], each: &mut impl FnMut(usize, f64)) {
+    for (i, row) in f.chunks_exact(n.max(1)).enumerate() {
+        each(i, dot(row, x));
+    }
+}
+
 /// `√x` for `x ≥ 0` without `std` (0 for `x ≤ 0`, and for NaN). On
 /// x86-64 the SSE2 instruction (part of the architecture's baseline, so
 /// always there), correctly rounded; elsewhere Newton's iteration from an

@@ -2,7 +2,7 @@
 //! form in which the runtime stores the outer set `Ωv` and the inner set
 //! `Ωo` (DESIGN.md §1.4). Scaling is then a gauge: `x ∈ αΩ ⟺ γ_Ω(x) ≤ α`.
 
-use crate::matrix::{dot, Matrix};
+use crate::matrix::{dot, row_dots, Matrix};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct NormalizedPolytope {
@@ -42,56 +42,19 @@ impl NormalizedPolytope {
     pub fn gauge(&self, x: &[f64]) -> f64 {
         // A plain comparison, not `f64::max`: the same value for numbers
         // (a NaN row is skipped either way), without `max`'s NaN handling
-        // on the step's hottest loop. A step takes six or seven gauges of
-        // `Ωv`: for the small dimensions a copy with the row length known at
-        // compile time, whose loops the compiler unrolls (the same sums in
-        // the same order: the same value).
-        let f = self.f.data();
-        match self.f.cols() {
-            1 => gauge_fixed::<1>(f, x),
-            2 => gauge_fixed::<2>(f, x),
-            3 => gauge_fixed::<3>(f, x),
-            4 => gauge_fixed::<4>(f, x),
-            5 => gauge_fixed::<5>(f, x),
-            6 => gauge_fixed::<6>(f, x),
-            n => gauge_any(f, n, x),
-        }
+        // on the step's hottest loop (a step takes six or seven gauges of
+        // `Ωv`; `row_dots` unrolls them for small dimensions).
+        let mut g = 0.0;
+        row_dots(self.f.data(), self.f.cols(), x, |_, v| {
+            if v > g {
+                g = v;
+            }
+        });
+        g
     }
     pub fn contains(&self, x: &[f64], tol: f64) -> bool {
         self.gauge(x) <= 1.0 + tol
     }
-}
-
-/// [`NormalizedPolytope::gauge`] for rows of `N` entries (`x` shorter than
-/// that: as [`gauge_any`] takes it).
-fn gauge_fixed<const N: usize>(f: &[f64], x: &[f64]) -> f64 {
-    let Some(x) = x.get(..N).and_then(|x| <&[f64; N]>::try_from(x).ok()) else {
-        return gauge_any(f, N, x);
-    };
-    let mut g = 0.0;
-    for row in f.chunks_exact(N) {
-        // As `dot` sums: from −0.0, in order.
-        let mut v = -0.0;
-        for j in 0..N {
-            v += row[j] * x[j];
-        }
-        if v > g {
-            g = v;
-        }
-    }
-    g
-}
-
-/// [`NormalizedPolytope::gauge`] for rows of `n` entries.
-fn gauge_any(f: &[f64], n: usize, x: &[f64]) -> f64 {
-    let mut g = 0.0;
-    for row in f.chunks_exact(n.max(1)) {
-        let v = dot(row, x);
-        if v > g {
-            g = v;
-        }
-    }
-    g
 }
 
 #[cfg(test)]
@@ -111,8 +74,8 @@ mod tests {
         assert!(p.contains(&[2.0, 1.0], 0.0) && !p.contains(&[2.1, 0.0], 0.0));
     }
 
-    /// The unrolled gauges are the plain one bit for bit, in every
-    /// dimension they cover and beyond (a pseudo-random `F` and `x`).
+    /// The unrolled gauges (`row_dots`) are the plain one bit for bit, in
+    /// every dimension they cover and beyond (a pseudo-random `F` and `x`).
     #[test]
     fn unrolled_gauges_are_the_plain_one() {
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
@@ -128,7 +91,12 @@ mod tests {
                 let data: alloc::vec::Vec<f64> = (0..rows * n).map(|_| next()).collect();
                 let x: alloc::vec::Vec<f64> = (0..n).map(|_| 3.0 * next()).collect();
                 let p = NormalizedPolytope::new(Matrix::from_row_major(rows, n, data).unwrap());
-                let plain = gauge_any(p.f().data(), n, &x);
+                let plain = p
+                    .f()
+                    .data()
+                    .chunks_exact(n)
+                    .map(|row| dot(row, &x))
+                    .fold(0.0, |g, v| if v > g { v } else { g });
                 assert_eq!(
                     p.gauge(&x).to_bits(),
                     plain.to_bits(),

@@ -17,7 +17,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::controller::ControllerData;
-use crate::matrix::dot;
+use crate::matrix::{dot, row_dots};
 
 /// The largest state dimension the assembly's stack buffer holds (a table
 /// never exceeds it: `table::MAX_DIM`).
@@ -203,14 +203,17 @@ pub fn governor_reduced_data(
             ax[k] = dot(d.a.row(k), &xt[..n]);
         }
     }
-    for i in 0..d.outer.facets() {
-        let fv = d.outer.f().row(i);
-        let fax = if small {
-            dot(fv, &ax[..n])
-        } else {
-            (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum()
-        };
-        b.h[pu + i] = (1.0 - alpha) - fax;
+    let fv = d.outer.f();
+    if small {
+        row_dots(fv.data(), n, &ax[..n], |i, fax| {
+            b.h[pu + i] = (1.0 - alpha) - fax
+        });
+    } else {
+        for i in 0..d.outer.facets() {
+            let fv = fv.row(i);
+            let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
+            b.h[pu + i] = (1.0 - alpha) - fax;
+        }
     }
 }
 
@@ -366,11 +369,8 @@ pub fn governor_extended_rows(d: &ControllerData, g: &mut [f64]) {
 pub fn governor_extended_rhs(d: &ControllerData, x: &[f64], h: &mut [f64]) {
     let n = d.n();
     let pv = d.outer.facets();
-    let mut row = 0;
-    for i in 0..pv {
-        h[row] = -dot(d.outer.f().row(i), &x[..n]);
-        row += 1;
-    }
+    row_dots(d.outer.f().data(), n, &x[..n], |i, v| h[i] = -v);
+    let mut row = pv;
     for _ in 0..pv {
         h[row] = 1.0;
         row += 1;
