@@ -53,9 +53,10 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// `each(i, f_i · x)` for every row `f_i` of the row-major `f` (rows of
 /// `n` entries), each product summed as [`dot`] sums it (from −0.0, in
-/// order: the same value bit for bit). Gauges of `Ωv` and the rows'
-/// right-hand sides are most of a step: for `n ≤ 6` the row length is
-/// known at compile time and the inner loop unrolled.
+/// order: the same value bit for bit). Gauges of `Ωv`, the rows'
+/// right-hand sides and the QP's scan over its rows are most of a step:
+/// for `n ≤ 8` the row length is known at compile time and the inner loop
+/// unrolled.
 #[inline]
 pub fn row_dots(f: &[f64], n: usize, x: &[f64], mut each: impl FnMut(usize, f64)) {
     match n {
@@ -65,6 +66,8 @@ pub fn row_dots(f: &[f64], n: usize, x: &[f64], mut each: impl FnMut(usize, f64)
         4 => row_dots_fixed::<4>(f, x, &mut each),
         5 => row_dots_fixed::<5>(f, x, &mut each),
         6 => row_dots_fixed::<6>(f, x, &mut each),
+        7 => row_dots_fixed::<7>(f, x, &mut each),
+        8 => row_dots_fixed::<8>(f, x, &mut each),
         _ => row_dots_any(f, n, x, &mut each),
     }
 }

@@ -380,54 +380,34 @@ impl QpWorkspace {
         // compile time, whose inner loop the compiler unrolls — the same
         // sums in the same order, so the same answer bit for bit.
         let (best, largest) = match v {
-            2 => self.scan::<2>(g, h),
-            3 => self.scan::<3>(g, h),
-            4 => self.scan::<4>(g, h),
-            5 => self.scan::<5>(g, h),
-            6 => self.scan::<6>(g, h),
-            7 => self.scan::<7>(g, h),
-            8 => self.scan::<8>(g, h),
-            _ => self.scan_any(g, h, v),
+            2 => self.scan::<2>(g, h, v),
+            3 => self.scan::<3>(g, h, v),
+            4 => self.scan::<4>(g, h, v),
+            5 => self.scan::<5>(g, h, v),
+            6 => self.scan::<6>(g, h, v),
+            7 => self.scan::<7>(g, h, v),
+            8 => self.scan::<8>(g, h, v),
+            _ => self.scan::<0>(g, h, v),
         };
         self.largest = Some(largest);
         best
     }
 
-    /// [`QpWorkspace::most_violated`] for rows of `V` entries: the row not
-    /// active that the point violates most relative to its scale, and the
-    /// largest raw excess.
-    fn scan<const V: usize>(&self, g: &[f64], h: &[f64]) -> (Option<usize>, f64) {
-        let z: &[f64; V] = match self.z[..V].try_into() {
-            Ok(z) => z,
-            Err(_) => return self.scan_any(g, h, V),
-        };
+    /// [`QpWorkspace::most_violated`] over rows of `v` entries (`V = v`:
+    /// known at compile time, the inner loop unrolled; `V = 0`: any): the
+    /// row not active that the point violates most relative to its scale,
+    /// and the largest raw excess.
+    fn scan<const V: usize>(&self, g: &[f64], h: &[f64], v: usize) -> (Option<usize>, f64) {
+        let v = if V > 0 { V } else { v };
+        let z = &self.z[..v];
         let mut best: Option<(usize, f64)> = None;
         let mut largest = f64::NEG_INFINITY;
-        for (i, (row, &hi)) in g.chunks_exact(V).zip(h).enumerate() {
+        for (i, (row, &hi)) in g.chunks_exact(v).zip(h).enumerate() {
             let mut value = 0.0;
-            for j in 0..V {
+            for j in 0..v {
                 value += row[j] * z[j];
             }
             let raw = value - hi;
-            if raw > largest {
-                largest = raw;
-            }
-            let Some(excess) = self.relative_excess(g, h, V, i, raw) else {
-                continue;
-            };
-            if !self.active.contains(&i) && !matches!(best, Some((_, e)) if e >= excess) {
-                best = Some((i, excess));
-            }
-        }
-        (best.map(|(i, _)| i), largest)
-    }
-
-    /// [`QpWorkspace::scan`] for any row length.
-    fn scan_any(&self, g: &[f64], h: &[f64], v: usize) -> (Option<usize>, f64) {
-        let mut best: Option<(usize, f64)> = None;
-        let mut largest = f64::NEG_INFINITY;
-        for i in 0..h.len() {
-            let raw = self.raw_excess(g, h, v, i);
             if raw > largest {
                 largest = raw;
             }
