@@ -194,12 +194,8 @@ impl QpWorkspace {
         g: &[f64],
         h: &[f64],
     ) -> Result<&[f64], QpError> {
-        let (v, r) = (q.len(), h.len());
-        self.largest = None;
-        if !self.fits(v, r) || hess.len() != v * v || g.len() != r * v {
-            return Err(QpError::BadProblem);
-        }
-        if !(finite(hess) && finite(q) && finite(g) && finite(h)) {
+        let v = self.admit(hess, q, g, h)?;
+        if !(finite(hess) && finite(g)) {
             return Err(QpError::BadProblem);
         }
         if v == 1 {
@@ -229,14 +225,7 @@ impl QpWorkspace {
         g: &[f64],
         h: &[f64],
     ) -> Result<&[f64], QpError> {
-        let (v, r) = (q.len(), h.len());
-        self.largest = None;
-        if !self.fits(v, r) || factor.len() != v * v || g.len() != r * v {
-            return Err(QpError::BadProblem);
-        }
-        if !(finite(q) && finite(h)) {
-            return Err(QpError::BadProblem);
-        }
+        let v = self.admit(factor, q, g, h)?;
         // The kept factor (of `factored`) is replaced.
         self.factored_vars = 0;
         self.chol[..v * v].copy_from_slice(factor);
@@ -257,9 +246,17 @@ impl QpWorkspace {
         }
     }
 
-    /// Whether a problem of `v` variables and `r` rows fits the workspace.
-    fn fits(&self, v: usize, r: usize) -> bool {
-        v > 0 && v <= self.vars && r <= self.rows
+    /// The number of variables of a problem that fits the workspace, with
+    /// `square` (the Hessian or its factor, v²) and `g` (rows × v) of its
+    /// shape and `q`, `h` finite; the last solution's excess is forgotten.
+    fn admit(&mut self, square: &[f64], q: &[f64], g: &[f64], h: &[f64]) -> Result<usize, QpError> {
+        self.largest = None;
+        let (v, r) = (q.len(), h.len());
+        let fits = v > 0 && v <= self.vars && r <= self.rows;
+        if !fits || square.len() != v * v || g.len() != r * v || !(finite(q) && finite(h)) {
+            return Err(QpError::BadProblem);
+        }
+        Ok(v)
     }
 
     /// The dual active-set method from `H`'s factor in `chol`.
