@@ -855,8 +855,9 @@ fn export_writes_c_or_refuses() {
 }
 
 /// `ibt bench --json`: the documented keys, explicit and online timed on
-/// the same points, agreeing on `u` and `κ`; a table of another system and
-/// `--points 0` are bad input.
+/// the same points, agreeing on `u` and `κ`, and along every step of the
+/// system's shipped scenarios (or the one given); a table of another
+/// system, a missing scenario and `--points 0` are bad input.
 #[test]
 fn bench_times_both_side_by_side() {
     let (dir, table) = double_integrator_table("bench");
@@ -914,6 +915,64 @@ fn bench_times_both_side_by_side() {
     }
     assert!(b["max_u_difference"].as_f64().unwrap() <= 1e-6);
     assert!(b["max_kappa_difference"].as_f64().unwrap() <= 1e-6);
+    // Along the shipped scenarios beside the system file (the paper's
+    // four), every step of each timed, by both.
+    let shipped = ["paper", "model_inside", "steps", "sinusoid"];
+    let plant = ibt::system::System::from_file(&system).expect("shipped system");
+    let steps_of = |name: &str| {
+        let path = data(&format!("scenarios/{name}.toml"));
+        ibt::sim::scenario::Scenario::from_file(&path, &plant.a, &plant.b)
+            .expect("shipped scenario")
+            .steps
+    };
+    let listed: Vec<String> = b["scenarios"]
+        .as_array()
+        .expect("scenarios")
+        .iter()
+        .map(|p| p.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(listed.len(), shipped.len(), "{listed:?}");
+    for (path, name) in listed.iter().zip(shipped) {
+        assert!(path.ends_with(&format!("{name}.toml")), "{path}");
+    }
+    let total: usize = shipped.iter().map(|n| steps_of(n)).sum();
+    assert_eq!(b["scenario_steps"].as_u64(), Some(total as u64));
+    let along = b["along_scenarios"].as_array().expect("along_scenarios");
+    assert_eq!(along.len(), 3);
+    for g in along {
+        for key in ["explicit_step_ns", "online_step_ns"] {
+            let (median, p99) = (g[key]["median"].as_f64(), g[key]["p99"].as_f64());
+            assert!(
+                matches!((median, p99), (Some(m), Some(p)) if m > 0.0 && p >= m),
+                "{key}: {g}"
+            );
+        }
+    }
+    // One scenario given: that one alone; a missing one is bad input.
+    let one = data("scenarios/steps.toml");
+    let out = ibt()
+        .arg("bench")
+        .arg(&system)
+        .arg(&table)
+        .args(["--points", "5", "--json", "--scenario"])
+        .arg(&one)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let b: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(b["scenario_steps"].as_u64(), Some(steps_of("steps") as u64));
+    let out = ibt()
+        .arg("bench")
+        .arg(&system)
+        .arg(&table)
+        .args(["--points", "5", "--scenario", "no/such/scenario.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
     let other = dir.join("unstable.ibt");
     assert!(generate("systems/unstable.toml", &other, &[])
         .status

@@ -3,11 +3,13 @@
 //! against the fully online one, for standard, extended and smoothed
 //! extended IBT), the governor alone (the runtime's QP against the online
 //! one), the law alone (`c`, `κ` at `θ`), and point location (tree and
-//! sequential).
+//! sequential); then the step along scenarios, in closed loop, where the
+//! governor's QPs meet their harder cases.
 
 use crate::simulate::{law_for, policy, rate, smoothing, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
+use ibt::sim::scenario::{Scenario, Virtual0};
 use ibt::system::System;
 use nalgebra::DVector;
 use serde_json::json;
@@ -31,6 +33,13 @@ pub struct Args {
     /// law_*, locate_* alike.
     #[arg(long)]
     json: bool,
+    /// Scenarios along which to time the step in closed loop as well
+    /// (repeatable): the runtime's own loop `x⁺ = Ax + Bu`, each step timed
+    /// once as deployed (its QP warm from the step before), and the online
+    /// step at the same states. Default: the system's shipped scenarios,
+    /// as `ibt verify` finds them (none found: the section is left out).
+    #[arg(long)]
+    scenario: Vec<PathBuf>,
 }
 
 /// A fast call is repeated this many times per point, so that one timing
@@ -108,18 +117,20 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let online = controller(Mode::Standard, 0.0)?;
     let table = law_for(&args.table, &online.data)?;
     // Each governor: the online controller and the runtime's, side by side.
+    let settings = |mode, mu| ibt_runtime::control::Settings {
+        policy: online.policy,
+        rate: nu,
+        mode,
+        smoothing: mu,
+        prefilter: pre,
+    };
+    let runtime_at = |mode, mu, xt0: &[f64]| {
+        ibt_runtime::control::Controller::new(&table, settings(mode, mu), xt0)
+            .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))
+    };
     let mut governors = Vec::new();
     for (name, mode, mu) in crate::simulate::governors(mu) {
-        let settings = ibt_runtime::control::Settings {
-            policy: online.policy,
-            rate: nu,
-            mode,
-            smoothing: mu,
-            prefilter: pre,
-        };
-        let runtime =
-            ibt_runtime::control::Controller::new(&table, settings, &vec![0.0; table.n()])
-                .map_err(|e| Failure::Internal(format!("runtime controller: {e}")))?;
+        let runtime = runtime_at(mode, mu, &vec![0.0; table.n()])?;
         governors.push(Governor {
             name,
             online: controller(mode, mu)?,
@@ -206,6 +217,63 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         let (median, p99) = quantiles(v);
         json!({"median": median, "p99": p99})
     };
+    // Along the scenarios, in closed loop.
+    let scenarios = if args.scenario.is_empty() {
+        crate::verify::shipped_scenarios(&sys, &args.system)
+    } else {
+        args.scenario.clone()
+    };
+    let mut along = Vec::new();
+    let mut scenario_steps = 0;
+    for (name, mode, mu) in crate::simulate::governors(mu) {
+        let online = controller(mode, mu)?;
+        let (mut explicit_ns, mut online_ns) = (Vec::new(), Vec::new());
+        scenario_steps = 0;
+        for path in &scenarios {
+            let sc = Scenario::from_file(path, &sys.a, &sys.b)
+                .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+            let at = |k: usize, e: &dyn std::fmt::Display| {
+                Failure::Internal(format!("{} ({name}) step {k}: {e}", path.display()))
+            };
+            let xt0 = match sc.virtual0 {
+                Virtual0::Origin => DVector::zeros(n),
+                Virtual0::State => sc.x0.clone(),
+            };
+            let mut runtime = runtime_at(mode, mu, xt0.as_slice())?;
+            let mut states = Vec::with_capacity(sc.steps);
+            let (mut x, mut prev) = (sc.x0.clone(), None::<DVector<f64>>);
+            for k in 0..sc.steps {
+                let r = &sc.reference[k + 1];
+                let xt = DVector::from_column_slice(runtime.virtual_state());
+                let start = Instant::now();
+                let step = runtime.step(black_box(x.as_slice()), r.as_slice());
+                let ns = start.elapsed().as_nanos() as f64;
+                let step = step.map_err(|e| at(k, &e))?;
+                explicit_ns.push(ns);
+                let (u, ut) = (
+                    DVector::from_column_slice(step.u),
+                    DVector::from_column_slice(step.ut),
+                );
+                states.push((x.clone(), xt, prev.replace(ut)));
+                x = &sys.a * &x + &sys.b * &u;
+            }
+            // The online step at the runtime's states, after its loop (the
+            // runtime's caches as a deployed loop keeps them).
+            for (k, (x, xt, prev)) in states.iter().enumerate() {
+                let mut done = None;
+                online_ns.push(time(1, || {
+                    done = Some(online.step_after(x, xt, &sc.reference[k + 1], prev.as_ref()));
+                }));
+                if let Some(Err(e)) = done {
+                    return Err(at(k, &e));
+                }
+            }
+            scenario_steps += sc.steps;
+        }
+        if scenario_steps > 0 {
+            along.push((name, (q(&mut explicit_ns), q(&mut online_ns))));
+        }
+    }
     type Pair = (serde_json::Value, serde_json::Value);
     let steps: Vec<(&str, Pair, f64, Pair)> = governors
         .iter_mut()
@@ -242,6 +310,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 "explicit_qp_ns": qp.0, "online_qp_ns": qp.1, "qp_ratio_median": ratio(qp),
             })).collect::<Vec<_>>(),
             "smoothing": mu,
+            "scenarios": scenarios.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "scenario_steps": scenario_steps,
+            "along_scenarios": along.iter().map(|(name, step)| json!({
+                "governor": name, "explicit_step_ns": step.0, "online_step_ns": step.1,
+                "ratio_median": ratio(step),
+            })).collect::<Vec<_>>(),
         });
         println!(
             "{}",
@@ -293,6 +367,27 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         println!(
             "  largest differences: u {worst_u:.1e}, κ {worst_kappa:.1e} (relative to max|gu|)"
         );
+        if along.is_empty() {
+            println!(
+                "  (no scenario beside the system file: --scenario FILE times the step along one)"
+            );
+        } else {
+            println!(
+                "  along {} scenario(s), {scenario_steps} steps in closed loop, each step timed once:",
+                scenarios.len()
+            );
+            let labels = ["step: standard", "step: extended", "step: smoothed"];
+            for ((_, (e, o)), label) in along.iter().zip(labels) {
+                println!(
+                    "  {label:<22} {:>10.0} / {:>8.0} ns  {:>10.0} / {:>8.0} ns  {:>8.1}×",
+                    ns(e, "median"),
+                    ns(e, "p99"),
+                    ns(o, "median"),
+                    ns(o, "p99"),
+                    ratio(&(e.clone(), o.clone())),
+                );
+            }
+        }
     }
     Ok(())
 }

@@ -26,7 +26,7 @@ use ibt::system::System;
 use ibt_runtime::control::{Controller, Settings};
 use nalgebra::DVector;
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// `|Δc|` allowed (DESIGN.md §4).
 pub const C_BAR: f64 = 1e-7;
@@ -44,8 +44,9 @@ pub struct Args {
     #[arg(long, default_value_t = 3000)]
     points: usize,
     /// Scenarios to run step by step (repeatable). Default: the shipped
-    /// scenarios of this system (data/scenarios/paper.toml and
-    /// <system>.toml), those that exist.
+    /// scenarios of this system, beside its file (../scenarios/<name>.toml
+    /// from the system file's folder; for the paper's double integrator
+    /// paper, model_inside, steps and sinusoid), those that exist.
     #[arg(long)]
     scenario: Vec<PathBuf>,
     /// Print one JSON object: points, steps, the largest differences
@@ -80,19 +81,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     )
     .with_rate(nu);
     let table = law_for(&args.table, &online.data)?;
-    let scenarios: Vec<PathBuf> = if args.scenario.is_empty() {
-        let names: Vec<String> = if sys.name == "double_integrator" {
-            ["paper", "model_inside", "steps", "sinusoid"]
-                .map(String::from)
-                .to_vec()
-        } else {
-            vec![sys.name.clone()]
-        };
-        names
-            .iter()
-            .map(|n| PathBuf::from(format!("data/scenarios/{n}.toml")))
-            .filter(|p| p.exists())
-            .collect()
+    let scenarios = if args.scenario.is_empty() {
+        shipped_scenarios(&sys, &args.system)
     } else {
         args.scenario.clone()
     };
@@ -241,4 +231,26 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "the table and the online controller differ beyond the bars".into(),
         ))
     }
+}
+
+/// The shipped scenarios of `sys`, beside its file `system`:
+/// `../scenarios/<name>.toml` from the file's folder (for the paper's double
+/// integrator its four), those that exist.
+pub fn shipped_scenarios(sys: &System, system: &Path) -> Vec<PathBuf> {
+    let names: Vec<String> = if sys.name == "double_integrator" {
+        ["paper", "model_inside", "steps", "sinusoid"]
+            .map(String::from)
+            .to_vec()
+    } else {
+        vec![sys.name.clone()]
+    };
+    let dir = system
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join("../scenarios");
+    names
+        .iter()
+        .map(|n| dir.join(format!("{n}.toml")))
+        .filter(|p| p.exists())
+        .collect()
 }
