@@ -352,7 +352,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 ("law c, κ at θ", &law, law_ratio),
                 ("point location", &locate, locate_ratio),
             ]);
-        for (what, (e, o), r) in rows {
+        let line = |what: &str, (e, o): &Pair, r: f64| {
             println!(
                 "  {what:<22} {:>10.0} / {:>8.0} ns  {:>10.0} / {:>8.0} ns  {r:>8.1}×",
                 ns(e, "median"),
@@ -360,6 +360,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 ns(o, "median"),
                 ns(o, "p99"),
             );
+        };
+        for (what, pair, r) in rows {
+            line(what, pair, r);
         }
         println!(
             "  (smoothed: μ = {mu}; point location: online = sequential search over all regions)"
@@ -377,15 +380,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 scenarios.len()
             );
             let labels = ["step: standard", "step: extended", "step: smoothed"];
-            for ((_, (e, o)), label) in along.iter().zip(labels) {
-                println!(
-                    "  {label:<22} {:>10.0} / {:>8.0} ns  {:>10.0} / {:>8.0} ns  {:>8.1}×",
-                    ns(e, "median"),
-                    ns(e, "p99"),
-                    ns(o, "median"),
-                    ns(o, "p99"),
-                    ratio(&(e.clone(), o.clone())),
-                );
+            for ((_, pair), label) in along.iter().zip(labels) {
+                line(label, pair, ratio(pair));
             }
         }
     }
