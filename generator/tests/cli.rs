@@ -103,6 +103,14 @@ fn bad_input_exits_2_without_panicking() {
 fn good() -> String {
     std::fs::read_to_string(data("systems/double_integrator.toml")).unwrap()
 }
+/// The shipped double integrator with its `[governor] q = I` line replaced
+/// by `governor` (checked to have been there).
+fn with_governor(governor: &str) -> String {
+    let shipped = "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]";
+    let text = good();
+    assert!(text.contains(shipped), "the shipped governor weight");
+    text.replace(shipped, governor)
+}
 fn ibt_cases() -> Vec<(&'static str, &'static str, &'static str, &'static str)> {
     vec![
         (
@@ -272,15 +280,11 @@ fn governor_flags_and_semidefinite_weight() {
     let dir = std::env::temp_dir().join(format!("ibt-qg-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let sys = dir.join("di.toml");
-    let text = good().replace(
-        "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
-        "[governor]\nq = [[1.0, 0.0], [0.0, 0.0]]",
-    );
-    assert!(
-        text.contains("[0.0, 0.0]]"),
-        "the governor weight was replaced"
-    );
-    std::fs::write(&sys, text).unwrap();
+    std::fs::write(
+        &sys,
+        with_governor("[governor]\nq = [[1.0, 0.0], [0.0, 0.0]]"),
+    )
+    .unwrap();
     let out = ibt()
         .arg("simulate")
         .arg(&sys)
@@ -312,19 +316,13 @@ fn the_prefilter_flag_and_a_weight_blind_to_the_steady_states() {
     let blind = dir.join("blind.toml");
     std::fs::write(
         &blind,
-        good().replace(
-            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
-            "[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]",
-        ),
+        with_governor("[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]"),
     )
     .unwrap();
     let in_file = dir.join("in_file.toml");
     std::fs::write(
         &in_file,
-        good().replace(
-            "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
-            "[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]\nprefilter = \"steady-state\"",
-        ),
+        with_governor("[governor]\nq = [[0.0, 0.0], [0.0, 1.0]]\nprefilter = \"steady-state\""),
     )
     .unwrap();
     let run = |sys: &std::path::Path, extra: &[&str]| {
@@ -671,15 +669,11 @@ fn double_integrator_table(name: &str) -> (PathBuf, PathBuf) {
 fn a_table_built_with_another_governor_weight_is_refused() {
     let (dir, table) = double_integrator_table("qg-mismatch");
     let other = dir.join("other_qg.toml");
-    let text = good().replace(
-        "[governor]\nq = [[1.0, 0.0], [0.0, 1.0]]",
-        "[governor]\nq = [[2.0, 0.0], [0.0, 1.0]]",
-    );
-    assert!(
-        text.contains("[[2.0, 0.0]"),
-        "the governor weight was replaced"
-    );
-    std::fs::write(&other, text).unwrap();
+    std::fs::write(
+        &other,
+        with_governor("[governor]\nq = [[2.0, 0.0], [0.0, 1.0]]"),
+    )
+    .unwrap();
     let scenario = data("scenarios/steps.toml");
     let runs: [Vec<std::ffi::OsString>; 3] = [
         vec![

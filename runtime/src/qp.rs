@@ -373,9 +373,9 @@ impl QpWorkspace {
     /// excess `g_i'z − h_i` on the way ([`QpWorkspace::largest_excess`]).
     fn most_violated(&mut self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
         // The scan is most of a solve's time: for the sizes of the shipped
-        // governors (up to 8 variables) a copy with the row length known at
-        // compile time, whose inner loop the compiler unrolls — the same
-        // sums in the same order, so the same answer bit for bit.
+        // governors (up to 8 variables) the row length is a const parameter
+        // and the compiler unrolls the inner loop — the same sums in the
+        // same order, so the same answer bit for bit.
         let (best, largest) = match v {
             2 => self.scan::<2>(g, h, v),
             3 => self.scan::<3>(g, h, v),
