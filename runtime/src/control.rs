@@ -26,6 +26,7 @@
 // Index loops mirror the formulas (rows i, columns j).
 #![allow(clippy::needless_range_loop)]
 
+use crate::clipped::ClippedScalar;
 use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
 use crate::problem::{self, QpBuffers};
@@ -250,6 +251,9 @@ pub struct Controller<'t> {
     /// The reference the governor aims at this step.
     reference: Vec<f64>,
     qp: QpWorkspace,
+    /// The standard governor of a single-input system, clipped
+    /// ([`ClippedScalar`]); `None`: more inputs (or rows not finite).
+    clipped: Option<ClippedScalar>,
     hess: Vec<f64>,
     lin: Vec<f64>,
     g: Vec<f64>,
@@ -312,6 +316,7 @@ impl<'t> Controller<'t> {
             steady,
             reference: vec![0.0; n],
             qp: QpWorkspace::new(dims.vars, dims.rows),
+            clipped: (dims.vars == 1).then(|| ClippedScalar::new(&g)).flatten(),
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
             g,
@@ -429,7 +434,7 @@ impl<'t> Controller<'t> {
     fn select_virtual(&mut self, x: &[f64], xref_next: &[f64]) -> Result<(f64, f64), StepError> {
         let table = self.table;
         let d = &table.data;
-        let (n, m) = (d.n(), d.m());
+        let n = d.n();
         match self.steady.as_mut() {
             None => self.reference.copy_from_slice(xref_next),
             Some(s) => {
@@ -452,7 +457,6 @@ impl<'t> Controller<'t> {
                 // The QP in ũ (its rate term reads the previous ũ, which
                 // is replaced only once the step has succeeded).
                 self.governor(lo.min(1.0))?;
-                self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
                 self.xt_used.copy_from_slice(&self.xt);
                 Ok((lo, xt_gauge))
             }
@@ -477,9 +481,10 @@ impl<'t> Controller<'t> {
         }
     }
 
-    /// (7) at `α` toward `self.reference`: the reduced QP with the rate
-    /// term, the rows relaxed as the online restoration relaxes them
-    /// ([`solve_relaxed`]).
+    /// (7) at `α` toward `self.reference`, its `ũ` into `ut_new`: the
+    /// reduced QP with the rate term, the rows relaxed as the online
+    /// restoration relaxes them ([`solve_relaxed`]; with one input, the
+    /// clipped scalar when the rows as written leave an interval).
     fn governor(&mut self, alpha: f64) -> Result<(), StepError> {
         let table = self.table;
         let d = &table.data;
@@ -505,6 +510,13 @@ impl<'t> Controller<'t> {
                 self.lin[i] -= dot(&self.rate_hess[i * m..(i + 1) * m], &self.ut);
             }
         }
+        let clipped = self.clipped.as_ref();
+        if let Some(u) =
+            clipped.and_then(|c| c.solve(self.hess[0], self.lin[0], &self.h, EXACT_ROOM))
+        {
+            self.ut_new[0] = u;
+            return Ok(());
+        }
         solve_relaxed(
             &mut self.qp,
             (Curvature::Hessian(&self.hess), &self.lin, &self.g),
@@ -512,7 +524,9 @@ impl<'t> Controller<'t> {
             &mut 0.0,
             EXACT_ROOM,
             None,
-        )
+        )?;
+        self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
+        Ok(())
     }
 }
 

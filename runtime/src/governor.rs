@@ -44,9 +44,9 @@
 
 use crate::control::{StepError, EXACT_ROOM, RESTORE_TOL};
 use crate::controller::ControllerData;
-use crate::matrix::{dot, psd_root, sqrt};
+use crate::matrix::{dot, psd_root, row_dots, sqrt};
 use crate::problem;
-use crate::qp::{cholesky, Curvature, QpError, QpWorkspace};
+use crate::qp::{inverse_factor, Curvature, QpError, QpWorkspace};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -132,7 +132,7 @@ struct Stage {
     coef: Vec<f64>,
     source: Vec<Option<Source>>,
     /// The proximal weight `ε`, the projector `P` (vars × vars) of the
-    /// proximal term, and the Cholesky factor of `H + εP`.
+    /// proximal term, and `L⁻¹` of `H + εP = LL'` ([`inverse_factor`]).
     eps: f64,
     proj: Vec<f64>,
     factor: Vec<f64>,
@@ -542,7 +542,7 @@ impl ExtendedGovernor {
                 self.hess[i * v + j] += stage.eps * p;
             }
         }
-        cholesky(&self.hess, v, &mut stage.factor).map_err(StepError::Solver)
+        inverse_factor(&self.hess, v, &mut stage.factor).map_err(StepError::Solver)
     }
 
     /// This step's targets `t_k = c_k · w` of the stage's rows and its
@@ -579,10 +579,10 @@ impl ExtendedGovernor {
         let (mut last, mut push) = (f64::INFINITY, 0.0f64);
         for _ in 0..PROX_MAX_ITER {
             // q − εP ẑ_c.
-            for i in 0..v {
-                let pc = dot(&proj[i * v..(i + 1) * v], &self.centre);
-                self.lin_prox[i] = self.lin[i] - eps * pc;
-            }
+            let (lin, lin_prox) = (&self.lin, &mut self.lin_prox);
+            row_dots(proj, v, &self.centre, |i, pc| {
+                lin_prox[i] = lin[i] - eps * pc
+            });
             self.solve_relaxed(&stage.factor)?;
             // The move in the proximal term's directions (in the strongly
             // curved ones the answer moves freely: no term pulls it back).
@@ -591,10 +591,9 @@ impl ExtendedGovernor {
                 self.work[j] = z - *c;
                 *c = *z;
             }
-            for i in 0..v {
-                let pd = dot(&proj[i * v..(i + 1) * v], &self.work[..v]);
-                step = step.max(pd.abs());
-                size = size.max(self.z[i].abs());
+            row_dots(proj, v, &self.work[..v], |_, pd| step = step.max(pd.abs()));
+            for z in &self.z {
+                size = size.max(z.abs());
             }
             // Converged; or converging geometrically (linearly, once the
             // active set settles) with the distance left that the steps

@@ -11,6 +11,7 @@
 //! - [`table`]: the table file, loading and the stored law;
 //! - [`locate`]: the point-location tree;
 //! - [`qp`]: the dense QP solver of the governor;
+//! - [`clipped`]: the standard governor of a single-input system;
 //! - [`governor`]: the extended governor's lexicographic stages;
 //! - [`steady_state`]: the admissible steady states, the reference
 //!   pre-filter;
@@ -19,6 +20,7 @@
 
 extern crate alloc;
 
+pub mod clipped;
 pub mod control;
 pub mod controller;
 pub mod governor;

@@ -72,6 +72,101 @@ pub fn row_dots(f: &[f64], n: usize, x: &[f64], mut each: impl FnMut(usize, f64)
     }
 }
 
+/// How many rows a [`Lanes`] block holds.
+pub const LANES: usize = 4;
+
+/// A matrix stored for the gauge: blocks of [`LANES`] rows, each block
+/// by columns (`block[j·LANES + l]` = row `l`'s entry `j`), the last
+/// block padded with rows of zeros. The lanes' products and sums are then
+/// the same operation on neighbouring numbers, which the compiler
+/// vectorizes, and [`Lanes::max_dot`]'s comparisons form [`LANES`] short
+/// chains instead of one through every row (that chain had been the
+/// gauge's whole cost: 18 rows of `Ωv`, four cycles each; a step takes
+/// five to seven gauges).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lanes {
+    cols: usize,
+    blocks: Vec<f64>,
+}
+
+impl Lanes {
+    pub fn new(m: &Matrix) -> Lanes {
+        let (rows, cols) = (m.rows(), m.cols());
+        let mut blocks = alloc::vec![0.0; rows.div_ceil(LANES) * LANES * cols];
+        for i in 0..rows {
+            for j in 0..cols {
+                blocks[(i / LANES) * LANES * cols + j * LANES + i % LANES] = m.get(i, j);
+            }
+        }
+        Lanes { cols, blocks }
+    }
+
+    /// `max(0, maxᵢ f_i · x)`, each product summed as [`dot`] sums it:
+    /// the gauge of a normalized polytope. The same value as comparing
+    /// the rows one after the other with `>` from `0.0` (a NaN row never
+    /// wins), bit for bit — the maximum of a set does not depend on the
+    /// order it is taken in, no `−0.0` can displace the starting `0.0`,
+    /// and a padding row's product is a zero (or a NaN), which never wins
+    /// either.
+    #[inline]
+    pub fn max_dot(&self, x: &[f64]) -> f64 {
+        match self.cols {
+            1 => self.max_dot_fixed::<1>(x),
+            2 => self.max_dot_fixed::<2>(x),
+            3 => self.max_dot_fixed::<3>(x),
+            4 => self.max_dot_fixed::<4>(x),
+            5 => self.max_dot_fixed::<5>(x),
+            6 => self.max_dot_fixed::<6>(x),
+            7 => self.max_dot_fixed::<7>(x),
+            8 => self.max_dot_fixed::<8>(x),
+            n => self.max_dot_any(n, x),
+        }
+    }
+
+    fn max_dot_any(&self, n: usize, x: &[f64]) -> f64 {
+        let mut g = 0.0;
+        for block in self.blocks.chunks_exact((LANES * n).max(1)) {
+            for l in 0..LANES {
+                let mut v = -0.0;
+                for (j, xj) in x.iter().enumerate().take(n) {
+                    v += block[j * LANES + l] * xj;
+                }
+                if v > g {
+                    g = v;
+                }
+            }
+        }
+        g
+    }
+
+    fn max_dot_fixed<const N: usize>(&self, x: &[f64]) -> f64 {
+        let Some(x) = x.get(..N).and_then(|x| <&[f64; N]>::try_from(x).ok()) else {
+            return self.max_dot_any(N, x);
+        };
+        let mut lanes = [0.0f64; LANES];
+        for block in self.blocks.chunks_exact(LANES * N) {
+            let mut v = [-0.0f64; LANES];
+            for j in 0..N {
+                for l in 0..LANES {
+                    v[l] += block[j * LANES + l] * x[j];
+                }
+            }
+            for l in 0..LANES {
+                if v[l] > lanes[l] {
+                    lanes[l] = v[l];
+                }
+            }
+        }
+        let mut g = lanes[0];
+        for &lane in &lanes[1..] {
+            if lane > g {
+                g = lane;
+            }
+        }
+        g
+    }
+}
+
 /// [`row_dots`] for rows of `N` entries (`x` shorter than that: as
 /// [`row_dots_any`] takes it, [`dot`] stopping at the shorter).
 #[inline]

@@ -2,16 +2,19 @@
 //! form in which the runtime stores the outer set `Ωv` and the inner set
 //! `Ωo` (DESIGN.md §1.4). Scaling is then a gauge: `x ∈ αΩ ⟺ γ_Ω(x) ≤ α`.
 
-use crate::matrix::{dot, row_dots, Matrix};
+use crate::matrix::{dot, Lanes, Matrix};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct NormalizedPolytope {
     f: Matrix,
+    /// `F` stored for the gauge ([`Lanes`]).
+    lanes: Lanes,
 }
 
 impl NormalizedPolytope {
     pub fn new(f: Matrix) -> NormalizedPolytope {
-        NormalizedPolytope { f }
+        let lanes = Lanes::new(&f);
+        NormalizedPolytope { f, lanes }
     }
     pub fn f(&self) -> &Matrix {
         &self.f
@@ -40,17 +43,7 @@ impl NormalizedPolytope {
     /// The gauge `γ(x) = max(0, maxᵢ Fᵢ x)`: the smallest `α ≥ 0` with
     /// `x ∈ αΩ`.
     pub fn gauge(&self, x: &[f64]) -> f64 {
-        // A plain comparison, not `f64::max`: the same value for numbers
-        // (a NaN row is skipped either way), without `max`'s NaN handling
-        // on the step's hottest loop (a step takes six or seven gauges of
-        // `Ωv`; `row_dots` unrolls them for small dimensions).
-        let mut g = 0.0;
-        row_dots(self.f.data(), self.f.cols(), x, |_, v| {
-            if v > g {
-                g = v;
-            }
-        });
-        g
+        self.lanes.max_dot(x)
     }
     pub fn contains(&self, x: &[f64], tol: f64) -> bool {
         self.gauge(x) <= 1.0 + tol
@@ -74,7 +67,7 @@ mod tests {
         assert!(p.contains(&[2.0, 1.0], 0.0) && !p.contains(&[2.1, 0.0], 0.0));
     }
 
-    /// The unrolled gauges (`row_dots`) are the plain one bit for bit, in
+    /// The unrolled gauges ([`Lanes`]: four rows at a time) are the plain one bit for bit, in
     /// every dimension they cover and beyond (a pseudo-random `F` and `x`).
     #[test]
     fn unrolled_gauges_are_the_plain_one() {
@@ -85,10 +78,16 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
-        for n in 1..=8 {
-            for trial in 0..200 {
+        // Beyond 8: the generic path. Every row count up to 17 leaves each
+        // remainder of the lanes; some rows are NaN, some points give
+        // every row a negative product (the gauge is then 0).
+        for n in 1..=10 {
+            for trial in 0..400 {
                 let rows = 1 + trial % 17;
-                let data: alloc::vec::Vec<f64> = (0..rows * n).map(|_| next()).collect();
+                let mut data: alloc::vec::Vec<f64> = (0..rows * n).map(|_| next()).collect();
+                if trial % 7 == 3 {
+                    data[(trial * 5) % (rows * n)] = f64::NAN;
+                }
                 let x: alloc::vec::Vec<f64> = (0..n).map(|_| 3.0 * next()).collect();
                 let p = NormalizedPolytope::new(Matrix::from_row_major(rows, n, data).unwrap());
                 let plain = p

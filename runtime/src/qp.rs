@@ -93,7 +93,8 @@ impl core::fmt::Display for QpError {
 pub enum Curvature<'a> {
     /// `H` itself ([`QpWorkspace::solve`]).
     Hessian(&'a [f64]),
-    /// Its Cholesky factor, with rows checked once ([`QpWorkspace::solve_factored`]).
+    /// `L⁻¹` of its Cholesky factor ([`inverse_factor`]), with rows checked
+    /// once ([`QpWorkspace::solve_factored`]).
     Factor(&'a [f64]),
 }
 
@@ -102,8 +103,12 @@ pub enum Curvature<'a> {
 pub struct QpWorkspace {
     vars: usize,
     rows: usize,
-    /// Lower Cholesky factor of `H`, row-major.
-    chol: Vec<f64>,
+    /// `L⁻¹`, the inverse of `H`'s lower Cholesky factor, row-major
+    /// (lower triangular): every product with `L⁻¹` or `L⁻ᵀ` a step needs
+    /// is then a product, not a substitution — a substitution is a chain
+    /// of divisions through every variable, and two of them were a fifth
+    /// of an extended governor's solve (DAQP keeps the inverse too).
+    inv: Vec<f64>,
     /// The solution.
     z: Vec<f64>,
     /// Active rows and their multipliers.
@@ -118,7 +123,7 @@ pub struct QpWorkspace {
     gram: Vec<f64>,
     tri: Vec<f64>,
     orthogonal: usize,
-    /// The Hessian `chol` factors (`factored_vars` = 0: none yet).
+    /// The Hessian `inv` is of (`factored_vars` = 0: none yet).
     factored: Vec<f64>,
     factored_vars: usize,
     /// The previous solution's active rows, the next solve's first guess.
@@ -143,7 +148,7 @@ impl QpWorkspace {
         QpWorkspace {
             vars,
             rows,
-            chol: vec![0.0; vars * vars],
+            inv: vec![0.0; vars * vars],
             z: vec![0.0; vars],
             active: Vec::with_capacity(vars),
             dual: Vec::with_capacity(vars),
@@ -205,15 +210,15 @@ impl QpWorkspace {
         // of the extended governor solve one Hessian with many `q`.
         if !(self.factored_vars == v && self.factored[..v * v] == *hess) {
             self.factored_vars = 0;
-            cholesky(hess, v, &mut self.chol)?;
+            inverse_factor(hess, v, &mut self.inv)?;
             self.factored[..v * v].copy_from_slice(hess);
             self.factored_vars = v;
         }
         self.solve_from_factor(q, g, h)
     }
 
-    /// [`QpWorkspace::solve`] with `H = LL'` given by its factor `L`
-    /// ([`cholesky`]) and rows `G` that the caller has checked finite once:
+    /// [`QpWorkspace::solve`] with `H = LL'` given by `L⁻¹`
+    /// ([`inverse_factor`]) and rows `G` that the caller has checked finite once:
     /// for a Hessian and rows that are the same at every step (the extended
     /// governor's stages), only `q` and `h` are checked here, and nothing is
     /// factored. The active-set method runs even for one variable (no
@@ -228,7 +233,7 @@ impl QpWorkspace {
         let v = self.admit(factor, q, g, h)?;
         // The kept factor (of `factored`) is replaced.
         self.factored_vars = 0;
-        self.chol[..v * v].copy_from_slice(factor);
+        self.inv[..v * v].copy_from_slice(factor);
         self.solve_from_factor(q, g, h)
     }
 
@@ -259,7 +264,7 @@ impl QpWorkspace {
         Ok(v)
     }
 
-    /// The dual active-set method from `H`'s factor in `chol`.
+    /// The dual active-set method from `H`'s inverse factor in `inv`.
     fn solve_from_factor(&mut self, q: &[f64], g: &[f64], h: &[f64]) -> Result<&[f64], QpError> {
         let (v, r) = (q.len(), h.len());
         // The unconstrained minimizer z = −H⁻¹q.
@@ -340,25 +345,24 @@ impl QpWorkspace {
         Ok(&self.z[..1])
     }
 
-    /// `w ← L⁻¹ w`.
+    /// `w ← L⁻¹ w` (row `i` reads entries `k ≤ i` only: from the last row
+    /// up, in place).
     fn forward(&mut self, v: usize) {
-        for i in 0..v {
-            let mut s = self.w[i];
-            for k in 0..i {
-                s -= self.chol[i * v + k] * self.w[k];
-            }
-            self.w[i] = s / self.chol[i * v + i];
+        for i in (0..v).rev() {
+            let row = &self.inv[i * v..i * v + i + 1];
+            self.w[i] = dot(row, &self.w[..=i]);
         }
     }
 
-    /// `w ← L⁻ᵀ w`.
+    /// `w ← L⁻ᵀ w` (entry `i` reads entries `k ≥ i` only: from the first
+    /// up, in place).
     fn backward(&mut self, v: usize) {
-        for i in (0..v).rev() {
-            let mut s = self.w[i];
-            for k in i + 1..v {
-                s -= self.chol[k * v + i] * self.w[k];
+        for i in 0..v {
+            let mut s = 0.0;
+            for k in i..v {
+                s += self.inv[k * v + i] * self.w[k];
             }
-            self.w[i] = s / self.chol[i * v + i];
+            self.w[i] = s;
         }
     }
 
@@ -549,12 +553,9 @@ impl QpWorkspace {
         // give, bit for bit, so only the new ones are computed.
         for k in self.projected..q {
             let a = self.active[k];
+            let row = &g[a * v..(a + 1) * v];
             for i in 0..v {
-                let mut s = g[a * v + i];
-                for j in 0..i {
-                    s -= self.chol[i * v + j] * self.proj[k * v + j];
-                }
-                self.proj[k * v + i] = s / self.chol[i * v + i];
+                self.proj[k * v + i] = dot(&self.inv[i * v..i * v + i + 1], &row[..=i]);
             }
         }
         self.projected = q;
@@ -633,9 +634,15 @@ impl QpWorkspace {
 
 /// Every entry finite, without a branch per entry (the solver is called
 /// many times per step on the same rows; a short-circuiting test cost a
-/// tenth of the extended governor's time).
+/// tenth of the extended governor's time): an entry is infinite or NaN
+/// exactly when its exponent bits are all ones, and the smallest count of
+/// zero bits among the exponents is a plain integer reduction, which the
+/// compiler vectorizes (a chain of `&` over `is_finite` it did not).
 fn finite(s: &[f64]) -> bool {
-    s.iter().fold(true, |ok, x| ok & x.is_finite())
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    s.iter().fold(0u64, |any, x| {
+        any | u64::from(x.to_bits() & EXPONENT == EXPONENT)
+    }) == 0
 }
 
 /// `H = L L'` (`hess` v², row-major) into `chol` (lower, row-major, zeros
@@ -666,6 +673,27 @@ pub fn cholesky(hess: &[f64], v: usize, chol: &mut [f64]) -> Result<(), QpError>
         }
         for j in i + 1..v {
             chol[i * v + j] = 0.0;
+        }
+    }
+    Ok(())
+}
+
+/// `L⁻¹` of `H = L L'` (`hess` v², row-major) into `inv` (lower,
+/// row-major, zeros above the diagonal): the curvature
+/// [`QpWorkspace::solve_factored`] takes. [`cholesky`], then the factor
+/// inverted in place column by column (column `j` of `L⁻¹` reads `L`'s
+/// columns `j..` alone, which are not yet overwritten).
+pub fn inverse_factor(hess: &[f64], v: usize, inv: &mut [f64]) -> Result<(), QpError> {
+    cholesky(hess, v, inv)?;
+    for j in 0..v {
+        let pivot = 1.0 / inv[j * v + j];
+        inv[j * v + j] = pivot;
+        for i in j + 1..v {
+            let mut s = 0.0;
+            for k in j..i {
+                s += inv[i * v + k] * inv[k * v + j];
+            }
+            inv[i * v + j] = -s / inv[i * v + i];
         }
     }
     Ok(())

@@ -5,7 +5,8 @@
 //! the optimum, and infeasible ones.
 
 use ibt::online::reference::{solve_qp, RefStatus};
-use ibt_runtime::qp::{cholesky, QpError, QpWorkspace};
+use ibt_runtime::clipped::ClippedScalar;
+use ibt_runtime::qp::{inverse_factor, QpError, QpWorkspace};
 use ibt_tests::Rng;
 use nalgebra::{DMatrix, DVector};
 
@@ -217,7 +218,7 @@ fn a_factored_solve_is_the_solve() {
             DVector::from_fn(rows, |_, _| rng.range(-0.5, 1.5)),
         );
         let mut factor = vec![0.0; v * v];
-        cholesky(&hess, v, &mut factor).expect("positive definite");
+        inverse_factor(&hess, v, &mut factor).expect("positive definite");
         let (mut plain, mut factored) = (QpWorkspace::new(v, rows), QpWorkspace::new(v, rows));
         let a = plain
             .solve(&hess, q.as_slice(), &flat(&g), h.as_slice())
@@ -258,6 +259,81 @@ fn a_factored_solve_is_the_solve() {
     assert!(
         optimal > 1000 && refused > 200,
         "{optimal} optimal, {refused} infeasible"
+    );
+}
+
+/// The standard governor's clipped scalar (one input) against two
+/// independent computations, on random one-variable problems with rows of
+/// both signs, rows without the variable, and intervals from wide to
+/// empty: where the exact simplex finds the rows as written feasible with
+/// room to spare, the clipped scalar answers, and its answer is
+/// clarabel's on the rows relaxed by the room; where the simplex finds
+/// them infeasible, it declines (the control step then relaxes them by
+/// the general path).
+#[test]
+fn the_clipped_scalar_is_the_relaxed_solve() {
+    const ROOM: f64 = 3e-13;
+    let mut rng = Rng::new(47);
+    let (mut answered, mut declined) = (0, 0);
+    for trial in 0..4000 {
+        let rows = 1 + rng.below(24);
+        let mut g = rng.vector(rows);
+        for i in 0..rows {
+            if rng.below(6) == 0 {
+                g[i] = 0.0;
+            }
+        }
+        // Wider or narrower intervals: h shifted down empties some.
+        let shift = [0.6, 0.2, -0.3][trial % 3];
+        let h = DVector::from_fn(rows, |_, _| rng.range(-0.5, 1.5) + shift);
+        let (hess, lin) = (rng.range(0.1, 3.0), 3.0 * rng.normal());
+        let clipped = ClippedScalar::new(g.as_slice()).expect("finite rows");
+        let answer = clipped.solve(hess, lin, h.as_slice(), ROOM);
+        let gm = DMatrix::from_column_slice(rows, 1, g.as_slice());
+        let least = least_relaxation_lp(&gm, &h);
+        if least > 1e-12 {
+            assert!(
+                answer.is_none(),
+                "trial {trial}: answered an empty set (s* = {least:e})"
+            );
+            declined += 1;
+            continue;
+        }
+        if least > -1e-12 {
+            continue; // round-off either way: not judged
+        }
+        let u =
+            answer.unwrap_or_else(|| panic!("trial {trial}: declined a set with s* = {least:e}"));
+        let relaxed = h.add_scalar(ROOM);
+        let reference = solve_qp(
+            Some(&DMatrix::from_element(1, 1, hess)),
+            &DVector::from_element(1, lin),
+            &gm,
+            &relaxed,
+            &DMatrix::zeros(0, 1),
+            &DVector::zeros(0),
+        );
+        assert_eq!(reference.status, RefStatus::Optimal, "trial {trial}");
+        let gap = (u - reference.x[0]).abs() / (1.0 + reference.x[0].abs());
+        assert!(
+            gap <= AGREE,
+            "trial {trial}: {u} vs clarabel {} ({gap:.1e})",
+            reference.x[0]
+        );
+        // Feasible for the relaxed rows to round-off of one product.
+        for i in 0..rows {
+            let excess = g[i] * u - relaxed[i];
+            assert!(
+                excess <= 1e-15 * (1.0 + relaxed[i].abs()),
+                "trial {trial}: row {i} by {excess:e}"
+            );
+        }
+        answered += 1;
+    }
+    println!("{answered} answered, {declined} declined");
+    assert!(
+        answered > 1000 && declined > 500,
+        "{answered} answered, {declined} declined"
     );
 }
 
