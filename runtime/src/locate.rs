@@ -159,12 +159,11 @@ impl LocateTree {
                 } => {
                     let p = &self.planes[plane as usize * (n + 1)..][..n + 1];
                     // A NaN goes above; the caller refuses non-finite input
-                    // before it gets here.
-                    i = if dot(&p[..n], theta) <= p[n] {
-                        below as usize
-                    } else {
-                        above as usize
-                    };
+                    // before it gets here. A select, not a branch: which
+                    // side a point falls is as good as random to the
+                    // branch predictor.
+                    let below_plane = dot(&p[..n], theta) <= p[n];
+                    i = [above, below][usize::from(below_plane)] as usize;
                 }
                 Node::Leaf { first, len } => {
                     return &self.candidates[first as usize..first as usize + len as usize];

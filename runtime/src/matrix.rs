@@ -47,8 +47,41 @@ impl Matrix {
     }
 }
 
+/// `a · b` over the shorter of the two, summed in order from `−0.0`. The
+/// step's dot products are short (the state's or the input's length) and
+/// many: up to 8 entries the length is a const parameter and the sum
+/// unrolled — the same sum, bit for bit, without the generic loop's
+/// remainder handling on every call (a tree descent is a chain of them).
+#[inline]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    match a.len().min(b.len()) {
+        0 => -0.0,
+        1 => dot_fixed::<1>(a, b),
+        2 => dot_fixed::<2>(a, b),
+        3 => dot_fixed::<3>(a, b),
+        4 => dot_fixed::<4>(a, b),
+        5 => dot_fixed::<5>(a, b),
+        6 => dot_fixed::<6>(a, b),
+        7 => dot_fixed::<7>(a, b),
+        8 => dot_fixed::<8>(a, b),
+        _ => dot_any(a, b),
+    }
+}
+
+fn dot_any(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[inline]
+fn dot_fixed<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
+    let (Some(a), Some(b)) = (a.first_chunk::<N>(), b.first_chunk::<N>()) else {
+        return dot_any(a, b);
+    };
+    let mut s = -0.0;
+    for j in 0..N {
+        s += a[j] * b[j];
+    }
+    s
 }
 
 /// `each(i, f_i · x)` for every row `f_i` of the row-major `f` (rows of
@@ -251,4 +284,50 @@ pub fn psd_root(a: &[f64], n: usize, tol: f64, out: &mut [f64], work: &mut [f64]
         rank += 1;
     }
     rank
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The unrolled dot products are the plain in-order sum bit for bit,
+    /// at every length they cover and beyond, for unequal lengths, and
+    /// with signed zeros (an empty sum and a sum of `−0.0` products are
+    /// `−0.0`).
+    #[test]
+    fn unrolled_dots_are_the_plain_sum() {
+        let mut state = 0x51_7cc1_b727_220au64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            // Some exact zeros of either sign.
+            if u.abs() < 0.1 {
+                0.0f64.copysign(u)
+            } else {
+                u
+            }
+        };
+        for len in 0..=11 {
+            for trial in 0..300 {
+                let a: Vec<f64> = (0..len + trial % 3).map(|_| next()).collect();
+                let b: Vec<f64> = (0..len).map(|_| next()).collect();
+                let mut plain = -0.0;
+                for (x, y) in a.iter().zip(&b) {
+                    plain += x * y;
+                }
+                assert_eq!(
+                    dot(&a, &b).to_bits(),
+                    plain.to_bits(),
+                    "len {len}, trial {trial}"
+                );
+                assert_eq!(
+                    dot(&b, &a).to_bits(),
+                    plain.to_bits(),
+                    "len {len}, trial {trial}"
+                );
+            }
+        }
+    }
 }

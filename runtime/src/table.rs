@@ -199,9 +199,29 @@ pub struct Region {
 impl Region {
     /// The largest violation of the region's rows at `θ`.
     pub fn violation(&self, theta: &[f64]) -> f64 {
-        (0..self.h.rows())
-            .map(|i| dot(self.h.row(i), theta) - self.g[i])
-            .fold(f64::NEG_INFINITY, f64::max)
+        self.violation_within(theta, f64::INFINITY)
+            .unwrap_or(f64::INFINITY)
+    }
+
+    /// [`Region::violation`] when it is at most `tol`, else `None` — found
+    /// at the first row beyond `tol`, without the rest: point location
+    /// only asks which region holds `θ`, and in a leaf the regions that do
+    /// not are most of the candidates.
+    pub fn violation_within(&self, theta: &[f64], tol: f64) -> Option<f64> {
+        let mut worst = f64::NEG_INFINITY;
+        for (row, &g) in self
+            .h
+            .data()
+            .chunks_exact(self.h.cols().max(1))
+            .zip(&self.g)
+        {
+            let v = dot(row, theta) - g;
+            if v > tol {
+                return None;
+            }
+            worst = worst.max(v);
+        }
+        Some(worst)
     }
     pub fn c(&self, theta: &[f64]) -> f64 {
         centred_dot(&self.c_law, theta, &self.centre) + self.c_offset
@@ -460,7 +480,9 @@ impl Table {
     ) -> Option<usize> {
         let mut best: Option<(usize, f64)> = None;
         for k in candidates {
-            let v = self.regions[k].violation(theta);
+            let Some(v) = self.regions[k].violation_within(theta, tol) else {
+                continue;
+            };
             if v <= 0.0 {
                 return Some(k);
             }
