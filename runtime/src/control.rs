@@ -30,7 +30,7 @@ use crate::clipped::ClippedScalar;
 use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
 use crate::problem::{self, QpBuffers};
-use crate::qp::{Curvature, QpError, QpWorkspace};
+use crate::qp::{QpData, QpError, QpWorkspace};
 use crate::steady_state::{SteadyStateError, SteadyStates};
 use crate::table::Table;
 use alloc::vec;
@@ -519,7 +519,13 @@ impl<'t> Controller<'t> {
         }
         solve_relaxed(
             &mut self.qp,
-            (Curvature::Hessian(&self.hess), &self.lin, &self.g),
+            (
+                QpData::Hessian {
+                    hess: &self.hess,
+                    g: &self.g,
+                },
+                &self.lin,
+            ),
             &mut self.h,
             &mut 0.0,
             EXACT_ROOM,

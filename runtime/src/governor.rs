@@ -46,7 +46,7 @@ use crate::control::{StepError, EXACT_ROOM, RESTORE_TOL};
 use crate::controller::ControllerData;
 use crate::matrix::{dot, psd_root, row_dots, sqrt};
 use crate::problem;
-use crate::qp::{inverse_factor, Curvature, QpError, QpWorkspace};
+use crate::qp::{inverse_factor, FixedRows, QpData, QpError, QpWorkspace};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -169,7 +169,7 @@ pub struct ExtendedGovernor {
     /// Rows of (11); the slabs of fixed images follow them.
     base: usize,
     rows: usize,
-    g: Vec<f64>,
+    g: FixedRows,
     h: Vec<f64>,
     /// The plan whose slabs `g` holds now.
     g_plan: Option<usize>,
@@ -252,7 +252,7 @@ impl ExtendedGovernor {
             vars,
             base: dims.rows,
             rows: dims.rows,
-            g,
+            g: FixedRows::new(g, vars),
             h: vec![0.0; rows],
             g_plan: None,
             origin: n + m,
@@ -327,8 +327,9 @@ impl ExtendedGovernor {
         let v = self.vars;
         let plan = core::mem::take(&mut self.plans[slot]);
         if self.g_plan != Some(slot) {
-            let slabs = &plan.slabs;
-            self.g[base * v..base * v + slabs.len()].copy_from_slice(slabs);
+            for (k, slab) in plan.slabs.chunks_exact(v).enumerate() {
+                self.g.set_row(base + k, slab);
+            }
             self.g_plan = Some(slot);
         }
         let solved = self.solve_plan(d, &plan, x, xt_pred, r, prev);
@@ -435,7 +436,7 @@ impl ExtendedGovernor {
         }
         // The rows the QP will trust (QpWorkspace::solve_factored), checked
         // once: data of absurd size could overflow them.
-        let finite = self.g[..self.base * v]
+        let finite = self.g.data()[..self.base * v]
             .iter()
             .chain(&plan.slabs)
             .all(|x| x.is_finite());
@@ -639,15 +640,15 @@ impl ExtendedGovernor {
     /// One strictly convex QP on the current rows, `H + εP` given by its
     /// factor (see [`solve_relaxed`]).
     fn solve_relaxed(&mut self, factor: &[f64]) -> Result<(), StepError> {
-        let (v, rows) = (self.vars, self.rows);
+        let rows = self.rows;
         let room = if self.restored { 0.0 } else { EXACT_ROOM };
+        let data = QpData::Factored {
+            factor,
+            rows: &self.g,
+        };
         solve_relaxed(
             &mut self.qp,
-            (
-                Curvature::Factor(factor),
-                &self.lin_prox,
-                &self.g[..rows * v],
-            ),
+            (data, &self.lin_prox),
             &mut self.h[..rows],
             &mut self.relaxed,
             room,
@@ -672,7 +673,8 @@ impl ExtendedGovernor {
             Some(largest) => residual = residual.max(largest),
             None => {
                 for i in 0..self.rows {
-                    residual = residual.max(dot(&self.g[i * v..(i + 1) * v], &self.z) - self.h[i]);
+                    residual =
+                        residual.max(dot(&self.g.data()[i * v..(i + 1) * v], &self.z) - self.h[i]);
                 }
             }
         }
@@ -789,7 +791,7 @@ fn stage_directions(
 /// rows need no first solve to be known feasible.
 pub(crate) fn solve_relaxed(
     qp: &mut QpWorkspace,
-    (hess, lin, g): (Curvature<'_>, &[f64], &[f64]),
+    (data, lin): (QpData<'_>, &[f64]),
     h: &mut [f64],
     relaxed: &mut f64,
     room: f64,
@@ -798,17 +800,18 @@ pub(crate) fn solve_relaxed(
     // A point at which every row holds as written proves them feasible
     // without a solve (the rows are relaxed by `room` alone then, as when
     // the solve succeeds).
-    let known = feasible_at.is_some_and(|j| holds_at_unit(g, h, lin.len(), j));
+    let v = lin.len();
+    let known = feasible_at.is_some_and(|j| holds_at_unit(data.rows(h.len(), v), h, v, j));
     let first = match if known {
         Ok(())
     } else {
-        qp.solve_with(hess, lin, g, h).map(|_| ())
+        qp.solve_with(data, lin, h).map(|_| ())
     } {
         Ok(_) if room == 0.0 => return Ok(()),
         Ok(_) => {
             h.iter_mut().for_each(|h| *h += room);
             *relaxed += room;
-            return match qp.solve_with(hess, lin, g, h) {
+            return match qp.solve_with(data, lin, h) {
                 Ok(_) => Ok(()),
                 Err(QpError::Infeasible { .. }) => Err(StepError::GovernorInfeasible),
                 Err(e) => Err(StepError::Solver(e)),
@@ -826,7 +829,7 @@ pub(crate) fn solve_relaxed(
     let mut feasible = |s: f64, h: &mut [f64], qp: &mut QpWorkspace| {
         h.iter_mut().for_each(|h| *h += s - applied);
         applied = s;
-        match qp.solve_with(hess, lin, g, h) {
+        match qp.solve_with(data, lin, h) {
             Ok(_) => Ok(None),
             Err(QpError::Infeasible { least, .. }) => Ok(Some(s + least)),
             Err(e) => Err(StepError::Solver(e)),

@@ -118,20 +118,49 @@ pub const LANES: usize = 4;
 /// five to seven gauges).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Lanes {
+    rows: usize,
     cols: usize,
     blocks: Vec<f64>,
 }
 
 impl Lanes {
-    pub fn new(m: &Matrix) -> Lanes {
-        let (rows, cols) = (m.rows(), m.cols());
-        let mut blocks = alloc::vec![0.0; rows.div_ceil(LANES) * LANES * cols];
-        for i in 0..rows {
-            for j in 0..cols {
-                blocks[(i / LANES) * LANES * cols + j * LANES + i % LANES] = m.get(i, j);
-            }
+    /// The rows of the row-major `data` (rows of `cols` entries).
+    pub fn new(data: &[f64], cols: usize) -> Lanes {
+        let rows = data.len().checked_div(cols).unwrap_or(0);
+        let mut lanes = Lanes {
+            rows,
+            cols,
+            blocks: alloc::vec![0.0; rows.div_ceil(LANES) * LANES * cols],
+        };
+        for (i, row) in data.chunks_exact(cols.max(1)).enumerate() {
+            lanes.set_row(i, row);
         }
-        Lanes { cols, blocks }
+        lanes
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Row `i` replaced by `row` (its first `cols` entries); a row out of
+    /// range is ignored. No allocation.
+    pub fn set_row(&mut self, i: usize, row: &[f64]) {
+        if i >= self.rows {
+            return;
+        }
+        let (block, l) = (i / LANES * LANES * self.cols, i % LANES);
+        for (j, &x) in row.iter().enumerate().take(self.cols) {
+            self.blocks[block + j * LANES + l] = x;
+        }
+    }
+
+    /// The blocks, [`LANES`] rows each, each block by columns.
+    pub fn blocks(&self) -> &[f64] {
+        &self.blocks
     }
 
     /// `max(0, maxᵢ f_i · x)`, each product summed as [`dot`] sums it:

@@ -13,7 +13,7 @@ pub struct NormalizedPolytope {
 
 impl NormalizedPolytope {
     pub fn new(f: Matrix) -> NormalizedPolytope {
-        let lanes = Lanes::new(&f);
+        let lanes = Lanes::new(f.data(), f.cols());
         NormalizedPolytope { f, lanes }
     }
     pub fn f(&self) -> &Matrix {

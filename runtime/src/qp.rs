@@ -25,7 +25,7 @@
 // Index loops mirror the formulas (rows i, columns j).
 #![allow(clippy::needless_range_loop)]
 
-use crate::matrix::{dot, sqrt};
+use crate::matrix::{dot, sqrt, Lanes, LANES};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -88,14 +88,82 @@ impl core::fmt::Display for QpError {
     }
 }
 
-/// How a problem's Hessian is given to [`QpWorkspace::solve_with`].
+/// A problem's Hessian and rows, as [`QpWorkspace::solve_with`] takes
+/// them.
 #[derive(Debug, Clone, Copy)]
-pub enum Curvature<'a> {
-    /// `H` itself ([`QpWorkspace::solve`]).
-    Hessian(&'a [f64]),
-    /// `L⁻¹` of its Cholesky factor ([`inverse_factor`]), with rows checked
+pub enum QpData<'a> {
+    /// `H` itself and `G` row-major ([`QpWorkspace::solve`]).
+    Hessian { hess: &'a [f64], g: &'a [f64] },
+    /// `L⁻¹` of `H`'s Cholesky factor ([`inverse_factor`]) and rows built
     /// once ([`QpWorkspace::solve_factored`]).
-    Factor(&'a [f64]),
+    Factored {
+        factor: &'a [f64],
+        rows: &'a FixedRows,
+    },
+}
+
+impl QpData<'_> {
+    /// The first `r` rows of `v` entries, row-major (fewer if there are
+    /// not that many).
+    pub fn rows(&self, r: usize, v: usize) -> &[f64] {
+        let g = match self {
+            QpData::Hessian { g, .. } => g,
+            QpData::Factored { rows, .. } => rows.data(),
+        };
+        &g[..(r * v).min(g.len())]
+    }
+}
+
+/// Rows `G` that stay the same from solve to solve (the extended
+/// governor's), written once: checked finite as they are written, and
+/// stored a second time four rows at a time ([`Lanes`]), the form the scan
+/// over every row reads fastest (the products of four rows are then one
+/// vectorized operation).
+#[derive(Debug, Clone)]
+pub struct FixedRows {
+    data: Vec<f64>,
+    lanes: Lanes,
+    /// How many rows have an entry that is not finite.
+    bad: usize,
+}
+
+impl FixedRows {
+    /// The rows of the row-major `data` (rows of `cols` entries).
+    pub fn new(data: Vec<f64>, cols: usize) -> FixedRows {
+        let lanes = Lanes::new(&data, cols);
+        let bad = data
+            .chunks_exact(cols.max(1))
+            .filter(|row| !finite(row))
+            .count();
+        FixedRows { data, lanes, bad }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.lanes.rows()
+    }
+
+    pub fn cols(&self) -> usize {
+        self.lanes.cols()
+    }
+
+    /// Row-major.
+    pub fn data(&self) -> &[f64] {
+        &self.data
+    }
+
+    /// Row `i` replaced by `row` (`cols` entries); a row out of range or
+    /// of another length is ignored. No allocation.
+    pub fn set_row(&mut self, i: usize, row: &[f64]) {
+        let v = self.cols();
+        if i >= self.rows() || row.len() != v {
+            return;
+        }
+        let old = &mut self.data[i * v..(i + 1) * v];
+        self.bad -= usize::from(!finite(old));
+        old.copy_from_slice(row);
+        self.bad += usize::from(!finite(row));
+        self.lanes.set_row(i, row);
+    }
 }
 
 /// Everything the solver needs, allocated once.
@@ -214,12 +282,12 @@ impl QpWorkspace {
             self.factored[..v * v].copy_from_slice(hess);
             self.factored_vars = v;
         }
-        self.solve_from_factor(q, g, h)
+        self.solve_from_factor(q, g, None, h)
     }
 
     /// [`QpWorkspace::solve`] with `H = LL'` given by `L⁻¹`
-    /// ([`inverse_factor`]) and rows `G` that the caller has checked finite once:
-    /// for a Hessian and rows that are the same at every step (the extended
+    /// ([`inverse_factor`]) and the first `h.len()` of `rows`: for a
+    /// Hessian and rows that are the same at every step (the extended
     /// governor's stages), only `q` and `h` are checked here, and nothing is
     /// factored. The active-set method runs even for one variable (no
     /// clipped scalar). No allocation.
@@ -227,27 +295,31 @@ impl QpWorkspace {
         &mut self,
         factor: &[f64],
         q: &[f64],
-        g: &[f64],
+        rows: &FixedRows,
         h: &[f64],
     ) -> Result<&[f64], QpError> {
-        let v = self.admit(factor, q, g, h)?;
+        let (v, r) = (q.len(), h.len());
+        if rows.bad > 0 || rows.cols() != v || r > rows.rows() {
+            return Err(QpError::BadProblem);
+        }
+        let g = &rows.data[..r * v];
+        self.admit(factor, q, g, h)?;
         // The kept factor (of `factored`) is replaced.
         self.factored_vars = 0;
         self.inv[..v * v].copy_from_slice(factor);
-        self.solve_from_factor(q, g, h)
+        self.solve_from_factor(q, g, Some(&rows.lanes), h)
     }
 
     /// [`QpWorkspace::solve`] or [`QpWorkspace::solve_factored`].
     pub fn solve_with(
         &mut self,
-        curvature: Curvature<'_>,
+        data: QpData<'_>,
         q: &[f64],
-        g: &[f64],
         h: &[f64],
     ) -> Result<&[f64], QpError> {
-        match curvature {
-            Curvature::Hessian(hess) => self.solve(hess, q, g, h),
-            Curvature::Factor(factor) => self.solve_factored(factor, q, g, h),
+        match data {
+            QpData::Hessian { hess, g } => self.solve(hess, q, g, h),
+            QpData::Factored { factor, rows } => self.solve_factored(factor, q, rows, h),
         }
     }
 
@@ -264,8 +336,15 @@ impl QpWorkspace {
         Ok(v)
     }
 
-    /// The dual active-set method from `H`'s inverse factor in `inv`.
-    fn solve_from_factor(&mut self, q: &[f64], g: &[f64], h: &[f64]) -> Result<&[f64], QpError> {
+    /// The dual active-set method from `H`'s inverse factor in `inv`, on
+    /// the rows `g` (also as `lanes`, when given: the same rows).
+    fn solve_from_factor(
+        &mut self,
+        q: &[f64],
+        g: &[f64],
+        lanes: Option<&Lanes>,
+        h: &[f64],
+    ) -> Result<&[f64], QpError> {
         let (v, r) = (q.len(), h.len());
         // The unconstrained minimizer z = −H⁻¹q.
         for i in 0..v {
@@ -289,7 +368,7 @@ impl QpWorkspace {
             }
         }
         loop {
-            let Some(p) = self.most_violated(g, h, v) else {
+            let Some(p) = self.most_violated(g, lanes, h, v) else {
                 return Ok(&self.z[..v]);
             };
             // Not the solution's: the point moves.
@@ -375,20 +454,26 @@ impl QpWorkspace {
     /// The row, not active, that the current point violates most relative
     /// to its scale; `None` when every row holds. Records the largest raw
     /// excess `g_i'z − h_i` on the way ([`QpWorkspace::largest_excess`]).
-    fn most_violated(&mut self, g: &[f64], h: &[f64], v: usize) -> Option<usize> {
+    fn most_violated(
+        &mut self,
+        g: &[f64],
+        lanes: Option<&Lanes>,
+        h: &[f64],
+        v: usize,
+    ) -> Option<usize> {
         // The scan is most of a solve's time: for the sizes of the shipped
         // governors (up to 8 variables) the row length is a const parameter
         // and the compiler unrolls the inner loop — the same sums in the
         // same order, so the same answer bit for bit.
         let (best, largest) = match v {
-            2 => self.scan::<2>(g, h, v),
-            3 => self.scan::<3>(g, h, v),
-            4 => self.scan::<4>(g, h, v),
-            5 => self.scan::<5>(g, h, v),
-            6 => self.scan::<6>(g, h, v),
-            7 => self.scan::<7>(g, h, v),
-            8 => self.scan::<8>(g, h, v),
-            _ => self.scan::<0>(g, h, v),
+            2 => self.scan::<2>(g, lanes, h, v),
+            3 => self.scan::<3>(g, lanes, h, v),
+            4 => self.scan::<4>(g, lanes, h, v),
+            5 => self.scan::<5>(g, lanes, h, v),
+            6 => self.scan::<6>(g, lanes, h, v),
+            7 => self.scan::<7>(g, lanes, h, v),
+            8 => self.scan::<8>(g, lanes, h, v),
+            _ => self.scan::<0>(g, None, h, v),
         };
         self.largest = Some(largest);
         best
@@ -397,28 +482,47 @@ impl QpWorkspace {
     /// [`QpWorkspace::most_violated`] over rows of `v` entries (`V = v`:
     /// known at compile time, the inner loop unrolled; `V = 0`: any): the
     /// row not active that the point violates most relative to its scale,
-    /// and the largest raw excess.
-    fn scan<const V: usize>(&self, g: &[f64], h: &[f64], v: usize) -> (Option<usize>, f64) {
+    /// and the largest raw excess. From `lanes` when given (the same rows,
+    /// four at a time), else row by row.
+    fn scan<const V: usize>(
+        &self,
+        g: &[f64],
+        lanes: Option<&Lanes>,
+        h: &[f64],
+        v: usize,
+    ) -> (Option<usize>, f64) {
         let v = if V > 0 { V } else { v };
-        let z = &self.z[..v];
         let mut best: Option<(usize, f64)> = None;
-        let mut largest = f64::NEG_INFINITY;
-        for (i, (row, &hi)) in g.chunks_exact(v).zip(h).enumerate() {
-            let mut value = 0.0;
-            for j in 0..v {
-                value += row[j] * z[j];
-            }
-            let raw = value - hi;
-            if raw > largest {
-                largest = raw;
-            }
+        // A row the point violates competes for `best` in index order (of
+        // equal excesses the first wins).
+        let mut consider = |i: usize, raw: f64| {
             let Some(excess) = self.relative_excess(g, h, v, i, raw) else {
-                continue;
+                return;
             };
             if !self.active.contains(&i) && !matches!(best, Some((_, e)) if e >= excess) {
                 best = Some((i, excess));
             }
-        }
+        };
+        let lanes = lanes.filter(|l| V > 0 && l.cols() == V && l.rows() >= h.len());
+        let largest = match (lanes, self.z.first_chunk::<V>()) {
+            (Some(lanes), Some(z)) => scan_lanes(lanes, z, h, &mut consider),
+            _ => {
+                let z = &self.z[..v];
+                let mut largest = f64::NEG_INFINITY;
+                for (i, (row, &hi)) in g.chunks_exact(v).zip(h).enumerate() {
+                    let mut value = 0.0;
+                    for j in 0..v {
+                        value += row[j] * z[j];
+                    }
+                    let raw = value - hi;
+                    if raw > largest {
+                        largest = raw;
+                    }
+                    consider(i, raw);
+                }
+                largest
+            }
+        };
         (best.map(|(i, _)| i), largest)
     }
 
@@ -630,6 +734,70 @@ impl QpWorkspace {
             self.dl[a] = -self.dl[a];
         }
     }
+}
+
+/// The scan over the first `h.len()` rows of `lanes` at `z`: every raw
+/// excess `g_i'z − h_i` (summed as the row-by-row scan sums it, from `0.0`
+/// in order: the same values), their largest (over [`LANES`] running
+/// maxima: the maximum of a set is the same in any order), and each row
+/// that the point violates at all handed to `consider` in index order —
+/// a block of four rows with none is skipped whole (a row not violated
+/// never competes).
+fn scan_lanes<const V: usize>(
+    lanes: &Lanes,
+    z: &[f64; V],
+    h: &[f64],
+    consider: &mut impl FnMut(usize, f64),
+) -> f64 {
+    let r = h.len();
+    let mut top = [f64::NEG_INFINITY; LANES];
+    let blocks = lanes
+        .blocks()
+        .chunks_exact(LANES * V)
+        .take(r.div_ceil(LANES));
+    for (b, block) in blocks.enumerate() {
+        let first = b * LANES;
+        let mut value = [0.0f64; LANES];
+        for j in 0..V {
+            for l in 0..LANES {
+                value[l] += block[j * LANES + l] * z[j];
+            }
+        }
+        match h[first..].first_chunk::<LANES>() {
+            Some(hs) => {
+                // Selects and a non-short-circuiting test: the whole
+                // block in vector registers.
+                let mut raw = [0.0f64; LANES];
+                let mut violated = false;
+                for l in 0..LANES {
+                    raw[l] = value[l] - hs[l];
+                    top[l] = if raw[l] > top[l] { raw[l] } else { top[l] };
+                    violated |= raw[l] > 0.0;
+                }
+                if violated {
+                    for l in 0..LANES {
+                        consider(first + l, raw[l]);
+                    }
+                }
+            }
+            None => {
+                for l in 0..r - first {
+                    let raw = value[l] - h[first + l];
+                    if raw > top[l] {
+                        top[l] = raw;
+                    }
+                    consider(first + l, raw);
+                }
+            }
+        }
+    }
+    let mut largest = top[0];
+    for &t in &top[1..] {
+        if t > largest {
+            largest = t;
+        }
+    }
+    largest
 }
 
 /// Every entry finite, without a branch per entry (the solver is called

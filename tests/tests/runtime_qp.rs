@@ -6,7 +6,7 @@
 
 use ibt::online::reference::{solve_qp, RefStatus};
 use ibt_runtime::clipped::ClippedScalar;
-use ibt_runtime::qp::{inverse_factor, QpError, QpWorkspace};
+use ibt_runtime::qp::{inverse_factor, FixedRows, QpError, QpWorkspace};
 use ibt_tests::Rng;
 use nalgebra::{DMatrix, DVector};
 
@@ -223,8 +223,14 @@ fn a_factored_solve_is_the_solve() {
         let a = plain
             .solve(&hess, q.as_slice(), &flat(&g), h.as_slice())
             .map(<[f64]>::to_vec);
+        // The fixed rows hold more rows than the problem uses (as the
+        // extended governor's hold the slabs of later stages): those after
+        // the first `h.len()` must not count.
+        let mut fixed = flat(&g);
+        fixed.extend(flat(&rng.matrix(1 + trial % 6, v)));
+        let fixed = FixedRows::new(fixed, v);
         let b = factored
-            .solve_factored(&factor, q.as_slice(), &flat(&g), h.as_slice())
+            .solve_factored(&factor, q.as_slice(), &fixed, h.as_slice())
             .map(<[f64]>::to_vec);
         match (&a, &b) {
             (Ok(a), Ok(b)) => {
@@ -354,19 +360,40 @@ fn dense_qp_refuses_what_it_cannot_solve() {
         ws.solve(&[1.0, 0.0, 0.0, 1.0], &[f64::NAN, 0.0], &[1.0, 0.0], &[1.0]),
         Err(QpError::BadProblem)
     );
-    // A factor of the wrong size, or a non-finite q or h, is refused too.
+    // A factor of the wrong size, a non-finite q or h, rows of another
+    // width, fewer rows than h, or a row not finite, are refused too; a
+    // row mended is accepted again.
+    let identity = [1.0, 0.0, 0.0, 1.0];
+    let mut rows = FixedRows::new(vec![1.0, 0.0], 2);
+    let refused = |ws: &mut QpWorkspace, f: &[f64], q: &[f64], rows: &FixedRows, h: &[f64]| {
+        ws.solve_factored(f, q, rows, h).map(<[f64]>::to_vec)
+    };
     assert_eq!(
-        ws.solve_factored(&[1.0; 3], &[0.0, 0.0], &[1.0, 0.0], &[1.0]),
+        refused(&mut ws, &[1.0; 3], &[0.0, 0.0], &rows, &[1.0]),
         Err(QpError::BadProblem)
     );
     assert_eq!(
-        ws.solve_factored(
-            &[1.0, 0.0, 0.0, 1.0],
-            &[0.0, 0.0],
-            &[1.0, 0.0],
-            &[f64::INFINITY]
-        ),
+        refused(&mut ws, &identity, &[0.0, 0.0], &rows, &[f64::INFINITY]),
         Err(QpError::BadProblem)
+    );
+    let wide = FixedRows::new(vec![1.0, 0.0, 0.0], 3);
+    assert_eq!(
+        refused(&mut ws, &identity, &[0.0, 0.0], &wide, &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    assert_eq!(
+        refused(&mut ws, &identity, &[0.0, 0.0], &rows, &[1.0, 1.0]),
+        Err(QpError::BadProblem)
+    );
+    rows.set_row(0, &[f64::NAN, 0.0]);
+    assert_eq!(
+        refused(&mut ws, &identity, &[0.0, 0.0], &rows, &[1.0]),
+        Err(QpError::BadProblem)
+    );
+    rows.set_row(0, &[1.0, 0.0]);
+    assert_eq!(
+        refused(&mut ws, &identity, &[-2.0, 0.0], &rows, &[1.0]),
+        Ok(vec![1.0, 0.0])
     );
     // x ≤ −1 and −x ≤ −1 (x ≥ 1): infeasible, in one variable and in two.
     let mut one = QpWorkspace::new(1, 2);
