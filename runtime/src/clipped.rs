@@ -15,6 +15,7 @@
 //! relaxation (the online restoration): [`ClippedScalar::solve`] returns
 //! `None` and the control step takes the general path, which computes it.
 
+use crate::qp::finite;
 use alloc::vec::Vec;
 
 /// The rows of a one-variable governor, split by sign, with reciprocals.
@@ -26,6 +27,8 @@ pub struct ClippedScalar {
     lower: Vec<(usize, f64)>,
     /// Rows `g_i = 0`: they hold when `h_i ≥ 0`.
     flat: Vec<usize>,
+    /// How many rows (every index above is below it).
+    rows: usize,
 }
 
 impl ClippedScalar {
@@ -36,6 +39,7 @@ impl ClippedScalar {
             upper: Vec::new(),
             lower: Vec::new(),
             flat: Vec::new(),
+            rows: g.len(),
         };
         for (i, &gi) in g.iter().enumerate() {
             if !gi.is_finite() {
@@ -55,7 +59,8 @@ impl ClippedScalar {
     /// `argmin ½hess·ũ² + lin·ũ` over the rows relaxed by `room`
     /// (`g_i ũ ≤ h_i + room`), when the rows as written leave an interval;
     /// `None` when they leave none, or when the data are not finite or not
-    /// convex (the general path then relaxes, or refuses, exactly).
+    /// convex, or `h` has not one entry per row (the general path then
+    /// relaxes, or refuses, exactly).
     pub fn solve(&self, hess: f64, lin: f64, h: &[f64], room: f64) -> Option<f64> {
         if !(hess.is_finite() && hess > 0.0 && lin.is_finite() && room >= 0.0) {
             return None;
@@ -63,25 +68,20 @@ impl ClippedScalar {
         // Finite h and reciprocals: no bound is NaN (a NaN would be
         // skipped by min and max), and the relaxed interval contains the
         // one as written (rounding is monotone), so it is never empty.
-        if !h.iter().all(|v| v.is_finite()) {
+        if h.len() != self.rows || !finite(h) {
             return None;
         }
         let (mut hi, mut hi_room) = (f64::INFINITY, f64::INFINITY);
         for &(i, r) in &self.upper {
-            let hv = *h.get(i)?;
-            hi = hi.min(hv * r);
-            hi_room = hi_room.min((hv + room) * r);
+            hi = hi.min(h[i] * r);
+            hi_room = hi_room.min((h[i] + room) * r);
         }
         let (mut lo, mut lo_room) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         for &(i, r) in &self.lower {
-            let hv = *h.get(i)?;
-            lo = lo.max(hv * r);
-            lo_room = lo_room.max((hv + room) * r);
+            lo = lo.max(h[i] * r);
+            lo_room = lo_room.max((h[i] + room) * r);
         }
-        let flat = self
-            .flat
-            .iter()
-            .all(|&i| h.get(i).is_some_and(|&v| v >= 0.0));
+        let flat = self.flat.iter().all(|&i| h[i] >= 0.0);
         (flat && lo <= hi).then(|| (-lin / hess).max(lo_room).min(hi_room))
     }
 }

@@ -103,10 +103,12 @@ pub fn btqb(d: &ControllerData, i: usize, j: usize) -> f64 {
 
 /// The governor objective `‖r − A x̃ − B ũ‖²_Qg` as `½ ũ'Hũ + q'ũ + const`
 /// in `ũ` at offset `off` of a problem with `vars` variables: `H = 2 B'QgB`,
-/// `q = −2 B'Qg (r − A x̃)`.
+/// `q = −2 B'Qg (r − A x̃)`, with `A x̃` given as `ax` when the caller has
+/// it (the same numbers). Writes only those entries.
 fn governor_objective(
     d: &ControllerData,
     xt: &[f64],
+    ax: Option<&[f64]>,
     r: &[f64],
     vars: usize,
     off: usize,
@@ -121,7 +123,11 @@ fn governor_objective(
     for i in 0..m {
         let mut s = 0.0;
         for k in 0..n {
-            let ek = r[k] - dot(d.a.row(k), &xt[..n]);
+            let axk = match ax {
+                Some(ax) => ax[k],
+                None => dot(d.a.row(k), &xt[..n]),
+            };
+            let ek = r[k] - axk;
             for l in 0..n {
                 s += d.b.get(l, i) * d.qg.get(l, k) * ek;
             }
@@ -187,21 +193,21 @@ pub fn governor_reduced_data(
 ) {
     let n = d.n();
     let dims = governor_reduced_dims(d);
-    b.hess.fill(0.0);
-    b.lin.fill(0.0);
-    governor_objective(d, xt, r, dims.vars, 0, b);
-    let pu = d.gu.len();
-    for i in 0..pu {
-        b.h[i] = 1.0 - alpha;
-    }
-    // A x̃ once, not once per row (the rows are most of the step's cost),
-    // in a stack buffer when n fits (always for a loaded table).
+    // A x̃ once, not once per row (the rows are most of the step's cost)
+    // nor again for the objective, in a stack buffer when n fits (always
+    // for a loaded table).
     let mut ax = [0.0; MAX_STATE];
     let small = n <= MAX_STATE;
     if small {
         for k in 0..n {
             ax[k] = dot(d.a.row(k), &xt[..n]);
         }
+    }
+    // Every entry of H (m × m) and q is written: no clearing first.
+    governor_objective(d, xt, small.then_some(&ax[..n]), r, dims.vars, 0, b);
+    let pu = d.gu.len();
+    for i in 0..pu {
+        b.h[i] = 1.0 - alpha;
     }
     let fv = d.outer.f();
     if small {
@@ -229,7 +235,7 @@ pub fn governor_full(d: &ControllerData, x: &[f64], xt: &[f64], r: &[f64], b: &m
     let (n, m) = (d.n(), d.m());
     let vars = m + 1;
     b.clear();
-    governor_objective(d, xt, r, vars, 0, b);
+    governor_objective(d, xt, None, r, vars, 0, b);
     let pv = d.outer.facets();
     let mut row = 0;
     // (7c) Fv (x − x̃) ≤ α.

@@ -806,7 +806,7 @@ fn scan_lanes<const V: usize>(
 /// exactly when its exponent bits are all ones, and the smallest count of
 /// zero bits among the exponents is a plain integer reduction, which the
 /// compiler vectorizes (a chain of `&` over `is_finite` it did not).
-fn finite(s: &[f64]) -> bool {
+pub(crate) fn finite(s: &[f64]) -> bool {
     const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
     s.iter().fold(0u64, |any, x| {
         any | u64::from(x.to_bits() & EXPONENT == EXPONENT)
