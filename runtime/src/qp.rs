@@ -424,25 +424,14 @@ impl QpWorkspace {
         Ok(&self.z[..1])
     }
 
-    /// `w ← L⁻¹ w` (row `i` reads entries `k ≤ i` only: from the last row
-    /// up, in place).
+    /// `w ← L⁻¹ w`.
     fn forward(&mut self, v: usize) {
-        for i in (0..v).rev() {
-            let row = &self.inv[i * v..i * v + i + 1];
-            self.w[i] = dot(row, &self.w[..=i]);
-        }
+        triangular(&self.inv, &mut self.w, v, false);
     }
 
-    /// `w ← L⁻ᵀ w` (entry `i` reads entries `k ≥ i` only: from the first
-    /// up, in place).
+    /// `w ← L⁻ᵀ w`.
     fn backward(&mut self, v: usize) {
-        for i in 0..v {
-            let mut s = 0.0;
-            for k in i..v {
-                s += self.inv[k * v + i] * self.w[k];
-            }
-            self.w[i] = s;
-        }
+        triangular(&self.inv, &mut self.w, v, true);
     }
 
     /// `w ← H⁻¹ w`.
@@ -733,6 +722,67 @@ impl QpWorkspace {
         for a in 0..q {
             self.dl[a] = -self.dl[a];
         }
+    }
+}
+
+/// `w ← T w` with `T = L⁻¹` (lower triangular, `v × v` row-major) or, with
+/// `transpose`, `L⁻ᵀ`: each entry a sum in order over the triangle's
+/// entries (from `0.0`). For up to 8 variables the size is a const
+/// parameter and every loop unrolled: the unconstrained minimizer of each
+/// solve and every active-set step take two of these.
+fn triangular(inv: &[f64], w: &mut [f64], v: usize, transpose: bool) {
+    match v {
+        1 => triangular_fixed::<1>(inv, w, transpose),
+        2 => triangular_fixed::<2>(inv, w, transpose),
+        3 => triangular_fixed::<3>(inv, w, transpose),
+        4 => triangular_fixed::<4>(inv, w, transpose),
+        5 => triangular_fixed::<5>(inv, w, transpose),
+        6 => triangular_fixed::<6>(inv, w, transpose),
+        7 => triangular_fixed::<7>(inv, w, transpose),
+        8 => triangular_fixed::<8>(inv, w, transpose),
+        _ => triangular_any(inv, w, v, transpose),
+    }
+}
+
+fn triangular_any(inv: &[f64], w: &mut [f64], v: usize, transpose: bool) {
+    if transpose {
+        // Entry i reads entries k ≥ i only: from the first up, in place.
+        for i in 0..v {
+            let mut s = 0.0;
+            for k in i..v {
+                s += inv[k * v + i] * w[k];
+            }
+            w[i] = s;
+        }
+    } else {
+        // Row i reads entries k ≤ i only: from the last up, in place.
+        for i in (0..v).rev() {
+            let mut s = 0.0;
+            for k in 0..=i {
+                s += inv[i * v + k] * w[k];
+            }
+            w[i] = s;
+        }
+    }
+}
+
+fn triangular_fixed<const V: usize>(inv: &[f64], w: &mut [f64], transpose: bool) {
+    let (Some(t), Some(w)) = (inv.get(..V * V), w.first_chunk_mut::<V>()) else {
+        return triangular_any(inv, w, V, transpose);
+    };
+    let x = *w;
+    for i in 0..V {
+        let mut s = 0.0;
+        if transpose {
+            for k in i..V {
+                s += t[k * V + i] * x[k];
+            }
+        } else {
+            for k in 0..=i {
+                s += t[i * V + k] * x[k];
+            }
+        }
+        w[i] = s;
     }
 }
 
