@@ -71,15 +71,18 @@ impl ClippedScalar {
         if h.len() != self.rows || !finite(h) {
             return None;
         }
+        // Plain comparisons, not `f64::min`/`max`: no NaN to handle.
         let (mut hi, mut hi_room) = (f64::INFINITY, f64::INFINITY);
         for &(i, r) in &self.upper {
-            hi = hi.min(h[i] * r);
-            hi_room = hi_room.min((h[i] + room) * r);
+            let (b, b_room) = (h[i] * r, (h[i] + room) * r);
+            hi = if b < hi { b } else { hi };
+            hi_room = if b_room < hi_room { b_room } else { hi_room };
         }
         let (mut lo, mut lo_room) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         for &(i, r) in &self.lower {
-            lo = lo.max(h[i] * r);
-            lo_room = lo_room.max((h[i] + room) * r);
+            let (b, b_room) = (h[i] * r, (h[i] + room) * r);
+            lo = if b > lo { b } else { lo };
+            lo_room = if b_room > lo_room { b_room } else { lo_room };
         }
         let flat = self.flat.iter().all(|&i| h[i] >= 0.0);
         (flat && lo <= hi).then(|| (-lin / hess).max(lo_room).min(hi_room))

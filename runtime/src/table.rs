@@ -219,7 +219,8 @@ impl Region {
             if v > tol {
                 return None;
             }
-            worst = worst.max(v);
+            // As `f64::max` (a NaN row is skipped), without its NaN test.
+            worst = if v > worst { v } else { worst };
         }
         Some(worst)
     }
