@@ -47,6 +47,52 @@ impl Matrix {
     }
 }
 
+/// `$call` with `$n` bound to the const `$N` when it is 1 to 8 — the
+/// sizes of the shipped systems' states, inputs and governors, for which
+/// the loops inside `$call` are then unrolled by the compiler — and `$any`
+/// otherwise. The step's loops are short and many; with their length a
+/// run-time value each paid for its remainder handling and bounds.
+macro_rules! unrolled {
+    ($n:expr, $N:ident => $call:expr, _ => $any:expr) => {
+        match $n {
+            1 => {
+                const $N: usize = 1;
+                $call
+            }
+            2 => {
+                const $N: usize = 2;
+                $call
+            }
+            3 => {
+                const $N: usize = 3;
+                $call
+            }
+            4 => {
+                const $N: usize = 4;
+                $call
+            }
+            5 => {
+                const $N: usize = 5;
+                $call
+            }
+            6 => {
+                const $N: usize = 6;
+                $call
+            }
+            7 => {
+                const $N: usize = 7;
+                $call
+            }
+            8 => {
+                const $N: usize = 8;
+                $call
+            }
+            _ => $any,
+        }
+    };
+}
+pub(crate) use unrolled;
+
 /// `a · b` over the shorter of the two, summed in order from `−0.0`. The
 /// step's dot products are short (the state's or the input's length) and
 /// many: up to 8 entries the length is a const parameter and the sum
@@ -56,15 +102,7 @@ impl Matrix {
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     match a.len().min(b.len()) {
         0 => -0.0,
-        1 => dot_fixed::<1>(a, b),
-        2 => dot_fixed::<2>(a, b),
-        3 => dot_fixed::<3>(a, b),
-        4 => dot_fixed::<4>(a, b),
-        5 => dot_fixed::<5>(a, b),
-        6 => dot_fixed::<6>(a, b),
-        7 => dot_fixed::<7>(a, b),
-        8 => dot_fixed::<8>(a, b),
-        _ => dot_any(a, b),
+        len => unrolled!(len, N => dot_fixed::<N>(a, b), _ => dot_any(a, b)),
     }
 }
 
@@ -92,30 +130,20 @@ fn dot_fixed<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
 /// unrolled.
 #[inline]
 pub fn row_dots(f: &[f64], n: usize, x: &[f64], mut each: impl FnMut(usize, f64)) {
-    match n {
-        1 => row_dots_fixed::<1>(f, x, &mut each),
-        2 => row_dots_fixed::<2>(f, x, &mut each),
-        3 => row_dots_fixed::<3>(f, x, &mut each),
-        4 => row_dots_fixed::<4>(f, x, &mut each),
-        5 => row_dots_fixed::<5>(f, x, &mut each),
-        6 => row_dots_fixed::<6>(f, x, &mut each),
-        7 => row_dots_fixed::<7>(f, x, &mut each),
-        8 => row_dots_fixed::<8>(f, x, &mut each),
-        _ => row_dots_any(f, n, x, &mut each),
-    }
+    unrolled!(n, N => row_dots_fixed::<N>(f, x, &mut each), _ => row_dots_any(f, n, x, &mut each))
 }
 
 /// How many rows a [`Lanes`] block holds.
 pub const LANES: usize = 4;
 
-/// A matrix stored for the gauge: blocks of [`LANES`] rows, each block
-/// by columns (`block[j·LANES + l]` = row `l`'s entry `j`), the last
-/// block padded with rows of zeros. The lanes' products and sums are then
-/// the same operation on neighbouring numbers, which the compiler
-/// vectorizes, and [`Lanes::max_dot`]'s comparisons form [`LANES`] short
-/// chains instead of one through every row (that chain had been the
-/// gauge's whole cost: 18 rows of `Ωv`, four cycles each; a step takes
-/// five to seven gauges).
+/// A matrix stored for passes over all of its rows (the gauge of `Ωv`,
+/// the QP's scan): blocks of [`LANES`] rows, each block by columns
+/// (`block[j·LANES + l]` = row `l`'s entry `j`), the last block padded
+/// with rows of zeros. The lanes' products and sums are then the same
+/// operation on neighbouring numbers, which the compiler vectorizes, and
+/// [`Lanes::max_dot`]'s comparisons form [`LANES`] short chains instead
+/// of one through every row (that chain had been the gauge's whole cost:
+/// 18 rows of `Ωv`, four cycles each; a step takes five to seven gauges).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Lanes {
     rows: usize,
@@ -172,17 +200,8 @@ impl Lanes {
     /// either.
     #[inline]
     pub fn max_dot(&self, x: &[f64]) -> f64 {
-        match self.cols {
-            1 => self.max_dot_fixed::<1>(x),
-            2 => self.max_dot_fixed::<2>(x),
-            3 => self.max_dot_fixed::<3>(x),
-            4 => self.max_dot_fixed::<4>(x),
-            5 => self.max_dot_fixed::<5>(x),
-            6 => self.max_dot_fixed::<6>(x),
-            7 => self.max_dot_fixed::<7>(x),
-            8 => self.max_dot_fixed::<8>(x),
-            n => self.max_dot_any(n, x),
-        }
+        let n = self.cols;
+        unrolled!(n, N => self.max_dot_fixed::<N>(x), _ => self.max_dot_any(n, x))
     }
 
     fn max_dot_any(&self, n: usize, x: &[f64]) -> f64 {
@@ -202,7 +221,7 @@ impl Lanes {
     }
 
     fn max_dot_fixed<const N: usize>(&self, x: &[f64]) -> f64 {
-        let Some(x) = x.get(..N).and_then(|x| <&[f64; N]>::try_from(x).ok()) else {
+        let Some(x) = x.first_chunk::<N>() else {
             return self.max_dot_any(N, x);
         };
         let mut lanes = [0.0f64; LANES];
@@ -233,7 +252,7 @@ impl Lanes {
 /// [`row_dots_any`] takes it, [`dot`] stopping at the shorter).
 #[inline]
 fn row_dots_fixed<const N: usize>(f: &[f64], x: &[f64], each: &mut impl FnMut(usize, f64)) {
-    let Some(x) = x.get(..N).and_then(|x| <&[f64; N]>::try_from(x).ok()) else {
+    let Some(x) = x.first_chunk::<N>() else {
         return row_dots_any(f, N, x, each);
     };
     for (i, row) in f.chunks_exact(N).enumerate() {

@@ -25,7 +25,7 @@
 // Index loops mirror the formulas (rows i, columns j).
 #![allow(clippy::needless_range_loop)]
 
-use crate::matrix::{dot, sqrt, Lanes, LANES};
+use crate::matrix::{dot, sqrt, unrolled, Lanes, LANES};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -454,16 +454,11 @@ impl QpWorkspace {
         // governors (up to 8 variables) the row length is a const parameter
         // and the compiler unrolls the inner loop — the same sums in the
         // same order, so the same answer bit for bit.
-        let (best, largest) = match v {
-            2 => self.scan::<2>(g, lanes, h, v),
-            3 => self.scan::<3>(g, lanes, h, v),
-            4 => self.scan::<4>(g, lanes, h, v),
-            5 => self.scan::<5>(g, lanes, h, v),
-            6 => self.scan::<6>(g, lanes, h, v),
-            7 => self.scan::<7>(g, lanes, h, v),
-            8 => self.scan::<8>(g, lanes, h, v),
-            _ => self.scan::<0>(g, None, h, v),
-        };
+        let (best, largest) = unrolled!(
+            v,
+            V => self.scan::<V>(g, lanes, h, v),
+            _ => self.scan::<0>(g, None, h, v)
+        );
         self.largest = Some(largest);
         best
     }
@@ -731,17 +726,11 @@ impl QpWorkspace {
 /// parameter and every loop unrolled: the unconstrained minimizer of each
 /// solve and every active-set step take two of these.
 fn triangular(inv: &[f64], w: &mut [f64], v: usize, transpose: bool) {
-    match v {
-        1 => triangular_fixed::<1>(inv, w, transpose),
-        2 => triangular_fixed::<2>(inv, w, transpose),
-        3 => triangular_fixed::<3>(inv, w, transpose),
-        4 => triangular_fixed::<4>(inv, w, transpose),
-        5 => triangular_fixed::<5>(inv, w, transpose),
-        6 => triangular_fixed::<6>(inv, w, transpose),
-        7 => triangular_fixed::<7>(inv, w, transpose),
-        8 => triangular_fixed::<8>(inv, w, transpose),
-        _ => triangular_any(inv, w, v, transpose),
-    }
+    unrolled!(
+        v,
+        V => triangular_fixed::<V>(inv, w, transpose),
+        _ => triangular_any(inv, w, v, transpose)
+    )
 }
 
 fn triangular_any(inv: &[f64], w: &mut [f64], v: usize, transpose: bool) {
