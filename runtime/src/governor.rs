@@ -30,7 +30,7 @@
 //! keep the term: their slabs pin them, and the centre holds their values.
 //!
 //! What depends on the data and the settings alone — each stage's rows,
-//! their directions, the proximal Hessians and their Cholesky factors, the
+//! their directions, the proximal Hessians and their inverse factors, the
 //! slabs' rows — is built once per configuration (a `Plan`: with or
 //! without the rate term); a step computes only targets, linear terms and
 //! right-hand sides, and solves (on the double integrator this halved the
@@ -434,8 +434,9 @@ impl ExtendedGovernor {
             }
             nfixed += stage.fresh;
         }
-        // The rows the QP will trust (QpWorkspace::solve_factored), checked
-        // once: data of absurd size could overflow them.
+        // The rows, checked once here (data of absurd size could overflow
+        // them): refused at the plan's build rather than at each solve
+        // (FixedRows counts them too, and solve_factored refuses them).
         let finite = self.g.data()[..self.base * v]
             .iter()
             .chain(&plan.slabs)

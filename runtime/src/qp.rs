@@ -191,7 +191,7 @@ pub struct QpWorkspace {
     gram: Vec<f64>,
     tri: Vec<f64>,
     orthogonal: usize,
-    /// The Hessian `inv` is of (`factored_vars` = 0: none yet).
+    /// The Hessian whose factor `inv` holds (`factored_vars` = 0: none yet).
     factored: Vec<f64>,
     factored_vars: usize,
     /// The previous solution's active rows, the next solve's first guess.
