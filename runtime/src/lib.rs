@@ -36,3 +36,17 @@ pub use controller::{ControllerData, DataError};
 pub use matrix::Matrix;
 pub use polytope::NormalizedPolytope;
 pub use table::{Table, TableError};
+
+/// For the unit tests: a fixed pseudo-random sequence of numbers in
+/// `[−1, 1)` (a linear congruential generator: no dependency, the same
+/// numbers on every machine).
+#[cfg(test)]
+pub(crate) fn test_sequence(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}

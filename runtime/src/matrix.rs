@@ -344,12 +344,9 @@ mod tests {
     /// `−0.0`).
     #[test]
     fn unrolled_dots_are_the_plain_sum() {
-        let mut state = 0x51_7cc1_b727_220au64;
+        let mut uniform = crate::test_sequence(0x51_7cc1_b727_220a);
         let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let u = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            let u = uniform();
             // Some exact zeros of either sign.
             if u.abs() < 0.1 {
                 0.0f64.copysign(u)

@@ -67,17 +67,12 @@ mod tests {
         assert!(p.contains(&[2.0, 1.0], 0.0) && !p.contains(&[2.1, 0.0], 0.0));
     }
 
-    /// The unrolled gauges ([`Lanes`]: four rows at a time) are the plain one bit for bit, in
-    /// every dimension they cover and beyond (a pseudo-random `F` and `x`).
+    /// The unrolled gauges ([`Lanes`]: four rows at a time) are the plain
+    /// one bit for bit, in every dimension they cover and beyond (a
+    /// pseudo-random `F` and `x`).
     #[test]
     fn unrolled_gauges_are_the_plain_one() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = crate::test_sequence(0x9e37_79b9_7f4a_7c15);
         // Beyond 8: the generic path. Every row count up to 17 leaves each
         // remainder of the lanes; some rows are NaN, some points give
         // every row a negative product (the gauge is then 0).
