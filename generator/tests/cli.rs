@@ -779,6 +779,36 @@ fn verify_passes_the_table_and_catches_a_wrong_law() {
     assert!(v["law_kappa"].as_f64().unwrap() > 1e-3);
 }
 
+/// `ibt verify` of a system file with no scenario beside it: the step is
+/// still checked — along its built-in regulation to the origin, named in
+/// the output — not reported "ok" over no steps at all.
+#[test]
+fn verify_checks_the_step_without_a_scenario() {
+    let (dir, table) = double_integrator_table("verify-alone");
+    let system = dir.join("double_integrator.toml");
+    std::fs::copy(data("systems/double_integrator.toml"), &system).unwrap();
+    let out = ibt()
+        .current_dir(&dir)
+        .arg("verify")
+        .arg(&system)
+        .arg(&table)
+        .args(["--points", "100", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
+    assert_eq!(v["ok"], true);
+    let scenarios = v["scenarios"].as_array().unwrap();
+    assert_eq!(scenarios.len(), 1);
+    assert!(scenarios[0].as_str().unwrap().contains("regulation"));
+    // Three governors, each as written and from near a vertex of Ωv.
+    assert_eq!(v["steps"].as_u64().unwrap(), 3 * 2 * 100);
+}
+
 /// Output into a pipe that is closed early (`ibt sets … | head`): the
 /// process ends without a panic (killed by SIGPIPE, as Unix filters are,
 /// or done before the pipe closed).

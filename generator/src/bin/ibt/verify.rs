@@ -4,7 +4,8 @@
 //! 1. the law at points of `Ωv` (uniform, within 1e-6 of `∂Ωv`, inside
 //!    `Ωo`): the table's `c`, `κ` (tree location, stored law) against the
 //!    online LPs (10), (17) and their second stages;
-//! 2. the control step along scenarios: from the same state at every step,
+//! 2. the control step along scenarios (with none found, along a built-in
+//!    regulation to the origin): from the same state at every step,
 //!    the runtime's step (its own governor QP) against the online step, for
 //!    each governor — standard IBT, extended IBT (11) with its tie-break,
 //!    and smoothed extended IBT at the system's `μ`: `u`, `ũ`, `x̃` (in
@@ -46,7 +47,8 @@ pub struct Args {
     /// Scenarios to run step by step (repeatable). Default: the shipped
     /// scenarios of this system, beside its file (../scenarios/<name>.toml
     /// from the system file's folder; for the paper's double integrator
-    /// paper, model_inside, steps and sinusoid), those that exist.
+    /// paper, model_inside, steps and sinusoid), those that exist; with
+    /// none, a built-in regulation to the origin from near a vertex of Ωv.
     #[arg(long)]
     scenario: Vec<PathBuf>,
     /// Print one JSON object: points, steps, the largest differences
@@ -117,18 +119,38 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     let mut steps = 0;
     let governors = crate::simulate::governors(mu);
     let has_vertex = near_vertex.is_some();
+    // Without a scenario the step is still checked — a check that does
+    // not run must not read "ok" — along a regulation to the origin (run
+    // from near a vertex of Ωv below).
+    let mut loaded = Vec::new();
+    for path in &scenarios {
+        let sc = Scenario::from_file(path, &sys.a, &sys.b)
+            .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+        loaded.push((path.display().to_string(), sc));
+    }
+    let regulation = loaded.is_empty();
+    if regulation {
+        loaded.push((
+            REGULATION.to_string(),
+            Scenario {
+                steps: REGULATION_STEPS,
+                x0: DVector::zeros(n),
+                virtual0: Virtual0::Origin,
+                reference: vec![DVector::zeros(n); REGULATION_STEPS + 1],
+            },
+        ));
+    }
     let runs = governors.iter().flat_map(|&(_, mode, mu)| {
         let g = (mode, mu);
-        scenarios.iter().flat_map(move |path| {
+        loaded.iter().flat_map(move |(name, sc)| {
             [false, true]
                 .into_iter()
                 .filter(move |&v| !v || has_vertex)
-                .map(move |v| (g, path, v))
+                .map(move |v| (g, name, sc, v))
         })
     });
-    for ((mode, mu), path, from_vertex) in runs {
-        let mut sc = Scenario::from_file(path, &sys.a, &sys.b)
-            .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    for ((mode, mu), path, sc, from_vertex) in runs {
+        let mut sc = sc.clone();
         if let (true, Some(v)) = (from_vertex, &near_vertex) {
             sc.x0 = v.clone();
             sc.virtual0 = Virtual0::Origin;
@@ -154,11 +176,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         for k in 0..sc.steps {
             let r = &sc.reference[k + 1];
             let at = |e: &dyn std::fmt::Display| {
-                Failure::Internal(format!(
-                    "{} ({} μ = {mu}) step {k}: {e}",
-                    path.display(),
-                    mode.name()
-                ))
+                Failure::Internal(format!("{path} ({} μ = {mu}) step {k}: {e}", mode.name()))
             };
             let so = online
                 .step_after(&x, &xt, r, prev.as_ref())
@@ -194,11 +212,12 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ("step: |Δα|", worst.step_alpha, KAPPA_BAR),
         ("step: |Δ(αc)|", worst.step_alpha_c, KAPPA_BAR),
     ];
-    let ok = checks.iter().all(|(_, v, bar)| v <= bar);
+    // No step compared is a check that did not run.
+    let ok = steps > 0 && checks.iter().all(|(_, v, bar)| v <= bar);
     if args.json {
         let out = json!({
             "system": sys.name, "points": count, "steps": steps,
-            "scenarios": scenarios.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "scenarios": loaded.iter().map(|(name, _)| name.clone()).collect::<Vec<_>>(),
             "law_c": worst.law_c, "law_kappa": worst.law_kappa,
             "step_u": worst.step_u, "step_ut": worst.step_ut,
             "step_xt": worst.step_xt, "step_alpha": worst.step_alpha,
@@ -215,8 +234,14 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "{}: {count} points of Ωv; {steps} steps of {} scenario(s), each as written and from near a vertex of Ωv, \
              with each governor (standard, extended, smoothed extended μ = {mu})",
             sys.name,
-            scenarios.len()
+            loaded.len()
         );
+        if regulation {
+            println!(
+                "  (no scenario beside the system file, ../scenarios/{}.toml, nor --scenario: the step along {REGULATION})",
+                sys.name
+            );
+        }
         for (name, v, bar) in checks {
             println!(
                 "  {:4} {name:<24} {v:.2e}  (bar {bar:.0e})",
@@ -232,6 +257,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         ))
     }
 }
+
+/// The step's run when no scenario is found: from near a vertex of `Ωv`,
+/// `x̃ = 0`, toward the origin.
+const REGULATION: &str = "a regulation to the origin (built in)";
+const REGULATION_STEPS: usize = 100;
 
 /// The shipped scenarios of `sys`, beside its file `system`:
 /// `../scenarios/<name>.toml` from the file's folder (for the paper's double
