@@ -32,8 +32,10 @@ pub struct ClippedScalar {
 }
 
 impl ClippedScalar {
-    /// For the rows `g` (one entry per row); `None` when a row is not
-    /// finite (the general solver then refuses the problem).
+    /// For the rows `g` (one entry per row); `None` when a row or its
+    /// reciprocal is not finite (a row so small that `1/g_i` overflows
+    /// would make `0·∞` a NaN bound, skipped unseen: the general solver
+    /// then solves, or refuses, the problem).
     pub fn new(g: &[f64]) -> Option<ClippedScalar> {
         let mut c = ClippedScalar {
             upper: Vec::new(),
@@ -42,7 +44,7 @@ impl ClippedScalar {
             rows: g.len(),
         };
         for (i, &gi) in g.iter().enumerate() {
-            if !gi.is_finite() {
+            if !(gi.is_finite() && (gi == 0.0 || (1.0 / gi).is_finite())) {
                 return None;
             }
             if gi > 0.0 {

@@ -336,6 +336,12 @@ fn the_clipped_scalar_is_the_relaxed_solve() {
         }
         answered += 1;
     }
+    // Rows it cannot take exactly go to the general path: not finite, or
+    // so small that 1/g overflows (0·∞ would be a NaN bound, skipped).
+    for g in [[f64::NAN, 1.0], [1e-320, 1.0], [f64::INFINITY, 1.0]] {
+        assert!(ClippedScalar::new(&g).is_none(), "{g:?}");
+    }
+    assert!(ClippedScalar::new(&[0.0, -1e-300, 1.0]).is_some());
     println!("{answered} answered, {declined} declined");
     assert!(
         answered > 1000 && declined > 500,
