@@ -9,6 +9,17 @@ fn ibt() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ibt"))
 }
 
+/// Runs `cmd`, which must succeed, and parses its standard output as JSON.
+fn succeeded_json(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("valid JSON")
+}
+
 fn data(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../data")
@@ -787,20 +798,14 @@ fn verify_checks_the_step_without_a_scenario() {
     let (dir, table) = double_integrator_table("verify-alone");
     let system = dir.join("double_integrator.toml");
     std::fs::copy(data("systems/double_integrator.toml"), &system).unwrap();
-    let out = ibt()
-        .current_dir(&dir)
-        .arg("verify")
-        .arg(&system)
-        .arg(&table)
-        .args(["--points", "100", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = succeeded_json(
+        ibt()
+            .current_dir(&dir)
+            .arg("verify")
+            .arg(&system)
+            .arg(&table)
+            .args(["--points", "100", "--json"]),
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
     assert_eq!(v["ok"], true);
     let scenarios = v["scenarios"].as_array().unwrap();
     assert_eq!(scenarios.len(), 1);
@@ -886,19 +891,13 @@ fn export_writes_c_or_refuses() {
 fn bench_times_both_side_by_side() {
     let (dir, table) = double_integrator_table("bench");
     let system = data("systems/double_integrator.toml");
-    let out = ibt()
-        .arg("bench")
-        .arg(&system)
-        .arg(&table)
-        .args(["--points", "20", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let b = succeeded_json(
+        ibt()
+            .arg("bench")
+            .arg(&system)
+            .arg(&table)
+            .args(["--points", "20", "--json"]),
     );
-    let b: serde_json::Value = serde_json::from_slice(&out.stdout).expect("valid JSON");
     for key in [
         "explicit_step_ns",
         "online_step_ns",
