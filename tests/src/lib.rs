@@ -354,12 +354,22 @@ pub fn runtime_closed_loop(
 /// A random system file: `A = I + 0.15·N(0, 1)`, `B = 0.2·N(0, 1)`, state
 /// bounds in [1, 4], input bounds in [0.5, 2], `N = 4`.
 pub fn random_system_toml(rng: &mut Rng, n: usize, m: usize) -> String {
-    let mat = |rng: &mut Rng, r: usize, c: usize, scale: f64, eye: bool| {
+    random_system_toml_reaching(rng, n, m, n)
+}
+
+/// As [`random_system_toml`] (the same draws), with the first
+/// `n − reached` rows of `B` zero: the input reaches the last `reached`
+/// states directly and the others through `A`, as in a chain of
+/// integrators. The facets of `X` on the first states then have
+/// `Fv B = 0` rows.
+pub fn random_system_toml_reaching(rng: &mut Rng, n: usize, m: usize, reached: usize) -> String {
+    let mat = |rng: &mut Rng, r: usize, c: usize, scale: f64, eye: bool, zero: usize| {
         let rows: Vec<String> = (0..r)
             .map(|i| {
                 let row: Vec<String> = (0..c)
                     .map(|j| {
                         let v = scale * rng.normal() + if eye && i == j { 1.0 } else { 0.0 };
+                        let v = if i < zero { 0.0 } else { v };
                         format!("{v:.6}")
                     })
                     .collect();
@@ -374,8 +384,8 @@ pub fn random_system_toml(rng: &mut Rng, n: usize, m: usize) -> String {
             .collect();
         v.join(", ")
     };
-    let a = mat(rng, n, n, 0.15, true);
-    let b = mat(rng, n, m, 0.2, false);
+    let a = mat(rng, n, n, 0.15, true, 0);
+    let b = mat(rng, n, m, 0.2, false, n.saturating_sub(reached));
     let (xb, ub) = (bounds(rng, n, 1.0, 4.0), bounds(rng, m, 0.5, 2.0));
     let neg = |s: &str| {
         s.split(", ")

@@ -386,28 +386,8 @@ fn ibc_partition_on_random_systems() {
         // — or a failure that says what failed, never a wrong law.
         match Explicit::build(&sys, &d) {
             Ok(e) => {
-                for c in &e.checks {
-                    assert!(c.ok, "{text}\ncheck `{}` failed: {:.2e}", c.name, c.excess);
-                }
-                let points = equivalence_samples(&d, &e, 2000);
-                let (worst_c, worst_k, raw_c, raw_k, refused, (deployed_c, deployed_k, envelope_c)) =
-                    law_differences(&sys, &d, &e, &points);
-                assert!(
-                    refused * 1_000 <= points.len(),
-                    "{text}\nthe online controller refused {refused} points"
-                );
-                println!(
-                    "random n={n} m={m}: {} regions; |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e}",
-                    e.regions.len()
-                );
-                assert!(
-                    worst_c <= C_TOL && worst_k <= KAPPA_TOL,
-                    "{text}\n|Δc| {worst_c:.2e}, |Δκ| {worst_k:.2e}"
-                );
-                assert!(
-                    deployed_c <= C_TOL && deployed_k <= KAPPA_TOL && envelope_c <= ENVELOPE_TOL,
-                    "{text}\ndeployed |Δc| {deployed_c:.2e}, |Δκ| {deployed_k:.2e}, c − c* {envelope_c:.2e}"
-                );
+                let regions = assert_law_is_online(&text, &sys, &d, &e, 2000);
+                println!("random n={n} m={m}: {regions}");
                 built += 1;
             }
             Err(err) => println!("random n={n} m={m}: the explicit law failed loudly: {err}"),
@@ -424,6 +404,112 @@ fn ibc_partition_on_random_systems() {
     assert_eq!(
         built, tested,
         "the explicit law built for only {built} of {tested}"
+    );
+}
+
+/// The law `e` passes its own checks, and its `c`, `κ` are the online
+/// controller's at `count` points of the issue's four kinds (within the
+/// tolerances of DESIGN.md §4). Returns a line of figures.
+fn assert_law_is_online(
+    text: &str,
+    sys: &System,
+    d: &Design,
+    e: &Explicit,
+    count: usize,
+) -> String {
+    for c in &e.checks {
+        assert!(c.ok, "{text}\ncheck `{}` failed: {:.2e}", c.name, c.excess);
+    }
+    let points = equivalence_samples(d, e, count);
+    let (worst_c, worst_k, raw_c, raw_k, refused, (deployed_c, deployed_k, envelope_c)) =
+        law_differences(sys, d, e, &points);
+    assert!(
+        refused * 1_000 <= points.len(),
+        "{text}\nthe online controller refused {refused} points"
+    );
+    assert!(
+        worst_c <= C_TOL && worst_k <= KAPPA_TOL,
+        "{text}\n|Δc| {worst_c:.2e}, |Δκ| {worst_k:.2e}"
+    );
+    assert!(
+        deployed_c <= C_TOL && deployed_k <= KAPPA_TOL && envelope_c <= ENVELOPE_TOL,
+        "{text}\ndeployed |Δc| {deployed_c:.2e}, |Δκ| {deployed_k:.2e}, c − c* {envelope_c:.2e}"
+    );
+    format!(
+        "{} regions; |Δc| {raw_c:.1e}, |Δκ|/max|gu| {raw_k:.1e}",
+        e.regions.len()
+    )
+}
+
+/// Systems whose input reaches some states only through `A` (`B`'s first
+/// rows zero: the Euler double integrator, a chain of three, random ones),
+/// so that `Fv B` has zero rows, facets of `Ωv` that bound `θ` alone in
+/// the vertex LP's selection. Every one must build and be the online
+/// controller. (Until the selection's size of `z` left those rows out, a
+/// `|h|/0` made every row of a law look negligible, and the Euler double
+/// integrator failed: "1 pieces cover 1.86 of a domain of volume 2".)
+#[test]
+fn explicit_law_where_the_input_does_not_reach_every_state() {
+    // Symmetric boxes `|x| ≤ x`, `|u| ≤ u`.
+    let box_system = |a: &str, b: &str, x: &str, u: &str, q: &str, r: &str| {
+        let neg = |v: &str| {
+            v.split(", ")
+                .map(|e| format!("-{e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        format!(
+            "a = {a}\nb = {b}\n[state]\nlower = [{}]\nupper = [{x}]\n[input]\nlower = [{}]\n\
+             upper = [{u}]\n[lqr]\nq = {q}\nr = {r}\n[outer]\nsteps = 6\n",
+            neg(x),
+            neg(u)
+        )
+    };
+    let mut systems = vec![
+        box_system(
+            "[[1.0, 0.1], [0.0, 1.0]]",
+            "[[0.0], [0.1]]",
+            "5.0, 2.0",
+            "1.0",
+            "[[1.0, 0.0], [0.0, 1.0]]",
+            "[[1.0]]",
+        ),
+        box_system(
+            "[[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.8]]",
+            "[[0.0], [0.0], [0.2]]",
+            "4.0, 1.5, 1.0",
+            "1.0",
+            "[[1.0, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.1]]",
+            "[[0.5]]",
+        ),
+    ];
+    let mut rng = Rng::new(31);
+    for (n, m) in [(2, 1), (3, 1), (3, 2), (3, 1)] {
+        systems.push(ibt_tests::random_system_toml_reaching(&mut rng, n, m, m));
+    }
+    let (mut built, mut unreached) = (0, 0);
+    for text in &systems {
+        let Ok(sys) = System::from_toml(text, "reaching") else {
+            continue;
+        };
+        let d = Design::compute(&sys).unwrap_or_else(|e| panic!("{text}\n{e}"));
+        // (A random `A` can turn every facet of `Ωv` off the state axes.)
+        if (0..d.outer.rows()).any(|i| (d.outer.f().row(i) * &sys.b).amax() == 0.0) {
+            unreached += 1;
+        }
+        let e = Explicit::build(&sys, &d).unwrap_or_else(|e| panic!("{text}\n{e}"));
+        println!("{}", assert_law_is_online(text, &sys, &d, &e, 2000));
+        built += 1;
+    }
+    assert!(
+        built >= 5,
+        "only {built} of {} systems were stabilizable",
+        systems.len()
+    );
+    assert!(
+        unreached >= 2,
+        "only {unreached} systems have a facet of Ωv the input does not reach: \
+         not the case under test"
     );
 }
 

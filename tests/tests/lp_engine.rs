@@ -311,6 +311,64 @@ fn chebyshev_ball_of_a_needle() {
     assert!((r - 0.0063388346811023635).abs() <= 1e-9, "radius {r}");
 }
 
+/// A sliver region of a random 3-state system whose input reaches only the
+/// third state: three of its four rows nearly parallel. In the Chebyshev
+/// LP's dual, a ratio test that ignored a pivot of 7.3e-10 (below
+/// `PIVOT_TOL`) took a step of 3,903 across it, its basic (an artificial)
+/// to −2.8e-6, and phase one ended on a basis with a basic at −1: the
+/// answer failed verification, and the law's coverage check with it. The
+/// radius must be clarabel's on the same LP, and the ball inside every row.
+#[test]
+fn chebyshev_ball_of_a_sliver_with_three_nearly_parallel_rows() {
+    let f = DMatrix::from_row_slice(
+        4,
+        3,
+        &[
+            0.26384181123241274,
+            0.41897906428915654,
+            -0.868817611661379,
+            5.266395926778675e-13,
+            -1.0,
+            -1.9281038127467696e-12,
+            -0.23454258970335576,
+            -0.42195137109551345,
+            0.8757549965862939,
+            0.2330866845101825,
+            0.42209332087420687,
+            -0.8760752399066158,
+        ],
+    );
+    let g = DVector::from_vec(vec![
+        0.011705704266656684,
+        1.9190000000018108,
+        -0.012071557603039363,
+        0.01210080093316804,
+    ]);
+    let p = ibt::geometry::polytope::Polytope::new(f.clone(), g.clone()).unwrap();
+    let (centre, r) = p.chebyshev_ball().expect("the Chebyshev LP");
+    for i in 0..4 {
+        let slack = g[i] - f.row(i).dot(&centre.transpose()) - r * f.row(i).norm();
+        assert!(
+            slack >= -1e-12,
+            "row {i}: the ball leaves it by {:.2e}",
+            -slack
+        );
+    }
+    // max r s.t. f_i'x + ‖f_i‖ r ≤ g_i, by clarabel.
+    let a = DMatrix::from_fn(4, 4, |i, j| if j < 3 { f[(i, j)] } else { f.row(i).norm() });
+    let c = DVector::from_vec(vec![0.0, 0.0, 0.0, -1.0]);
+    let reference = solve_lp(&c, &a, &g, &DMatrix::zeros(0, 4), &DVector::zeros(0));
+    assert_eq!(
+        clarabel_status(reference.status, "sliver"),
+        LpStatus::Optimal
+    );
+    assert!(
+        (r - reference.x[3]).abs() <= 1e-9 * (1.0 + r),
+        "radius {r}, clarabel {}",
+        reference.x[3]
+    );
+}
+
 /// The LP behind a wrong redundancy decision: `max f0'y` over three rows
 /// and a relaxed copy of row 0. One row carries entries of 1e-14 beside
 /// O(1) ones; while those set the column scales, the engine answered

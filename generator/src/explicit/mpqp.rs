@@ -31,10 +31,13 @@ pub const TIGHT_TOL: f64 = 1e-9;
 pub const MULTIPLIER_TOL: f64 = 1e-10;
 /// `z₀` is the least-norm point of the cell's face (no inequality in its
 /// support) when the reduced gradient `N'W z₀` is below this, relative to
-/// `‖W z₀‖∞`: round-off of the exact QP.
+/// `‖W z₀‖∞` or to `‖W‖` times the size of `z` in the problem, whichever
+/// is larger: round-off of the exact QP.
 pub const STATIONARY_TOL: f64 = 1e-12;
 /// A region row whose coefficients are below this, relative to the sizes
-/// of the data that made it, is constant on the cell (module docs).
+/// of the data that made it, is constant on the cell (module docs); one
+/// whose data are below it relative to the problem's largest row is
+/// round-off.
 pub const ROW_ZERO_TOL: f64 = 1e-10;
 /// A region row cuts the domain when some vertex of the domain violates it
 /// by more than this (relative to the vertex's size); one that holds at
@@ -180,7 +183,13 @@ impl LeastNorm {
         let equalities = spanning_rows(&self.g, &self.equalities);
         let null = null_space(&self.g, &equalities, n);
         let b = -(null.transpose() * (&self.weight * z0));
-        let scale = (&self.weight * z0).amax();
+        let rhs = self.rhs(theta);
+        // Relative to `W`'s gradients at the problem's size too: `z₀` at
+        // the origin to round-off (2e-22) has a gradient of that size, all
+        // of it noise.
+        let scale = (&self.weight * z0)
+            .amax()
+            .max(self.weight.amax() * z_size(&self.g, &rhs));
         if null.ncols() == 0 || b.amax() <= STATIONARY_TOL * scale {
             return Ok(Support {
                 inequalities: Vec::new(),
@@ -188,7 +197,6 @@ impl LeastNorm {
             });
         }
         let b = &b / b.norm();
-        let rhs = self.rhs(theta);
         let tight: Vec<usize> = (0..self.g.nrows())
             .filter(|&i| {
                 !self.equalities.contains(&i)
@@ -363,26 +371,50 @@ impl LawRows<'_> {
     ) -> Vec<(DVector<f64>, f64)> {
         let gl = self.g * law - self.s;
         let go = self.h - self.g * offset;
-        // The sizes a row's terms are judged by: of `z` (the largest
-        // distance of a constraint from the origin) and of `θ` (the
+        // The sizes a row's terms are judged by: of `z` and of `θ` (the
         // domain's).
-        let z_scale = (0..self.g.nrows())
-            .map(|i| self.h[i].abs() / self.g.row(i).amax().max(f64::MIN_POSITIVE))
-            .fold(0.0, f64::max);
-        (0..self.g.nrows())
-            .filter(|i| !support.contains(i))
-            .filter(|&i| {
-                // A row whose θ-coefficients vanish to round-off (a face row
-                // that the support implies) holds on the whole domain;
-                // scaled to unit norm it would be a random cut.
-                let size = self.g.row(i).amax() * z_scale
+        let z_scale = z_size(self.g, self.h);
+        let size: Vec<f64> = (0..self.g.nrows())
+            .map(|i| {
+                self.g.row(i).amax() * z_scale
                     + self.s.row(i).amax() * theta_scale
-                    + self.h[i].abs();
-                gl.row(i).amax() * theta_scale > ROW_ZERO_TOL * size
+                    + self.h[i].abs()
             })
-            .map(|i| (gl.row(i).transpose(), go[i]))
+            .collect();
+        // A row whose data are all round-off next to the problem's largest
+        // (a facet of `Ωv` that holds the whole face: `0·w ≤ 0 + 9e-17·s`)
+        // is no row: judged by its own size, its round-off was a cut
+        // through the middle of the face.
+        let noise = ROW_ZERO_TOL * size.iter().copied().fold(0.0, f64::max);
+        (0..self.g.nrows())
+            .filter(|i| !support.contains(i) && size[*i] > noise)
+            .filter_map(|i| {
+                // A row whose θ-coefficients vanish to round-off (a face row
+                // that the support implies) is constant on the domain:
+                // scaled to unit norm it would be a random cut. Holding, it
+                // is left out; violated, the law is feasible nowhere, and
+                // the row `0 ≤ go < 0` says so.
+                if gl.row(i).amax() * theta_scale > ROW_ZERO_TOL * size[i] {
+                    Some((gl.row(i).transpose(), go[i]))
+                } else if go[i] < -ROW_ZERO_TOL * size[i] {
+                    Some((DVector::zeros(gl.ncols()), go[i]))
+                } else {
+                    None
+                }
+            })
             .collect()
     }
+}
+
+/// The size of `z` in the rows `G z ≤ rhs`: the largest distance of a
+/// constraint from the origin. A row without `z` (a facet of `Ωv` that `B`
+/// does not reach) bounds `θ` alone and says nothing of it; counted, its
+/// `|rhs|/0` made every size infinite and every row of a law negligible.
+fn z_size(g: &DMatrix<f64>, rhs: &DVector<f64>) -> f64 {
+    (0..g.nrows())
+        .filter(|&i| g.row(i).amax() > 0.0)
+        .map(|i| rhs[i].abs() / g.row(i).amax())
+        .fold(0.0, f64::max)
 }
 
 /// The polytope of `domain`'s rows and the rows `extra` that cut it (at
@@ -401,15 +433,22 @@ pub(super) fn region_of(
         .chain(extra)
         .enumerate()
         .filter(|(k, (f, g))| {
-            f.amax() > 0.0
-                && (*k < domain_rows
-                    || domain_vertices
-                        .iter()
-                        .any(|v| f.dot(v) - g > CUT_TOL * f.norm() * (1.0 + v.amax())))
+            if f.amax() == 0.0 {
+                // `0 ≤ g`: nothing, or nowhere.
+                return *g < 0.0;
+            }
+            *k < domain_rows
+                || domain_vertices
+                    .iter()
+                    .any(|v| f.dot(v) - g > CUT_TOL * f.norm() * (1.0 + v.amax()))
         })
         .map(|(_, (f, g))| {
             let norm = f.norm();
-            (f / norm, g / norm)
+            if norm == 0.0 {
+                (f, g)
+            } else {
+                (f / norm, g / norm)
+            }
         })
         .collect();
     let p = domain.dim();
@@ -479,10 +518,26 @@ pub fn explore(
         // A seed close to a facet can return the law of the region it was
         // stepped from, which holds it to round-off: the same region again,
         // not a new one. (Not holding it, it is handled below.)
-        let again = pieces.iter().any(|p| p.region.violation(&inside) < -margin);
-        if again && region.violation(&seed) <= margin {
-            continue;
-        }
+        let held = region.violation(&seed);
+        let region = match pieces
+            .iter()
+            .find(|p| p.region.violation(&inside) < -margin)
+        {
+            None => region,
+            Some(_) if held.abs() <= margin => continue,
+            // Holding the seed well beyond every piece, yet reaching into
+            // one: where the problem is degenerate, a second support with a
+            // region of its own, or a region that reaches over the crossed
+            // facet by round-off. Its part beyond that facet is new; the
+            // rest is found from further seeds, and an overlap left fails
+            // the volume check (and a wrong law the check against the
+            // online solver).
+            Some(_) if held < -margin => match &current.across {
+                Some((mid, normal)) => beyond(&region, mid, normal)?,
+                None => continue,
+            },
+            Some(_) => region,
+        };
         let minimal = region
             .minimal()
             .and_then(|m| hull::vertices(&m).map(|v| (m, v)));
@@ -599,6 +654,20 @@ pub fn explore(
         )));
     }
     Ok(pieces)
+}
+
+/// `region` cut to the side of the facet through `mid` with outward
+/// normal `normal` (of the region stepped from) that the step went to.
+fn beyond(
+    region: &Polytope,
+    mid: &DVector<f64>,
+    normal: &DVector<f64>,
+) -> Result<Polytope, ExplicitError> {
+    let cut = Polytope::new(
+        DMatrix::from_fn(1, normal.len(), |_, j| -normal[j]),
+        DVector::from_element(1, -normal.dot(mid)),
+    )?;
+    Ok(region.intersect(&cut)?)
 }
 
 /// The largest extent of the cell along a coordinate (two LPs each).

@@ -124,6 +124,8 @@ struct Revised<'a> {
     /// `b ≥ 0`.
     a: &'a [f64],
     b: &'a [f64],
+    /// `1 + ‖b‖∞`, the scale of the basics' feasibility.
+    b_size: f64,
     basis: Vec<usize>, // column index; `cols + i` is the artificial of row i
 }
 
@@ -178,8 +180,17 @@ impl Revised<'_> {
     /// Under Bland's rule (`bland`) the bound has no slack (`δ = 0`): the
     /// smallest ratio, ties to the smallest basic index, which is the rule
     /// whose termination is proven.
-    fn leaving(&self, pt: &Point, q: usize, bland: bool) -> Option<(usize, f64, DVector<f64>)> {
-        let w = pt.lu.solve(&self.column(q))?;
+    ///
+    /// The rows with `0 < w_i ≤ PIVOT_TOL` cannot leave, but a long step
+    /// moves their basics too: one the step would take below
+    /// `−FEAS_TOL·(1 + ‖b‖∞)` blocks the column ([`Leave::Blocked`]). Seen:
+    /// a step of 3,903 across a row with `w = 7.3e-10` took an artificial to
+    /// −2.8e-6, and phase one ended on a basis with a basic at −1 (the
+    /// Chebyshev LP of a sliver region of a 3-state system).
+    fn leaving(&self, pt: &Point, q: usize, bland: bool) -> Leave {
+        let Some(w) = pt.lu.solve(&self.column(q)) else {
+            return Leave::Blocked;
+        };
         // The bound uses the basics as they are: one already `δ` below zero
         // allows no step, so round-off never accumulates below `−δ`.
         let delta = if bland { 0.0 } else { HARRIS_TOL };
@@ -189,7 +200,7 @@ impl Revised<'_> {
             .fold(f64::INFINITY, f64::min)
             * (1.0 + 1e-12);
         if !bound.is_finite() {
-            return None;
+            return Leave::Unbounded;
         }
         let mut best: Option<usize> = None;
         for i in 0..self.rows {
@@ -208,7 +219,18 @@ impl Revised<'_> {
                 };
             }
         }
-        best.map(|i| (i, pt.x_b[i].max(0.0) / w[i], w))
+        let Some(r) = best else {
+            return Leave::Unbounded;
+        };
+        let step = pt.x_b[r].max(0.0) / w[r];
+        let floor = -FEAS_TOL * self.b_size;
+        let blocker = (0..self.rows)
+            .filter(|&i| w[i] > 0.0 && w[i] <= PIVOT_TOL && pt.x_b[i] - step * w[i] < floor)
+            .min_by(|&a, &b| (pt.x_b[a].max(0.0) / w[a]).total_cmp(&(pt.x_b[b].max(0.0) / w[b])));
+        match blocker {
+            Some(i) => Leave::BlockedBy(i, pt.x_b[i].max(0.0) / w[i]),
+            None => Leave::Row(r, step),
+        }
     }
 
     /// Simplex iterations for `cost` over the columns `allowed` admits.
@@ -222,6 +244,7 @@ impl Revised<'_> {
         let ncand = self.cols + self.rows;
         let mut in_basis = vec![false; ncand];
         let mut reduced = vec![0.0; ncand];
+        let mut blocked: Vec<usize> = Vec::new();
         let mut stall = 0;
         loop {
             let pt = self.factor(cost).ok_or(IterEnd::Singular)?;
@@ -238,18 +261,38 @@ impl Revised<'_> {
                     0.0
                 };
             }
-            // Dantzig's candidate.
-            let mut q = None;
-            let mut best = -opt_tol;
-            for (j, &d) in reduced.iter().enumerate() {
-                if d < best {
-                    best = d;
-                    q = Some(j);
+            // Dantzig's candidate (the first of the most negative), passing
+            // over the columns whose step is blocked.
+            blocked.clear();
+            let mut first_blocked = None;
+            let open = |j: usize, blocked: &[usize]| reduced[j] < -opt_tol && !blocked.contains(&j);
+            let choice = loop {
+                let Some(q) = (0..ncand)
+                    .filter(|&j| open(j, &blocked))
+                    .min_by(|&a, &b| reduced[a].total_cmp(&reduced[b]))
+                else {
+                    break None;
+                };
+                match self.leaving(&pt, q, false) {
+                    Leave::Blocked => blocked.push(q),
+                    Leave::BlockedBy(i, ratio) => {
+                        first_blocked.get_or_insert((q, Leave::Row(i, ratio)));
+                        blocked.push(q)
+                    }
+                    leave => break Some((q, leave)),
                 }
-            }
-            let Some(mut q) = q else { return Ok(pt) };
-            let mut leave = self.leaving(&pt, q, false);
-            if matches!(leave, Some((_, ratio, _)) if ratio <= FEAS_TOL) {
+            };
+            let choice = choice.or(first_blocked.take());
+            let Some((mut q, mut leave)) = choice else {
+                // Every improving column blocked: numerical trouble, for the
+                // perturbed re-solve.
+                return if blocked.is_empty() {
+                    Ok(pt)
+                } else {
+                    Err(IterEnd::Singular)
+                };
+            };
+            if matches!(leave, Leave::Row(_, ratio) if ratio <= FEAS_TOL) {
                 stall += 1;
                 if stall > STALL_LIMIT * (self.rows + 10) {
                     // Bland's rule cycling on round-off: give up, for the
@@ -259,16 +302,18 @@ impl Revised<'_> {
                 if stall > BLAND_AFTER * self.rows {
                     // A long run of degenerate steps: Bland's rule, under
                     // which the run cannot cycle.
-                    q = reduced
-                        .iter()
-                        .position(|&d| d < -opt_tol)
-                        .expect("a candidate exists");
-                    leave = self.leaving(&pt, q, true);
+                    if let Some((j, l)) = (0..ncand)
+                        .filter(|&j| open(j, &blocked))
+                        .map(|j| (j, self.leaving(&pt, j, true)))
+                        .find(|(_, l)| matches!(l, Leave::Row(..) | Leave::Unbounded))
+                    {
+                        (q, leave) = (j, l);
+                    }
                 }
             } else {
                 stall = 0;
             }
-            let Some((r, _, _)) = leave else {
+            let Leave::Row(r, _) = leave else {
                 return Err(IterEnd::Unbounded(q, Box::new(pt)));
             };
             if *budget == 0 {
@@ -278,6 +323,20 @@ impl Revised<'_> {
             self.basis[r] = q;
         }
     }
+}
+
+/// The ratio test's answer for an entering column.
+enum Leave {
+    /// The row that leaves, and the step.
+    Row(usize, f64),
+    /// No row bounds the step.
+    Unbounded,
+    /// The column could not be solved for in the basis.
+    Blocked,
+    /// The step would take the basic of this row, which cannot leave (its
+    /// pivot is below `PIVOT_TOL`), below zero; with the row's own ratio,
+    /// the step to pivot on it if no other column is open.
+    BlockedBy(usize, f64),
 }
 
 enum IterEnd {
@@ -323,6 +382,7 @@ pub fn solve_standard_with(a: &[f64], b: &[f64], c: &[f64], pricing: Pricing) ->
         cols,
         a: &sa,
         b: &perturbed,
+        b_size: 1.0 + sb.iter().fold(0.0_f64, |m, v| m.max(v.abs())),
         basis: (cols..cols + rows).collect(),
     };
     let mut budget = 50 * (rows + cols) + 1000;
