@@ -154,6 +154,19 @@ impl System {
                 format!("(A, B) is not stabilizable: the mode with eigenvalue {l} is uncontrollable and not stable"),
             ));
         }
+        // The inputs must act independently (DESIGN §3: the governor's `ũ`
+        // is unique only when `B'QgB ≻ 0`, and the extended tie-break needs
+        // `B` of full column rank); with the default `Qg = I` nothing else
+        // would say so, and the governor's QP had no unique answer.
+        if !positive_definite(&(b.transpose() * &b)) {
+            return Err(key_err(
+                "b",
+                format!(
+                    "must have full column rank (rank {} < {m} inputs): the governor's ũ would not be unique",
+                    b.rank(1e-12 * b.amax().max(f64::MIN_POSITIVE))
+                ),
+            ));
+        }
         let (q_gov, smoothing, rate, prefilter) = match root.get("governor") {
             None => (DMatrix::identity(n, n), None, None, None),
             Some(Value::Table(g)) => {

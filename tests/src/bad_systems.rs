@@ -181,6 +181,18 @@ pub const CASES: &[(&str, &str, &str, &str)] = &[
         "state.lowr",
     ),
     (
+        // Two inputs that act as one: with the default `Qg = I` the
+        // governor's `ũ` had no unique answer (the runtime's QP refused its
+        // singular Hessian at the first step).
+        "b rank deficient",
+        "b = [[0.0032], [0.08]]\n[state]\nlower = [-2.6, -3.0]\nupper = [2.6, 3.0]\n[input]\n\
+         lower = [-5.0]\nupper = [5.0]\n[lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\nr = [[0.1]]",
+        "b = [[0.0032, 0.0064], [0.08, 0.16]]\n[state]\nlower = [-2.6, -3.0]\nupper = [2.6, 3.0]\n\
+         [input]\nlower = [-5.0, -5.0]\nupper = [5.0, 5.0]\n[lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\n\
+         r = [[0.1, 0.0], [0.0, 0.1]]",
+        "b",
+    ),
+    (
         "max_facets zero",
         "steps = 10",
         "steps = 10\nmax_facets = 0",
