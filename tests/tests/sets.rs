@@ -400,7 +400,9 @@ fn vertex_walk_is_right_on_degenerate_polytopes() {
 /// The independent volume check holds for the reported volumes and fails
 /// for volumes 5% off on every shipped set, and for the volume the old
 /// vertex enumeration reported on the triple integrator at N = 10 (21.76
-/// for 75.39, with its certificates "ok").
+/// for 75.39, with its certificates "ok"); on a box, which the estimate's
+/// points all fall in (until its deviation had a floor, a random 2-state
+/// system whose `Ωo` is all of `X` failed with the right volume).
 #[test]
 fn volume_certificate_rejects_wrong_volumes() {
     use ibt::sets::certificate::volume;
@@ -415,6 +417,16 @@ fn volume_certificate_rejects_wrong_volumes() {
                 );
             }
         }
+    }
+    // A set that fills its box: every point of the estimate inside.
+    let b = Polytope::new(
+        DMatrix::from_row_slice(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]),
+        DVector::from_row_slice(&[3.0, 1.0, 2.0, 2.0]),
+    )
+    .unwrap();
+    assert!(volume("box", &b, 16.0).unwrap().ok, "a box: 4 × 4");
+    for wrong in [0.95 * 16.0, 1.05 * 16.0] {
+        assert!(!volume("box", &b, wrong).unwrap().ok, "a box: {wrong}");
     }
     let (mut sys, _) = ibt_tests::shipped("triple_integrator");
     sys.steps = 10;

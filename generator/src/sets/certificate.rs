@@ -247,7 +247,13 @@ pub fn volume(
         .count();
     let fraction = (inside as f64 / VOLUME_POINTS as f64).max(1.0 / VOLUME_POINTS as f64);
     let estimate = box_volume * fraction;
-    let sigma = box_volume * (fraction * (1.0 - fraction) / VOLUME_POINTS as f64).sqrt();
+    // The deviation with `f` at least one point from either end: a set
+    // that fills its box (an `Ωo` that is all of a box `X`) has every
+    // point inside, a deviation of 0 by the formula, and failed a volume
+    // that was exact.
+    let one = 1.0 / VOLUME_POINTS as f64;
+    let f = fraction.clamp(one, 1.0 - one);
+    let sigma = box_volume * (f * (1.0 - f) / VOLUME_POINTS as f64).sqrt();
     let margin = VOLUME_SIGMAS * sigma.max(f64::MIN_POSITIVE);
     Ok(Certificate {
         detail: Some(format!(
