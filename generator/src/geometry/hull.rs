@@ -303,7 +303,32 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
                         .find(|&u| (&out.vertices[u] - &w).amax() <= MERGE_TOL)
                 })
             });
-            if known.is_none() {
+            if let Some(u) = known {
+                // The same vertex, and its rows near the threshold are
+                // tight at it: where more than n rows nearly meet (within
+                // 1e-10, the quadrilateral sides of a prism whose polar
+                // came out as one simple vertex per side), the edges along
+                // them start at the probe across the tiny gap, whose
+                // vertex is this one. Leaving them out lost a facet of a
+                // six-point hull (its polar vertex reached only along
+                // those edges) and made the hull unbounded.
+                let added: Vec<usize> = tw
+                    .iter()
+                    .copied()
+                    .filter(|i| out.incidence[u].binary_search(i).is_err())
+                    .collect();
+                if !added.is_empty() {
+                    for &i in &added {
+                        by_row[i].push(u);
+                    }
+                    let mut united = out.incidence[u].clone();
+                    united.extend(added);
+                    united.sort_unstable();
+                    by_tight.insert(united.clone(), u);
+                    out.incidence[u] = united;
+                    queue.push_back(u);
+                }
+            } else {
                 if out.vertices.len() >= MAX_VERTICES {
                     return Err(PolytopeError::Numerical(format!(
                         "more than {MAX_VERTICES} vertices"
@@ -760,7 +785,7 @@ mod tests {
         );
     }
 
-    fn points(rows: &[[f64; 4]]) -> Vec<DVector<f64>> {
+    fn points<const N: usize>(rows: &[[f64; N]]) -> Vec<DVector<f64>> {
         rows.iter().map(|r| DVector::from_row_slice(r)).collect()
     }
 
@@ -992,6 +1017,48 @@ mod tests {
         assert!(
             (volume - qhull).abs() <= 1e-9 * qhull,
             "volume {volume:e}, qhull {qhull:e}"
+        );
+    }
+
+    /// A face of a random 4-state system's `Ωv` in its own frame: a
+    /// triangular prism whose three sides are planar to 1e-11 only. Their
+    /// polar vertices, four rows within 1e-10 of meeting, came out simple,
+    /// the edges toward the end facet `{0, 1, 2}` started across the gap,
+    /// and that facet was never reached: four rows, an unbounded "hull"
+    /// (the vertex LP over the face then found no piece). Independent
+    /// check: the prism's volume as three tetrahedra `0123`, `1234`, `2345`.
+    #[test]
+    fn a_prism_with_nearly_planar_sides_has_both_ends() {
+        let v = points(&[
+            [
+                -0.9971153057715515,
+                -0.02453094075723783,
+                -0.9999999999997726,
+            ],
+            [-0.9957914161510352, -0.976954570841615, 0.5171138327243625],
+            [-1.0000000000000002, 0.9970304550317675, 0.48209758349474896],
+            [0.998269217656029, -0.02156073426789895, -0.9994742475810767],
+            [0.9996973505929911, -0.9739842091633513, 0.5176396125939959],
+            [0.994940153673569, 0.9999999999999254, 0.4826232187705841],
+        ]);
+        let hrep = facets(&v).unwrap();
+        assert_eq!(hrep.f.nrows(), 5, "two ends and three sides");
+        for k in 0..v.len() {
+            let on = hrep.on_row.iter().filter(|on| on.contains(&k)).count();
+            assert_eq!(on, 3, "point {k} on {on} facets");
+            for i in 0..hrep.f.nrows() {
+                assert!(hrep.h[i] - hrep.f.row(i).dot(&v[k].transpose()) >= -1e-12);
+            }
+        }
+        let tetra = |a: usize, b: usize, c: usize, d: usize| {
+            let m = DMatrix::from_columns(&[&v[b] - &v[a], &v[c] - &v[a], &v[d] - &v[a]]);
+            m.determinant().abs() / 6.0
+        };
+        let prism = tetra(0, 1, 2, 3) + tetra(1, 2, 3, 4) + tetra(2, 3, 4, 5);
+        let volume = volume_of(&v).unwrap();
+        assert!(
+            (volume - prism).abs() <= 1e-9 * prism,
+            "volume {volume:e}, as three tetrahedra {prism:e}"
         );
     }
 }
