@@ -513,6 +513,65 @@ fn explicit_law_where_the_input_does_not_reach_every_state() {
     );
 }
 
+/// The largest slack, relative to `Ωv`'s extent, of a cell's row at the
+/// cell's points on it, over the rows whose points all lie on a facet of
+/// `Ωv` or `Ωo` (to `FACE_TOL`), and how many such rows there are.
+fn facet_row_misfit(d: &Design, p: &IbcPartition) -> (f64, usize) {
+    use ibt::explicit::ibc::FACE_TOL;
+    let sigma = ibt::geometry::hull::extent(&d.outer_vertices.vertices);
+    let (mut worst, mut rows) = (0.0f64, 0);
+    for cell in &p.cells {
+        let slacks = cell.region.scaled_slacks(&cell.vertices, &sigma);
+        for (r, on) in cell.on_row.iter().enumerate() {
+            let on_facet = |f: &DMatrix<f64>| {
+                (0..f.nrows()).any(|i| {
+                    on.iter().all(|&k| {
+                        (f.row(i).dot(&cell.vertices[k].transpose()) - 1.0).abs() <= FACE_TOL
+                    })
+                })
+            };
+            if on_facet(d.outer.f()) || on_facet(d.inner.f()) {
+                rows += 1;
+                worst = on
+                    .iter()
+                    .map(|&k| slacks[(r, k)].abs())
+                    .fold(worst, f64::max);
+            }
+        }
+    }
+    (worst, rows)
+}
+
+/// A cell's face on a facet of `Ωv` through nearly collinear points (three
+/// 4e-3 apart on a face 6 long, on a random 3-state system whose input
+/// reaches one state): the cell's row there is the facet's own, holding
+/// its points to round-off, on it and on every shipped system. (Fitted
+/// through the points, it came out tilted by 3e-5, two points 9e-10 off
+/// it, and the law failed to build: "the vertex-LP pieces cover 0 of
+/// 7.27e-7".) The law built is the online controller.
+#[test]
+fn cell_faces_on_facets_of_the_sets_hold_their_points() {
+    let text = ibt_tests::random_system_toml_reaching(&mut Rng::new(1), 3, 1, 1);
+    let sys = System::from_toml(&text, "needle").expect("a valid system");
+    let d = Design::compute(&sys).expect("the sets");
+    let mut systems = vec![("needle".to_string(), sys, d)];
+    for (name, sys) in shipped_systems() {
+        let d = Design::compute(&sys).expect("the sets");
+        systems.push((name, sys, d));
+    }
+    for (name, _, d) in &systems {
+        let (worst, rows) = facet_row_misfit(d, &partition(d));
+        assert!(rows > 0, "{name}: no cell face on a facet of the sets");
+        assert!(
+            worst <= 1e-12,
+            "{name}: a cell's row on a facet of the sets misses its points by {worst:.2e}"
+        );
+    }
+    let (_, sys, d) = &systems[0];
+    let e = Explicit::build(sys, d).unwrap_or_else(|e| panic!("{text}\n{e}"));
+    println!("{}", assert_law_is_online(&text, sys, d, &e, 2000));
+}
+
 /// The worst differences between the explicit law `e` and the online
 /// controller at `points`, from every region holding each point: raw
 /// (`|Δc|`, `‖Δκ‖∞/max|gu|`) and beyond the slope allowance (see

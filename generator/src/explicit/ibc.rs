@@ -9,9 +9,11 @@
 //! the cell ([`super::mpqp`]) with `c` fixed at its affine `c*(θ)`.
 
 use super::cayley::{ibc_cells, IbcCell};
+use super::law::FACET_RANK_TOL;
 use super::mpqp::LeastNorm;
 use super::{ExplicitError, Progress};
 use crate::geometry::affine::{self, Affine};
+use crate::geometry::hull;
 use crate::geometry::lattice::Lattice;
 use crate::geometry::polytope::Polytope;
 use nalgebra::{DMatrix, DVector};
@@ -80,7 +82,11 @@ pub fn ibc_partition_with(
     outer: &[DVector<f64>],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<IbcPartition, ExplicitError> {
-    let cells = ibc_cells(inner, outer)?;
+    let sigma = hull::extent(outer);
+    let cells = ibc_cells(inner, outer)?
+        .into_iter()
+        .map(|cell| on_exact_faces(cell, fo, fv, &sigma))
+        .collect::<Result<Vec<_>, _>>()?;
     progress(Progress::Stage {
         name: "IBC cells",
         items: cells.len(),
@@ -101,6 +107,68 @@ pub fn ibc_partition_with(
         pieces.extend(p?);
     }
     Ok(IbcPartition { cells, pieces })
+}
+
+/// `cell` with each row whose points span its hyperplane and all lie on a
+/// facet of `Ωv` or of `Ωo` replaced by that facet's row, oriented as the
+/// fitted one (points that span less do not fix the hyperplane: four
+/// points of a row of a vehicle model's cell lie on a facet of the sets
+/// that is not the row's, 0.5 apart in normal). The
+/// hull's rows are fitted to the cell's points, and through points nearly
+/// collinear on their face the fit's normal carries their round-off
+/// divided by the face's width: on a random 3-state system a cell's face
+/// on the facet `x₁ = −3.013` of `Ωv`, three points 4e-3 apart, came out
+/// tilted by 3e-5 with two of them 9e-10 off it, too few rows then held
+/// those vertices, and the cell's law could not be cut. The facet's own
+/// row, from which the vertices were computed, holds them to round-off.
+fn on_exact_faces(
+    mut cell: IbcCell,
+    fo: &DMatrix<f64>,
+    fv: &DMatrix<f64>,
+    sigma: &DVector<f64>,
+) -> Result<IbcCell, ExplicitError> {
+    let mut f = cell.region.f().clone();
+    let mut h = cell.region.g().clone();
+    for (r, on) in cell.on_row.iter().enumerate() {
+        let points: Vec<DVector<f64>> = on.iter().map(|&k| cell.vertices[k].clone()).collect();
+        if !spans_a_hyperplane(&points, sigma) {
+            continue;
+        }
+        let on_facet = |set: &DMatrix<f64>, i: usize| {
+            on.iter()
+                .all(|&k| (set.row(i).dot(&cell.vertices[k].transpose()) - 1.0).abs() <= FACE_TOL)
+        };
+        let facet = [fv, fo].into_iter().find_map(|set| {
+            (0..set.nrows())
+                .find(|&i| on_facet(set, i))
+                .map(|i| set.row(i))
+        });
+        let Some(row) = facet else {
+            continue; // a face between cells
+        };
+        let sign = if row.dot(&f.row(r)) < 0.0 { -1.0 } else { 1.0 };
+        let norm = row.norm();
+        f.row_mut(r).copy_from(&(row * (sign / norm)));
+        h[r] = sign / norm;
+    }
+    cell.region = Polytope::new(f, h)?;
+    Ok(cell)
+}
+
+/// Whether `points` span `n − 1` dimensions: their centred `(n−1)`-th
+/// singular value above [`FACET_RANK_TOL`] of the first, in coordinates
+/// scaled by `σ` (unit-free).
+fn spans_a_hyperplane(points: &[DVector<f64>], sigma: &DVector<f64>) -> bool {
+    let n = sigma.len();
+    if points.len() < n {
+        return false;
+    }
+    let scaled: Vec<DVector<f64>> = points.iter().map(|p| p.component_div(sigma)).collect();
+    let mean = scaled.iter().fold(DVector::zeros(n), |s, p| s + p) / scaled.len() as f64;
+    let centred = DMatrix::from_fn(scaled.len(), n, |k, j| scaled[k][j] - mean[j]);
+    let mut sv: Vec<f64> = centred.singular_values().iter().copied().collect();
+    sv.sort_by(|a, b| b.total_cmp(a));
+    n == 1 || sv.get(n - 2).is_some_and(|&s| s > FACET_RANK_TOL * sv[0])
 }
 
 /// The pieces of cell `k`: the whole cell where `ρ` is unique, else the
