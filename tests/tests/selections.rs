@@ -127,36 +127,46 @@ fn lp_selections_match_clarabel() {
     }
 }
 
-/// The second stage of (17) in closed form. The paper's double integrator
-/// driven by two identical actuators (`B = [b b]`, each `|w_i| ≤ 2.5`): at
-/// `y = s·A⁻¹b`, `A y + B w = b(s + w1 + w2)`, so `λ* = 0` on the whole
-/// segment `w1 + w2 = −s`, and the least-norm point splits it evenly,
-/// `w1 = w2 = −s/2`. (The LP alone returns an end of the segment.)
+/// The second stage of (17) in closed form. With `A = B = I`,
+/// `Ωv = [−2, 2]²` and `U = [−1, 1]²`, at the vertex-LP point `y = (2, t)`
+/// the first coordinate binds: `2 + w1 ≥ 1` gives `λ* = 1/2` at
+/// `w1 = −1`, and leaves `w2` anywhere in `[max(−1, −1 − t), min(1, 1 − t)]`
+/// (`|t + w2| ≤ 1`); the least-norm point is `w2 = 0` for `|t| ≤ 1` and the
+/// end nearest 0 beyond. (The LP alone may return any point of it.)
+/// This replaces a double integrator with two identical actuators, whose
+/// `B` of rank 1 the system file now refuses (DESIGN.md §3: the governor's
+/// `ũ` is unique only for `B` of full column rank).
 #[test]
 fn vertex_second_stage_takes_the_least_norm_input() {
-    let sys = System::from_toml(
-        "a = [[1.0, 0.08], [0.0, 1.0]]\nb = [[0.0032, 0.0032], [0.08, 0.08]]\n\
-         [state]\nlower = [-2.6, -3.0]\nupper = [2.6, 3.0]\n\
-         [input]\nlower = [-2.5, -2.5]\nupper = [2.5, 2.5]\n\
-         [lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\nr = [[0.1, 0.0], [0.0, 0.1]]\n[outer]\nsteps = 10\n",
-        "twin_actuators",
-    )
-    .unwrap();
-    let d = Design::compute(&sys).unwrap();
-    let ctl = OnlineController::new(
-        d.controller_data(&sys),
-        Mode::Standard,
-        AlphaPolicy::Smallest,
-    );
-    let a_inv = sys.a.clone().try_inverse().unwrap();
-    let b = sys.b.column(0).into_owned();
-    for s in [-4.0, -2.5, -1.0, -0.3, 0.2, 1.5, 3.0, 4.5] {
-        let y = &a_inv * &b * s;
-        assert!(d.outer.contains_point(&y), "y = {y} outside Ωv");
-        let w = ctl.vertex_input(&y).unwrap();
+    use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
+    let square = |half: f64| {
+        let h = 1.0 / half;
+        NormalizedPolytope::new(
+            Matrix::from_row_major(4, 2, vec![h, 0.0, -h, 0.0, 0.0, h, 0.0, -h]).unwrap(),
+        )
+    };
+    let identity = Matrix::from_row_major(2, 2, vec![1.0, 0.0, 0.0, 1.0]).unwrap();
+    let data = ControllerData {
+        a: identity.clone(),
+        b: identity.clone(),
+        k: Matrix::from_row_major(2, 2, vec![0.5, 0.0, 0.0, 0.5]).unwrap(),
+        outer: square(2.0),
+        inner: square(1.0),
+        fu: Matrix::from_row_major(4, 2, vec![1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap(),
+        gu: vec![1.0; 4],
+        qg: identity,
+    };
+    let ctl = OnlineController::new(data, Mode::Standard, AlphaPolicy::Smallest);
+    for t in [-1.8, -1.0, -0.4, 0.0, 0.7, 1.0, 1.5] {
+        let w = ctl.vertex_input(&DVector::from_vec(vec![2.0, t])).unwrap();
+        let w2 = if t.abs() <= 1.0 {
+            0.0
+        } else {
+            -t.signum() * (t.abs() - 1.0)
+        };
         assert!(
-            (w[0] + s / 2.0).abs() <= 1e-9 && (w[1] + s / 2.0).abs() <= 1e-9,
-            "s = {s}: w = {w}, expected both −s/2"
+            (w[0] + 1.0).abs() <= 1e-9 && (w[1] - w2).abs() <= 1e-9,
+            "t = {t}: w = {w}, expected (−1, {w2})"
         );
     }
 }
