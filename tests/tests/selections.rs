@@ -127,6 +127,30 @@ fn lp_selections_match_clarabel() {
     }
 }
 
+/// The standard online controller of `A = a·I`, `B = I`, `K = k·I` in
+/// the plane, `Ωv = [−2, 2]²`, `Ωo = [−1, 1]²`, `U = [−1, 1]²`, `Qg = I`.
+fn boxes(a: f64, k: f64) -> OnlineController {
+    use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
+    let square = |half: f64| {
+        let h = 1.0 / half;
+        NormalizedPolytope::new(
+            Matrix::from_row_major(4, 2, vec![h, 0.0, -h, 0.0, 0.0, h, 0.0, -h]).unwrap(),
+        )
+    };
+    let diagonal = |d: f64| Matrix::from_row_major(2, 2, vec![d, 0.0, 0.0, d]).unwrap();
+    let data = ControllerData {
+        a: diagonal(a),
+        b: diagonal(1.0),
+        k: diagonal(k),
+        outer: square(2.0),
+        inner: square(1.0),
+        fu: Matrix::from_row_major(4, 2, vec![1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap(),
+        gu: vec![1.0; 4],
+        qg: diagonal(1.0),
+    };
+    OnlineController::new(data, Mode::Standard, AlphaPolicy::Smallest)
+}
+
 /// The second stage of (17) in closed form. With `A = B = I`,
 /// `Ωv = [−2, 2]²` and `U = [−1, 1]²`, at the vertex-LP point `y = (2, t)`
 /// the first coordinate binds: `2 + w1 ≥ 1` gives `λ* = 1/2` at
@@ -138,25 +162,7 @@ fn lp_selections_match_clarabel() {
 /// `ũ` is unique only for `B` of full column rank).
 #[test]
 fn vertex_second_stage_takes_the_least_norm_input() {
-    use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
-    let square = |half: f64| {
-        let h = 1.0 / half;
-        NormalizedPolytope::new(
-            Matrix::from_row_major(4, 2, vec![h, 0.0, -h, 0.0, 0.0, h, 0.0, -h]).unwrap(),
-        )
-    };
-    let identity = Matrix::from_row_major(2, 2, vec![1.0, 0.0, 0.0, 1.0]).unwrap();
-    let data = ControllerData {
-        a: identity.clone(),
-        b: identity.clone(),
-        k: Matrix::from_row_major(2, 2, vec![0.5, 0.0, 0.0, 0.5]).unwrap(),
-        outer: square(2.0),
-        inner: square(1.0),
-        fu: Matrix::from_row_major(4, 2, vec![1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap(),
-        gu: vec![1.0; 4],
-        qg: identity,
-    };
-    let ctl = OnlineController::new(data, Mode::Standard, AlphaPolicy::Smallest);
+    let ctl = boxes(1.0, 0.5);
     for t in [-1.8, -1.0, -0.4, 0.0, 0.7, 1.0, 1.5] {
         let w = ctl.vertex_input(&DVector::from_vec(vec![2.0, t])).unwrap();
         let w2 = if t.abs() <= 1.0 {
@@ -178,25 +184,7 @@ fn vertex_second_stage_takes_the_least_norm_input() {
 /// returns an end of that segment.)
 #[test]
 fn ibc_second_stage_takes_the_least_norm_split() {
-    use ibt_runtime::{ControllerData, Matrix, NormalizedPolytope};
-    let square = |half: f64| {
-        let h = 1.0 / half;
-        NormalizedPolytope::new(
-            Matrix::from_row_major(4, 2, vec![h, 0.0, -h, 0.0, 0.0, h, 0.0, -h]).unwrap(),
-        )
-    };
-    let identity = Matrix::from_row_major(2, 2, vec![1.0, 0.0, 0.0, 1.0]).unwrap();
-    let data = ControllerData {
-        a: Matrix::from_row_major(2, 2, vec![0.5, 0.0, 0.0, 0.5]).unwrap(),
-        b: identity.clone(),
-        k: Matrix::from_row_major(2, 2, vec![0.2, 0.0, 0.0, 0.2]).unwrap(),
-        outer: square(2.0),
-        inner: square(1.0),
-        fu: Matrix::from_row_major(4, 2, vec![1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]).unwrap(),
-        gu: vec![1.0; 4],
-        qg: identity,
-    };
-    let ctl = OnlineController::new(data, Mode::Standard, AlphaPolicy::Smallest);
+    let ctl = boxes(0.5, 0.2);
     for t in [-0.5, -0.3, 0.0, 0.2, 0.5] {
         let (c, rho) = ctl.ibc(&DVector::from_vec(vec![1.5, t])).unwrap();
         assert!((c - 0.5).abs() <= 1e-12, "t = {t}: c = {c}");
