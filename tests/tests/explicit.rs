@@ -515,8 +515,9 @@ fn explicit_law_where_the_input_does_not_reach_every_state() {
 
 /// The largest slack, relative to `Ωv`'s extent, of a cell's row at the
 /// cell's points on it, over the rows whose points all lie on a facet of
-/// `Ωv` or `Ωo` (to `FACE_TOL`), and how many such rows there are.
-fn facet_row_misfit(d: &Design, p: &IbcPartition) -> (f64, usize) {
+/// `Ωv` or `Ωo` (to `FACE_TOL`) or are exactly `n` (which fix a plane),
+/// and how many such rows there are.
+fn exact_row_misfit(d: &Design, p: &IbcPartition) -> (f64, usize) {
     use ibt::explicit::ibc::FACE_TOL;
     let sigma = ibt::geometry::hull::extent(&d.outer_vertices.vertices);
     let (mut worst, mut rows) = (0.0f64, 0);
@@ -530,7 +531,7 @@ fn facet_row_misfit(d: &Design, p: &IbcPartition) -> (f64, usize) {
                     })
                 })
             };
-            if on_facet(d.outer.f()) || on_facet(d.inner.f()) {
+            if on_facet(d.outer.f()) || on_facet(d.inner.f()) || on.len() == cell.region.dim() {
                 rows += 1;
                 worst = on
                     .iter()
@@ -545,10 +546,11 @@ fn facet_row_misfit(d: &Design, p: &IbcPartition) -> (f64, usize) {
 /// A cell's face on a facet of `Ωv` through nearly collinear points (three
 /// 4e-3 apart on a face 6 long, on a random 3-state system whose input
 /// reaches one state): the cell's row there is the facet's own, holding
-/// its points to round-off, on it and on every shipped system. (Fitted
-/// through the points, it came out tilted by 3e-5, two points 9e-10 off
-/// it, and the law failed to build: "the vertex-LP pieces cover 0 of
-/// 7.27e-7".) The law built is the online controller.
+/// its points to round-off, on it and on every shipped system; so does a
+/// row through exactly `n` points. (The hull's row came out tilted by
+/// 3e-5, two points 9e-10 off it, and the law failed to build: "the
+/// vertex-LP pieces cover 0 of 7.27e-7".) The law built is the online
+/// controller.
 #[test]
 fn cell_faces_on_facets_of_the_sets_hold_their_points() {
     let text = ibt_tests::random_system_toml_reaching(&mut Rng::new(1), 3, 1, 1);
@@ -560,11 +562,14 @@ fn cell_faces_on_facets_of_the_sets_hold_their_points() {
         systems.push((name, sys, d));
     }
     for (name, _, d) in &systems {
-        let (worst, rows) = facet_row_misfit(d, &partition(d));
-        assert!(rows > 0, "{name}: no cell face on a facet of the sets");
+        let (worst, rows) = exact_row_misfit(d, &partition(d));
+        assert!(
+            rows > 0,
+            "{name}: no cell face on a facet of the sets or of n points"
+        );
         assert!(
             worst <= 1e-12,
-            "{name}: a cell's row on a facet of the sets misses its points by {worst:.2e}"
+            "{name}: a cell's row on a facet of the sets or through n points misses them by {worst:.2e}"
         );
     }
     let (_, sys, d) = &systems[0];

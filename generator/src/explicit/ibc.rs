@@ -109,18 +109,21 @@ pub fn ibc_partition_with(
     Ok(IbcPartition { cells, pieces })
 }
 
-/// `cell` with each row whose points span its hyperplane and all lie on a
-/// facet of `Ωv` or of `Ωo` replaced by that facet's row, oriented as the
-/// fitted one (points that span less do not fix the hyperplane: four
+/// `cell` with each row refitted to the points on it, where they span
+/// its hyperplane: the facet's own row where they all lie on a facet of
+/// `Ωv` or of `Ωo`, else the plane through them (least squares in
+/// coordinates scaled by `σ`), oriented as the hull's row. The hull's
+/// rows come from its polar and carry their points' round-off divided by
+/// the face's width: on a random 3-state system a cell's face on the
+/// facet `x₁ = −3.013` of `Ωv`, three points 4e-3 apart, came out tilted
+/// by 3e-5 with two of them 9e-10 off it; on a 4-state one, a face of
+/// exactly four points missed two by 1.4e-10. Too few rows then held those
+/// vertices, and the cell's law could not be cut (or was cut with the
+/// wrong volume). The facet's own row, from which the vertices were
+/// computed, holds them to round-off, and a plane through `n` points holds
+/// them exactly. Points that span less do not fix the hyperplane (four
 /// points of a row of a vehicle model's cell lie on a facet of the sets
-/// that is not the row's, 0.5 apart in normal). The
-/// hull's rows are fitted to the cell's points, and through points nearly
-/// collinear on their face the fit's normal carries their round-off
-/// divided by the face's width: on a random 3-state system a cell's face
-/// on the facet `x₁ = −3.013` of `Ωv`, three points 4e-3 apart, came out
-/// tilted by 3e-5 with two of them 9e-10 off it, too few rows then held
-/// those vertices, and the cell's law could not be cut. The facet's own
-/// row, from which the vertices were computed, holds them to round-off.
+/// that is not the row's, 0.5 apart in normal): the row is kept.
 fn on_exact_faces(
     mut cell: IbcCell,
     fo: &DMatrix<f64>,
@@ -131,44 +134,63 @@ fn on_exact_faces(
     let mut h = cell.region.g().clone();
     for (r, on) in cell.on_row.iter().enumerate() {
         let points: Vec<DVector<f64>> = on.iter().map(|&k| cell.vertices[k].clone()).collect();
-        if !spans_a_hyperplane(&points, sigma) {
+        let Some((plane, offset)) = plane_through(&points, sigma) else {
             continue;
-        }
+        };
         let on_facet = |set: &DMatrix<f64>, i: usize| {
-            on.iter()
-                .all(|&k| (set.row(i).dot(&cell.vertices[k].transpose()) - 1.0).abs() <= FACE_TOL)
+            points
+                .iter()
+                .all(|p| (set.row(i).dot(&p.transpose()) - 1.0).abs() <= FACE_TOL)
         };
         let facet = [fv, fo].into_iter().find_map(|set| {
             (0..set.nrows())
                 .find(|&i| on_facet(set, i))
-                .map(|i| set.row(i))
+                .map(|i| set.row(i).transpose())
         });
-        let Some(row) = facet else {
-            continue; // a face between cells
+        let (row, rhs) = match facet {
+            Some(row) => {
+                let norm = row.norm();
+                (row / norm, 1.0 / norm)
+            }
+            None => (plane, offset),
         };
-        let sign = if row.dot(&f.row(r)) < 0.0 { -1.0 } else { 1.0 };
-        let norm = row.norm();
-        f.row_mut(r).copy_from(&(row * (sign / norm)));
-        h[r] = sign / norm;
+        let sign = if row.dot(&f.row(r).transpose()) < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        f.row_mut(r).copy_from(&(row.transpose() * sign));
+        h[r] = rhs * sign;
     }
     cell.region = Polytope::new(f, h)?;
     Ok(cell)
 }
 
-/// Whether `points` span `n − 1` dimensions: their centred `(n−1)`-th
-/// singular value above [`FACET_RANK_TOL`] of the first, in coordinates
-/// scaled by `σ` (unit-free).
-fn spans_a_hyperplane(points: &[DVector<f64>], sigma: &DVector<f64>) -> bool {
+/// The hyperplane `a'x = b` (`‖a‖ = 1`) through `points` in the least-
+/// squares sense in coordinates scaled by `σ` (unit-free), if they span
+/// `n − 1` dimensions: their centred `(n−1)`-th singular value above
+/// [`FACET_RANK_TOL`] of the first.
+fn plane_through(points: &[DVector<f64>], sigma: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
     let n = sigma.len();
-    if points.len() < n {
-        return false;
+    if points.len() < n || n < 2 {
+        return None;
     }
     let scaled: Vec<DVector<f64>> = points.iter().map(|p| p.component_div(sigma)).collect();
     let mean = scaled.iter().fold(DVector::zeros(n), |s, p| s + p) / scaled.len() as f64;
     let centred = DMatrix::from_fn(scaled.len(), n, |k, j| scaled[k][j] - mean[j]);
-    let mut sv: Vec<f64> = centred.singular_values().iter().copied().collect();
-    sv.sort_by(|a, b| b.total_cmp(a));
-    n == 1 || sv.get(n - 2).is_some_and(|&s| s > FACET_RANK_TOL * sv[0])
+    let svd = centred.svd(false, true);
+    let v_t = svd.v_t?;
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let sv = |k: usize| svd.singular_values[order[k]];
+    if order.len() < n || sv(n - 2) <= FACET_RANK_TOL * sv(0) {
+        return None;
+    }
+    // â'x̂ = â'm̂ in scaled coordinates is (â ⊘ σ)'x = â'm̂.
+    let a_hat = v_t.row(order[n - 1]).transpose();
+    let a = a_hat.component_div(sigma);
+    let norm = a.norm();
+    Some((a / norm, a_hat.dot(&mean) / norm))
 }
 
 /// The pieces of cell `k`: the whole cell where `ρ` is unique, else the
