@@ -4,6 +4,7 @@
 //! contain the origin in its interior``.
 
 use crate::geometry::polytope::{Polytope, PolytopeError};
+use crate::sets::design::half_extent;
 use ibt_runtime::control::Prefilter;
 use nalgebra::{Complex, DMatrix};
 use std::path::Path;
@@ -20,6 +21,9 @@ pub const PD_TOL: f64 = 1e-12;
 /// runaway recursion stops in seconds with a message instead of filling the
 /// memory.
 pub const DEFAULT_MAX_FACETS: usize = 20_000;
+/// `B` (in the units of [`half_extent`]) has full column rank when its
+/// smallest singular value is above this, relative to its largest.
+pub const B_RANK_TOL: f64 = 1e-12;
 
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SystemError {
@@ -148,7 +152,21 @@ impl System {
             }
             Some(_) => return Err(key_err("outer.steps", "must be an integer ≥ 1")),
         };
-        if let Some(l) = unstabilizable_mode(&a, &b) {
+        // Both rank tests in the units where `X` and `U` are about unit
+        // boxes (`x = Dx x̂`, `u = Du û`): a tolerance on the raw numbers
+        // called a random system unstabilizable, or its `B` rank
+        // deficient, in other units only.
+        let (a_hat, b_hat) = match (half_extent(&state), half_extent(&input)) {
+            (Ok(dx), Ok(du)) => {
+                let dx_inv = DMatrix::from_diagonal(&dx.map(|e| 1.0 / e));
+                (
+                    &dx_inv * &a * DMatrix::from_diagonal(&dx),
+                    &dx_inv * &b * DMatrix::from_diagonal(&du),
+                )
+            }
+            _ => (a.clone(), b.clone()),
+        };
+        if let Some(l) = unstabilizable_mode(&a_hat, &b_hat) {
             return Err(key_err(
                 "a, b",
                 format!("(A, B) is not stabilizable: the mode with eigenvalue {l} is uncontrollable and not stable"),
@@ -158,16 +176,17 @@ impl System {
         // is unique only when `B'QgB ≻ 0`, and the extended tie-break needs
         // `B` of full column rank); with the default `Qg = I` nothing else
         // would say so, and the governor's QP had no unique answer.
-        if !positive_definite(&(b.transpose() * &b)) {
+        let sv = b_hat.singular_values();
+        let rank = sv.iter().filter(|&&s| s > B_RANK_TOL * sv.max()).count();
+        if rank < m {
             return Err(key_err(
                 "b",
                 format!(
-                    "must have full column rank (rank {} < {m} inputs): the governor's ũ would not be unique",
-                    b.rank(1e-12 * b.amax().max(f64::MIN_POSITIVE))
+                    "must have full column rank (rank {rank} < {m} inputs): the governor's ũ would not be unique"
                 ),
             ));
         }
-        let (q_gov, smoothing, rate, prefilter) = match root.get("governor") {
+        let governed = match root.get("governor") {
             None => (DMatrix::identity(n, n), None, None, None),
             Some(Value::Table(g)) => {
                 only_keys(g, "governor.", &["q", "smoothing", "rate", "prefilter"])?;
@@ -203,6 +222,17 @@ impl System {
             }
             Some(_) => return Err(key_err("governor", "must be a table")),
         };
+        let (q_gov, smoothing, rate, prefilter) = governed;
+        // What the runtime's governor factorizes: with the default `Qg = I`
+        // in units where the inputs' effects differ by 1e12 and more, `B'B`
+        // is singular in floating point though `B` has full rank.
+        if !positive_definite(&(b.transpose() * &q_gov * &b)) {
+            return Err(key_err(
+                "governor.q",
+                "B'QgB is not positive definite in these units (the default Qg is the identity): \
+                 give [governor] q, e.g. q = \"lqr\", which does not depend on units",
+            ));
+        }
         Ok(System {
             name,
             a,

@@ -193,6 +193,19 @@ pub const CASES: &[(&str, &str, &str, &str)] = &[
         "b",
     ),
     (
+        // Full rank and well conditioned in the units of `X` and `U`, but
+        // with the default `Qg = I` in units where the two inputs' effects
+        // differ by 1e7 (`B'B` by 1e14) the runtime's governor refused
+        // `B'B` at the first step.
+        "default governor weight singular in these units",
+        "b = [[0.0032], [0.08]]\n[state]\nlower = [-2.6, -3.0]\nupper = [2.6, 3.0]\n[input]\n\
+         lower = [-5.0]\nupper = [5.0]\n[lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\nr = [[0.1]]",
+        "b = [[1.0, 0.0], [0.0, 1e-7]]\n[state]\nlower = [-2.6, -3e-7]\nupper = [2.6, 3e-7]\n\
+         [input]\nlower = [-5.0, -5.0]\nupper = [5.0, 5.0]\n[lqr]\nq = [[1.0, 0.0], [0.0, 1.0]]\n\
+         r = [[0.1, 0.0], [0.0, 0.1]]",
+        "governor.q",
+    ),
+    (
         "max_facets zero",
         "steps = 10",
         "steps = 10\nmax_facets = 0",

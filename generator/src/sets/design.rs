@@ -206,6 +206,25 @@ pub fn to_dvector(v: &[f64]) -> DVector<f64> {
     DVector::from_column_slice(v)
 }
 
+/// The half extent of `p` along each coordinate, rounded to a power of
+/// two (an exact scaling): the unit of that coordinate in which `p` is
+/// about the unit box.
+pub fn half_extent(p: &Polytope) -> Result<DVector<f64>, PolytopeError> {
+    let n = p.dim();
+    let mut e = DVector::zeros(n);
+    for i in 0..n {
+        let mut d = DVector::zeros(n);
+        d[i] = 1.0;
+        let hi = p.support(&d)?;
+        let lo = p.support(&-&d)?;
+        match (hi, lo) {
+            (Support::Finite(h), Support::Finite(l)) => e[i] = pow2(0.5 * (h + l)),
+            _ => return Err(PolytopeError::Unbounded),
+        }
+    }
+    Ok(e)
+}
+
 /// Coordinates in which `X` and `U` have unit size: `x = Dx x̂`, `u = Du û`
 /// with `Dx`, `Du` diagonal, each entry the power of two nearest the half
 /// extent of `X` (`U`) along that axis. Every tolerance of the geometry is
@@ -224,21 +243,6 @@ pub struct Scaling {
 
 impl Scaling {
     pub fn of(sys: &System) -> Result<Scaling, PolytopeError> {
-        let half_extent = |p: &Polytope| -> Result<DVector<f64>, PolytopeError> {
-            let n = p.dim();
-            let mut e = DVector::zeros(n);
-            for i in 0..n {
-                let mut d = DVector::zeros(n);
-                d[i] = 1.0;
-                let hi = p.support(&d)?;
-                let lo = p.support(&-&d)?;
-                match (hi, lo) {
-                    (Support::Finite(h), Support::Finite(l)) => e[i] = pow2(0.5 * (h + l)),
-                    _ => return Err(PolytopeError::Unbounded),
-                }
-            }
-            Ok(e)
-        };
         let dx = half_extent(&sys.state)?;
         let du = half_extent(&sys.input)?;
         let q = DMatrix::from_diagonal(&dx) * &sys.q_lqr * DMatrix::from_diagonal(&dx);
