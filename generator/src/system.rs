@@ -174,8 +174,8 @@ impl System {
         }
         // The inputs must act independently (DESIGN §3: the governor's `ũ`
         // is unique only when `B'QgB ≻ 0`, and the extended tie-break needs
-        // `B` of full column rank); with the default `Qg = I` nothing else
-        // would say so, and the governor's QP had no unique answer.
+        // `B` of full column rank): a random system with two inputs acting
+        // as one was accepted, and the governor's QP had no unique answer.
         let sv = b_hat.singular_values();
         let rank = sv.iter().filter(|&&s| s > B_RANK_TOL * sv.max()).count();
         if rank < m {
@@ -186,7 +186,7 @@ impl System {
                 ),
             ));
         }
-        let governed = match root.get("governor") {
+        let (q_gov, smoothing, rate, prefilter) = match root.get("governor") {
             None => (DMatrix::identity(n, n), None, None, None),
             Some(Value::Table(g)) => {
                 only_keys(g, "governor.", &["q", "smoothing", "rate", "prefilter"])?;
@@ -222,10 +222,10 @@ impl System {
             }
             Some(_) => return Err(key_err("governor", "must be a table")),
         };
-        let (q_gov, smoothing, rate, prefilter) = governed;
         // What the runtime's governor factorizes: with the default `Qg = I`
-        // in units where the inputs' effects differ by 1e12 and more, `B'B`
-        // is singular in floating point though `B` has full rank.
+        // in units where the inputs' effects differ by 1e6 and more (`B'B`
+        // by 1e12), `B'B` is singular in floating point though `B` has full
+        // rank.
         if !positive_definite(&(b.transpose() * &q_gov * &b)) {
             return Err(key_err(
                 "governor.q",
