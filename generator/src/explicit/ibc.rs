@@ -9,7 +9,7 @@
 //! the cell ([`super::mpqp`]) with `c` fixed at its affine `c*(θ)`.
 
 use super::cayley::{ibc_cells, IbcCell};
-use super::law::FACET_RANK_TOL;
+use super::law::plane_through;
 use super::mpqp::LeastNorm;
 use super::{ExplicitError, Progress};
 use crate::geometry::affine::{self, Affine};
@@ -164,33 +164,6 @@ fn on_exact_faces(
     }
     cell.region = Polytope::new(f, h)?;
     Ok(cell)
-}
-
-/// The hyperplane `a'x = b` (`‖a‖ = 1`) through `points` in the least-
-/// squares sense in coordinates scaled by `σ` (unit-free), if they span
-/// `n − 1` dimensions: their centred `(n−1)`-th singular value above
-/// [`FACET_RANK_TOL`] of the first.
-fn plane_through(points: &[DVector<f64>], sigma: &DVector<f64>) -> Option<(DVector<f64>, f64)> {
-    let n = sigma.len();
-    if points.len() < n || n < 2 {
-        return None;
-    }
-    let scaled: Vec<DVector<f64>> = points.iter().map(|p| p.component_div(sigma)).collect();
-    let mean = scaled.iter().fold(DVector::zeros(n), |s, p| s + p) / scaled.len() as f64;
-    let centred = DMatrix::from_fn(scaled.len(), n, |k, j| scaled[k][j] - mean[j]);
-    let svd = centred.svd(false, true);
-    let v_t = svd.v_t?;
-    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
-    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
-    let sv = |k: usize| svd.singular_values[order[k]];
-    if order.len() < n || sv(n - 2) <= FACET_RANK_TOL * sv(0) {
-        return None;
-    }
-    // â'x̂ = â'm̂ in scaled coordinates is (â ⊘ σ)'x = â'm̂.
-    let a_hat = v_t.row(order[n - 1]).transpose();
-    let a = a_hat.component_div(sigma);
-    let norm = a.norm();
-    Some((a / norm, a_hat.dot(&mean) / norm))
 }
 
 /// The pieces of cell `k`: the whole cell where `ρ` is unique, else the

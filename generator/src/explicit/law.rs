@@ -441,8 +441,6 @@ fn facets_through(
     sigma: &DVector<f64>,
 ) -> Option<(Polytope, Vec<Vec<usize>>)> {
     let n = piece.region.dim();
-    // Rank tests and fits in coordinates scaled by σ (unit-free).
-    let scaled: Vec<DVector<f64>> = vertices.iter().map(|v| v.component_div(sigma)).collect();
     let mut ids: Vec<usize> = incidence.iter().flatten().copied().collect();
     ids.sort_unstable();
     ids.dedup();
@@ -452,33 +450,15 @@ fn facets_through(
         let on: Vec<usize> = (0..vertices.len())
             .filter(|&k| incidence[k].contains(&id))
             .collect();
-        if on.len() < n {
-            continue;
-        }
-        let mean = on.iter().fold(DVector::zeros(n), |s, &k| s + &scaled[k]) / on.len() as f64;
-        let centred = DMatrix::from_fn(on.len(), n, |r, j| scaled[on[r]][j] - mean[j]);
-        let svd = centred.svd(false, true);
-        let v_t = svd.v_t?;
-        let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
-        order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
-        if n > 1
-            && svd.singular_values[order[n - 2]] <= FACET_RANK_TOL * svd.singular_values[order[0]]
-        {
+        let points: Vec<DVector<f64>> = on.iter().map(|&k| vertices[k].clone()).collect();
+        let Some((mut a, mut b)) = plane_through(&points, sigma) else {
             continue; // fewer than n − 1 dimensions: not a facet
-        }
-        let (a, b) = if id < piece.region.rows() {
-            (piece.region.f().row(id).transpose(), piece.region.g()[id])
-        } else {
-            // â'x̂ = b̂ in scaled coordinates is (â ⊘ σ)'x = b̂ in the user's.
-            let mut a_hat = v_t.row(*order.last()?).transpose();
-            if a_hat.dot(&(inside(id).component_div(sigma) - &mean)) > 0.0 {
-                a_hat = -a_hat;
-            }
-            let b_hat = a_hat.dot(&mean);
-            let a = a_hat.component_div(sigma);
-            let norm = a.norm();
-            (a / norm, b_hat / norm)
         };
+        if id < piece.region.rows() {
+            (a, b) = (piece.region.f().row(id).transpose(), piece.region.g()[id]);
+        } else if a.dot(&inside(id)) > b {
+            (a, b) = (-a, -b);
+        }
         rows.push((a, b));
         on_row.push(on);
     }
@@ -486,6 +466,37 @@ fn facets_through(
         return None;
     }
     Some((from_rows(n, &rows), on_row))
+}
+
+/// The hyperplane `a'x = b` (`‖a‖ = 1`) through `points` in the least-
+/// squares sense in coordinates scaled by `σ` (unit-free), if they span
+/// `n − 1` dimensions: at least `n` of them, their centred `(n−1)`-th
+/// singular value above [`FACET_RANK_TOL`] of the first (with `n = 1`
+/// any point is a facet). Oriented arbitrarily: callers orient it.
+pub(super) fn plane_through(
+    points: &[DVector<f64>],
+    sigma: &DVector<f64>,
+) -> Option<(DVector<f64>, f64)> {
+    let n = sigma.len();
+    if points.len() < n || n == 0 {
+        return None;
+    }
+    let scaled: Vec<DVector<f64>> = points.iter().map(|p| p.component_div(sigma)).collect();
+    let mean = scaled.iter().fold(DVector::zeros(n), |s, p| s + p) / scaled.len() as f64;
+    let centred = DMatrix::from_fn(scaled.len(), n, |k, j| scaled[k][j] - mean[j]);
+    let svd = centred.svd(false, true);
+    let v_t = svd.v_t?;
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let sv = |k: usize| svd.singular_values[order[k]];
+    if order.len() < n || (n > 1 && sv(n - 2) <= FACET_RANK_TOL * sv(0)) {
+        return None;
+    }
+    // â'x̂ = â'm̂ in scaled coordinates is (â ⊘ σ)'x = â'm̂.
+    let a_hat = v_t.row(order[n - 1]).transpose();
+    let a = a_hat.component_div(sigma);
+    let norm = a.norm();
+    Some((a / norm, a_hat.dot(&mean) / norm))
 }
 
 /// The vertices of a facet span `n − 1` dimensions when their `(n−1)`-th
