@@ -261,6 +261,13 @@ pub struct Controller<'t> {
     /// `2ν B'QgB`, the rate term's Hessian (m × m).
     rate_hess: Vec<f64>,
     xt: Vec<f64>,
+    /// `γ_Ωv(x̃)` when known: the step computes it as its next virtual
+    /// state's gauge (for `α_hi`), and standard IBT reads it at the next
+    /// step for (7d) instead of computing it again. `None` after the
+    /// virtual state was set from outside.
+    xt_gauge: Option<f64>,
+    /// This step's `A x̃ + B ũ`, kept apart until the step succeeds.
+    xt_next: Vec<f64>,
     xt_used: Vec<f64>,
     ut: Vec<f64>,
     /// This step's ũ, kept apart until the step succeeds.
@@ -323,6 +330,8 @@ impl<'t> Controller<'t> {
             h: vec![0.0; dims.rows],
             rate_hess,
             xt: xt0.to_vec(),
+            xt_gauge: None,
+            xt_next: vec![0.0; n],
             xt_used: vec![0.0; n],
             ut: vec![0.0; m],
             ut_new: vec![0.0; m],
@@ -352,6 +361,7 @@ impl<'t> Controller<'t> {
             return Err(StepError::NonFinite("virtual state"));
         }
         self.xt.copy_from_slice(xt);
+        self.xt_gauge = None;
         self.has_prev = prev.is_some();
         if let Some(p) = prev {
             self.ut.copy_from_slice(p);
@@ -368,15 +378,12 @@ impl<'t> Controller<'t> {
         check_inputs(n, x, xref_next)?;
         // 1–2. The governor: x̃ (standard: the current one) and ũ.
         let (lo, xt_gauge) = self.select_virtual(x, xref_next)?;
-        // 3. α.
-        let (alpha_lo, alpha_hi) = problem::alpha_interval_from(
-            d,
-            lo,
-            xt_gauge,
-            &self.xt_used,
-            &self.ut_new,
-            &mut self.scratch[..n],
-        );
+        // 3. α, with the next virtual state and its gauge (kept for the
+        // next step).
+        problem::predict(d, &self.xt_used, &self.ut_new, &mut self.xt_next);
+        let next_gauge = d.outer.gauge(&self.xt_next);
+        let (alpha_lo, alpha_hi) =
+            problem::alpha_interval_given(d, lo, xt_gauge, &self.ut_new, next_gauge);
         // θ still holds x − x̃.
         let inner = d.inner.gauge(&self.theta);
         let alpha = self.settings.policy.select(alpha_lo, alpha_hi, inner);
@@ -388,9 +395,13 @@ impl<'t> Controller<'t> {
             for i in 0..n {
                 self.theta[i] /= alpha;
             }
-            let g = d.outer.gauge(&self.theta).max(1.0);
-            for i in 0..n {
-                self.theta[i] /= g;
+            // Pulled onto Ωv, as online: round-off can leave θ a few ulps
+            // outside (a division by 1 would change nothing).
+            let g = d.outer.gauge(&self.theta);
+            if g > 1.0 {
+                for i in 0..n {
+                    self.theta[i] /= g;
+                }
             }
             let k = table.locate(&self.theta).ok_or(StepError::NotInTable)?;
             let c = table.eval(k, &self.theta, &mut self.kappa, &mut self.scratch);
@@ -401,9 +412,8 @@ impl<'t> Controller<'t> {
         for j in 0..m {
             self.u[j] = self.ut[j] + alpha * self.kappa[j];
         }
-        for i in 0..n {
-            self.xt[i] = dot(d.a.row(i), &self.xt_used) + dot(d.b.row(i), &self.ut);
-        }
+        core::mem::swap(&mut self.xt, &mut self.xt_next);
+        self.xt_gauge = Some(next_gauge);
         self.has_prev = true;
         Ok(Step {
             u: &self.u,
@@ -449,7 +459,7 @@ impl<'t> Controller<'t> {
                     self.theta[i] = x[i] - self.xt[i];
                 }
                 let lo = d.outer.gauge(&self.theta);
-                let xt_gauge = d.outer.gauge(&self.xt);
+                let xt_gauge = self.xt_gauge.unwrap_or_else(|| d.outer.gauge(&self.xt));
                 let total = lo + xt_gauge;
                 if total.is_nan() || total > 1.0 + RESTORE_TOL {
                     return Err(StepError::OutsideOuter { gauge: total });

@@ -13,7 +13,7 @@
 //! `widest_leaf` regions tested row by row; both are in the table and
 //! checked when it is loaded. No allocation, no recursion.
 
-use crate::matrix::dot;
+use crate::matrix::{dot, unrolled};
 use alloc::vec::Vec;
 use serde::{Deserialize, Serialize};
 
@@ -149,26 +149,130 @@ impl LocateTree {
     /// that passed [`LocateTree::validate`] for n).
     pub fn leaf(&self, theta: &[f64]) -> &[u32] {
         let n = theta.len();
+        unrolled!(n, N => self.leaf_fixed::<N>(theta), _ => self.leaf_any(theta))
+    }
+
+    /// [`LocateTree::leaf`] for any `n`.
+    fn leaf_any(&self, theta: &[f64]) -> &[u32] {
+        let n = theta.len();
+        self.walk(|plane| {
+            let p = &self.planes[plane * (n + 1)..][..n + 1];
+            dot(&p[..n], theta) <= p[n]
+        })
+    }
+
+    /// [`LocateTree::leaf`] for `n = N`: each test's products unrolled,
+    /// without the length's dispatch at every node (a descent is a chain
+    /// of tests, each waiting for the one before).
+    fn leaf_fixed<const N: usize>(&self, theta: &[f64]) -> &[u32] {
+        let Some(theta) = theta.first_chunk::<N>() else {
+            return self.leaf_any(theta);
+        };
+        self.walk(|plane| {
+            let Some((a, b)) = self
+                .planes
+                .get(plane * (N + 1)..)
+                .and_then(|p| p.first_chunk::<N>().zip(p.get(N)))
+            else {
+                return false;
+            };
+            let mut v = -0.0;
+            for j in 0..N {
+                v += a[j] * theta[j];
+            }
+            v <= *b
+        })
+    }
+
+    /// The leaf reached when `below(plane)` says on which side of each
+    /// split's hyperplane the point lies.
+    #[inline(always)]
+    fn walk(&self, below: impl Fn(usize) -> bool) -> &[u32] {
         let mut i = 0;
         loop {
             match self.nodes[i] {
                 Node::Split {
                     plane,
-                    below,
+                    below: to_below,
                     above,
                 } => {
-                    let p = &self.planes[plane as usize * (n + 1)..][..n + 1];
                     // A NaN goes above; the caller refuses non-finite input
                     // before it gets here. A select, not a branch: which
                     // side a point falls is as good as random to the
                     // branch predictor.
-                    let below_plane = dot(&p[..n], theta) <= p[n];
-                    i = [above, below][usize::from(below_plane)] as usize;
+                    let side = below(plane as usize);
+                    i = [above, to_below][usize::from(side)] as usize;
                 }
                 Node::Leaf { first, len } => {
                     return &self.candidates[first as usize..first as usize + len as usize];
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    /// The unrolled descent ([`LocateTree::leaf`] for `n ≤ 8`) reaches the
+    /// leaf the plain one reaches, in every dimension it covers and beyond:
+    /// a complete tree of depth 3 on pseudo-random hyperplanes, a leaf per
+    /// cell, at pseudo-random points (some on a hyperplane's `b`, where
+    /// `≤` decides).
+    #[test]
+    fn unrolled_descent_is_the_plain_one() {
+        let mut next = crate::test_sequence(0x5851_f42d_4c95_7f2d);
+        for n in 1..=10 {
+            let planes: Vec<f64> = (0..7 * (n + 1)).map(|_| next()).collect();
+            let mut nodes = Vec::new();
+            for i in 0..7u32 {
+                nodes.push(Node::Split {
+                    plane: i,
+                    below: 2 * i + 1,
+                    above: 2 * i + 2,
+                });
+            }
+            for leaf in 0..8u32 {
+                nodes.push(Node::Leaf {
+                    first: leaf,
+                    len: 1,
+                });
+            }
+            let tree = LocateTree {
+                tolerance: LOCATE_TOL,
+                nodes,
+                planes,
+                candidates: (0..8).collect(),
+                depth: 3,
+                widest_leaf: 1,
+            };
+            assert_eq!(tree.validate(n, 8), Ok(()));
+            let mut reached = [false; 8];
+            for trial in 0..400 {
+                let mut theta: Vec<f64> = (0..n).map(|_| 2.0 * next()).collect();
+                if trial % 9 == 0 {
+                    // On the root's hyperplane when θ₁ alone decides it.
+                    theta.iter_mut().skip(1).for_each(|t| *t = 0.0);
+                    let (a, b) = (tree.planes[0], tree.planes[n]);
+                    theta[0] = b / a;
+                }
+                let (fast, plain) = (tree.leaf(&theta), tree.leaf_any(&theta));
+                assert_eq!(fast, plain, "n = {n}, trial {trial}");
+                reached[fast[0] as usize] = true;
+            }
+            assert!(reached.iter().filter(|&&r| r).count() >= 2, "n = {n}");
+        }
+        // A tree whose one node is a leaf.
+        let single = LocateTree {
+            tolerance: LOCATE_TOL,
+            nodes: vec![Node::Leaf { first: 0, len: 1 }],
+            planes: Vec::new(),
+            candidates: vec![0],
+            depth: 0,
+            widest_leaf: 1,
+        };
+        assert_eq!(single.leaf(&[0.3, -0.1]), &[0]);
     }
 }

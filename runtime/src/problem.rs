@@ -17,7 +17,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::controller::ControllerData;
-use crate::matrix::{dot, row_dots};
+use crate::matrix::{dot, row_dots, unrolled};
 
 /// The largest state dimension the assembly's stack buffer holds (a table
 /// never exceeds it: `table::MAX_DIM`).
@@ -192,33 +192,47 @@ pub fn governor_reduced_data(
     b: &mut QpBuffers<'_>,
 ) {
     let n = d.n();
-    let dims = governor_reduced_dims(d);
     // A x̃ once, not once per row (the rows are most of the step's cost)
-    // nor again for the objective, in a stack buffer when n fits (always
-    // for a loaded table).
-    let mut ax = [0.0; MAX_STATE];
-    let small = n <= MAX_STATE;
-    if small {
+    // nor again for the objective, in a stack buffer of the state's size
+    // (a buffer of `MAX_STATE` entries cleared at every step had cost as
+    // much as the rows of a small system).
+    unrolled!(n, N => governor_reduced_rhs(d, xt, r, alpha, Some(&mut [0.0; N]), b),
+        _ => governor_reduced_rhs(d, xt, r, alpha, [0.0; MAX_STATE].get_mut(..n), b))
+}
+
+/// [`governor_reduced_data`] with `ax` a buffer of `n` entries for `A x̃`
+/// (`None`: `A x̃` again for each row, for states beyond [`MAX_STATE`]).
+fn governor_reduced_rhs(
+    d: &ControllerData,
+    xt: &[f64],
+    r: &[f64],
+    alpha: f64,
+    ax: Option<&mut [f64]>,
+    b: &mut QpBuffers<'_>,
+) {
+    let n = d.n();
+    let dims = governor_reduced_dims(d);
+    let ax = ax.map(|ax| {
         for k in 0..n {
             ax[k] = dot(d.a.row(k), &xt[..n]);
         }
-    }
+        &*ax
+    });
     // Every entry of H (m × m) and q is written: no clearing first.
-    governor_objective(d, xt, small.then_some(&ax[..n]), r, dims.vars, 0, b);
+    governor_objective(d, xt, ax, r, dims.vars, 0, b);
     let pu = d.gu.len();
     for i in 0..pu {
         b.h[i] = 1.0 - alpha;
     }
     let fv = d.outer.f();
-    if small {
-        row_dots(fv.data(), n, &ax[..n], |i, fax| {
-            b.h[pu + i] = (1.0 - alpha) - fax
-        });
-    } else {
-        for i in 0..d.outer.facets() {
-            let fv = fv.row(i);
-            let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
-            b.h[pu + i] = (1.0 - alpha) - fax;
+    match ax {
+        Some(ax) => row_dots(fv.data(), n, ax, |i, fax| b.h[pu + i] = (1.0 - alpha) - fax),
+        None => {
+            for i in 0..d.outer.facets() {
+                let fv = fv.row(i);
+                let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
+                b.h[pu + i] = (1.0 - alpha) - fax;
+            }
         }
     }
 }
@@ -500,11 +514,23 @@ pub fn alpha_interval_from(
     scratch: &mut [f64],
 ) -> (f64, f64) {
     let n = d.n();
+    predict(d, xt, ut, scratch);
+    alpha_interval_given(d, lo, xt_gauge, ut, d.outer.gauge(&scratch[..n]))
+}
+
+/// [`alpha_interval_from`] given also `γ_Ωv(A x̃ + B ũ)`, the gauge of the
+/// next virtual state, which the control step keeps for its next step.
+pub fn alpha_interval_given(
+    d: &ControllerData,
+    lo: f64,
+    xt_gauge: f64,
+    ut: &[f64],
+    next_gauge: f64,
+) -> (f64, f64) {
     let mut worst = xt_gauge;
     for i in 0..d.gu.len() {
         worst = worst.max(dot(d.fu.row(i), ut) / d.gu[i]);
     }
-    predict(d, xt, ut, scratch);
-    worst = worst.max(d.outer.gauge(&scratch[..n]));
+    worst = worst.max(next_gauge);
     (lo, 1.0 - worst)
 }

@@ -26,7 +26,7 @@
 
 use crate::controller::ControllerData;
 use crate::locate::LocateTree;
-use crate::matrix::{dot, Matrix};
+use crate::matrix::{dot, unrolled, Matrix};
 use crate::polytope::NormalizedPolytope;
 use alloc::string::String;
 use alloc::vec::Vec;
@@ -208,22 +208,34 @@ impl Region {
     /// only asks which region holds `θ`, and in a leaf the regions that do
     /// not are most of the candidates.
     pub fn violation_within(&self, theta: &[f64], tol: f64) -> Option<f64> {
-        let mut worst = f64::NEG_INFINITY;
-        for (row, &g) in self
-            .h
-            .data()
-            .chunks_exact(self.h.cols().max(1))
-            .zip(&self.g)
-        {
-            let v = dot(row, theta) - g;
-            if v > tol {
-                return None;
-            }
-            // As `f64::max` (a NaN row is skipped), without its NaN test.
-            worst = if v > worst { v } else { worst };
-        }
-        Some(worst)
+        let n = self.h.cols();
+        unrolled!(n, N => self.violation_fixed::<N>(theta, tol), _ => self.violation_any(theta, tol))
     }
+
+    /// [`Region::violation_within`] for rows of any length.
+    fn violation_any(&self, theta: &[f64], tol: f64) -> Option<f64> {
+        let rows = self.h.data().chunks_exact(self.h.cols().max(1));
+        worst_within(rows.map(|row| dot(row, theta)), &self.g, tol)
+    }
+
+    /// [`Region::violation_within`] for rows of `N` entries, each product
+    /// unrolled and summed as [`dot`] sums it (the same bits): a leaf's
+    /// candidates are tested row after row, each row waiting for nothing
+    /// but the length's dispatch it no longer pays.
+    fn violation_fixed<const N: usize>(&self, theta: &[f64], tol: f64) -> Option<f64> {
+        let Some(theta) = theta.first_chunk::<N>() else {
+            return self.violation_any(theta, tol);
+        };
+        let rows = self.h.data().chunks_exact(N).map(|row| {
+            let mut v = -0.0;
+            for j in 0..N {
+                v += row[j] * theta[j];
+            }
+            v
+        });
+        worst_within(rows, &self.g, tol)
+    }
+
     pub fn c(&self, theta: &[f64]) -> f64 {
         centred_dot(&self.c_law, theta, &self.centre) + self.c_offset
     }
@@ -233,6 +245,23 @@ impl Region {
             *out = centred_dot(self.rho_law.row(i), theta, &self.centre) + self.rho_offset[i];
         }
     }
+}
+
+/// `max_i (products_i − g_i)` when no row exceeds `tol`, else `None`
+/// (found at the first such row: in a leaf, the regions that do not hold
+/// the point are most of the candidates, and sequential search tests all
+/// of them).
+fn worst_within(products: impl Iterator<Item = f64>, g: &[f64], tol: f64) -> Option<f64> {
+    let mut worst = f64::NEG_INFINITY;
+    for (p, &g) in products.zip(g) {
+        let v = p - g;
+        if v > tol {
+            return None;
+        }
+        // As `f64::max` (a NaN row is skipped), without its NaN test.
+        worst = if v > worst { v } else { worst };
+    }
+    Some(worst)
 }
 
 /// `Σ lᵢ (θᵢ − oᵢ)`, summed in order (as the exported C code sums it, so
@@ -535,5 +564,51 @@ impl Table {
             }
         }
         c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    /// A region's violation by the unrolled rows (`n ≤ 8`) is the plain
+    /// one bit for bit, within the tolerance or not, in every dimension
+    /// they cover and beyond (pseudo-random rows and points).
+    #[test]
+    fn unrolled_violation_is_the_plain_one() {
+        let mut next = crate::test_sequence(0x2545_f491_4f6c_dd1d);
+        for n in 1..=10 {
+            for trial in 0..300 {
+                let rows = 1 + trial % 7;
+                let h = Matrix::from_row_major(rows, n, (0..rows * n).map(|_| next()).collect())
+                    .unwrap();
+                let region = Region {
+                    g: (0..rows).map(|_| next()).collect(),
+                    h,
+                    centre: vec![0.0; n],
+                    c_law: vec![0.0; n],
+                    c_offset: 0.0,
+                    rho_law: Matrix::zeros(n, n),
+                    rho_offset: vec![0.0; n],
+                    w_law: Matrix::zeros(1, n),
+                    w_offset: vec![0.0],
+                };
+                let theta: Vec<f64> = (0..n).map(|_| next()).collect();
+                let tol = [0.0, 0.3, f64::INFINITY][trial % 3];
+                let plain = region
+                    .h
+                    .data()
+                    .chunks_exact(n)
+                    .zip(&region.g)
+                    .map(|(row, g)| dot(row, &theta) - g)
+                    .try_fold(f64::NEG_INFINITY, |w, v| (v <= tol).then_some(w.max(v)));
+                assert_eq!(
+                    region.violation_within(&theta, tol).map(f64::to_bits),
+                    plain.map(f64::to_bits),
+                    "n = {n}, trial {trial}"
+                );
+            }
+        }
     }
 }
