@@ -29,7 +29,7 @@
 use crate::clipped::ClippedScalar;
 use crate::governor::{solve_relaxed, ExtendedGovernor};
 use crate::matrix::dot;
-use crate::problem::{self, QpBuffers};
+use crate::problem::{self, GovernorWeights, QpBuffers};
 use crate::qp::{QpData, QpError, QpWorkspace};
 use crate::steady_state::{SteadyStateError, SteadyStates};
 use crate::table::Table;
@@ -254,6 +254,8 @@ pub struct Controller<'t> {
     /// The standard governor of a single-input system, clipped
     /// ([`ClippedScalar`]); `None`: more inputs (or rows not finite).
     clipped: Option<ClippedScalar>,
+    /// The objective's fixed part, `2B'QgB` and `B'Qg`.
+    weights: GovernorWeights,
     hess: Vec<f64>,
     lin: Vec<f64>,
     g: Vec<f64>,
@@ -303,12 +305,9 @@ impl<'t> Controller<'t> {
             return Err(StepError::NonFinite("smoothing weight"));
         }
         let dims = problem::governor_reduced_dims(d);
-        let mut rate_hess = vec![0.0; m * m];
-        for i in 0..m {
-            for j in 0..m {
-                rate_hess[i * m + j] = 2.0 * settings.rate * problem::btqb(d, i, j);
-            }
-        }
+        let weights = GovernorWeights::new(d);
+        // 2νB'QgB (the weights' 2B'QgB times ν).
+        let rate_hess = weights.hess().iter().map(|h| settings.rate * h).collect();
         // The governor's rows do not move: written once.
         let mut g = vec![0.0; dims.rows * dims.vars];
         problem::governor_reduced_rows(d, &mut g);
@@ -323,7 +322,8 @@ impl<'t> Controller<'t> {
             steady,
             reference: vec![0.0; n],
             qp: QpWorkspace::new(dims.vars, dims.rows),
-            clipped: (dims.vars == 1).then(|| ClippedScalar::new(&g)).flatten(),
+            clipped: ClippedScalar::governor(d, &g),
+            weights,
             hess: vec![0.0; dims.vars * dims.vars],
             lin: vec![0.0; dims.vars],
             g,
@@ -499,18 +499,14 @@ impl<'t> Controller<'t> {
         let table = self.table;
         let d = &table.data;
         let m = d.m();
-        problem::governor_reduced_data(
-            d,
-            &self.xt,
-            &self.reference,
-            alpha,
-            &mut QpBuffers {
-                hess: &mut self.hess,
-                lin: &mut self.lin,
-                g: &mut self.g,
-                h: &mut self.h,
-            },
-        );
+        let mut buffers = QpBuffers {
+            hess: &mut self.hess,
+            lin: &mut self.lin,
+            g: &mut self.g,
+            h: &mut self.h,
+        };
+        let (xt, r) = (&self.xt, &self.reference);
+        problem::governor_reduced_objective(d, &self.weights, xt, r, &mut buffers);
         if self.has_prev && self.settings.rate > 0.0 {
             // + ν‖B(ũ − ũ_prev)‖²_Qg: Hessian 2νB'QgB, linear −2νB'QgB ũ_prev.
             for i in 0..m {
@@ -520,13 +516,17 @@ impl<'t> Controller<'t> {
                 self.lin[i] -= dot(&self.rate_hess[i * m..(i + 1) * m], &self.ut);
             }
         }
-        let clipped = self.clipped.as_ref();
-        if let Some(u) =
-            clipped.and_then(|c| c.solve(self.hess[0], self.lin[0], &self.h, EXACT_ROOM))
+        // One input: the clip, with the rows' right-hand sides as affine
+        // functions of (1 − α, x̃) (the `h` below, not written).
+        if let Some(u) = self
+            .clipped
+            .as_mut()
+            .and_then(|c| c.solve(self.hess[0], self.lin[0], 1.0 - alpha, &self.xt, EXACT_ROOM))
         {
             self.ut_new[0] = u;
             return Ok(());
         }
+        problem::governor_reduced_rhs(d, &self.xt, alpha, &mut self.h);
         solve_relaxed(
             &mut self.qp,
             (

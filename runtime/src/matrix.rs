@@ -166,6 +166,25 @@ impl Lanes {
         lanes
     }
 
+    /// The rows of `data` as [`Lanes::new`] stores them, the last block
+    /// padded with copies of the last row instead of zeros: for maxima
+    /// from below any floor ([`Lanes::max_dot_from`] at `−∞`), where a
+    /// padding row of zeros could win and a copy changes nothing.
+    pub fn repeating(data: &[f64], cols: usize) -> Lanes {
+        let rows = data.len().checked_div(cols).unwrap_or(0);
+        let mut padded = data[..rows * cols].to_vec();
+        if rows > 0 {
+            let last = padded[(rows - 1) * cols..].to_vec();
+            while padded.len() < rows.div_ceil(LANES) * LANES * cols {
+                padded.extend_from_slice(&last);
+            }
+        }
+        Lanes {
+            rows,
+            ..Lanes::new(&padded, cols)
+        }
+    }
+
     pub fn rows(&self) -> usize {
         self.rows
     }
@@ -200,12 +219,20 @@ impl Lanes {
     /// either.
     #[inline]
     pub fn max_dot(&self, x: &[f64]) -> f64 {
-        let n = self.cols;
-        unrolled!(n, N => self.max_dot_fixed::<N>(x), _ => self.max_dot_any(n, x))
+        self.max_dot_from(x, 0.0)
     }
 
-    fn max_dot_any(&self, n: usize, x: &[f64]) -> f64 {
-        let mut g = 0.0;
+    /// `max(floor, maxᵢ f_i · x)`, as [`Lanes::max_dot`] takes it from
+    /// `0.0`. Below `0.0` the padding rows must not be zeros
+    /// ([`Lanes::repeating`]).
+    #[inline]
+    pub fn max_dot_from(&self, x: &[f64], floor: f64) -> f64 {
+        let n = self.cols;
+        unrolled!(n, N => self.max_dot_fixed::<N>(x, floor), _ => self.max_dot_any(n, x, floor))
+    }
+
+    fn max_dot_any(&self, n: usize, x: &[f64], floor: f64) -> f64 {
+        let mut g = floor;
         for block in self.blocks.chunks_exact((LANES * n).max(1)) {
             for l in 0..LANES {
                 let mut v = -0.0;
@@ -220,11 +247,11 @@ impl Lanes {
         g
     }
 
-    fn max_dot_fixed<const N: usize>(&self, x: &[f64]) -> f64 {
+    fn max_dot_fixed<const N: usize>(&self, x: &[f64], floor: f64) -> f64 {
         let Some(x) = x.first_chunk::<N>() else {
-            return self.max_dot_any(N, x);
+            return self.max_dot_any(N, x, floor);
         };
-        let mut lanes = [0.0f64; LANES];
+        let mut lanes = [floor; LANES];
         for block in self.blocks.chunks_exact(LANES * N) {
             let mut v = [-0.0f64; LANES];
             for j in 0..N {

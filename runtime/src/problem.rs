@@ -4,8 +4,8 @@
 //!
 //! Every problem is `min ½ z'Hz + q'z s.t. G z ≤ h` (some with equalities
 //! listed separately), with the matrices written row-major into buffers the
-//! caller owns: nothing here allocates. Sizes are given by the `*_dims`
-//! functions.
+//! caller owns: nothing here allocates (but [`GovernorWeights::new`],
+//! once, at load). Sizes are given by the `*_dims` functions.
 //!
 //! Variable orders:
 //! - governor (7), reduced: `ũ` (m); full: `(ũ, α)` (m + 1);
@@ -18,6 +18,7 @@
 
 use crate::controller::ControllerData;
 use crate::matrix::{dot, row_dots, unrolled};
+use alloc::vec::Vec;
 
 /// The largest state dimension the assembly's stack buffer holds (a table
 /// never exceeds it: `table::MAX_DIM`).
@@ -101,12 +102,48 @@ pub fn btqb(d: &ControllerData, i: usize, j: usize) -> f64 {
     s
 }
 
+/// The weights of the governor's objective, fixed by the data:
+/// `H = 2 B'QgB` (m × m) and `B'Qg` (m × n), row-major. With them a step's
+/// objective is one product, `q = −2 B'Qg (r − A x̃)`; formed from `B` and
+/// `Qg` at every step they had cost as much as the clipped scalar's whole
+/// pass over the rows. Computed once (allocates), by whoever assembles
+/// the governor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GovernorWeights {
+    hess: Vec<f64>,
+    btq: Vec<f64>,
+}
+
+impl GovernorWeights {
+    pub fn new(d: &ControllerData) -> GovernorWeights {
+        let (n, m) = (d.n(), d.m());
+        let mut hess = alloc::vec![0.0; m * m];
+        let mut btq = alloc::vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..m {
+                hess[i * m + j] = 2.0 * btqb(d, i, j);
+            }
+            for k in 0..n {
+                btq[i * n + k] = (0..n).map(|l| d.b.get(l, i) * d.qg.get(l, k)).sum();
+            }
+        }
+        GovernorWeights { hess, btq }
+    }
+
+    /// `2 B'QgB`, m × m row-major.
+    pub fn hess(&self) -> &[f64] {
+        &self.hess
+    }
+}
+
 /// The governor objective `‖r − A x̃ − B ũ‖²_Qg` as `½ ũ'Hũ + q'ũ + const`
 /// in `ũ` at offset `off` of a problem with `vars` variables: `H = 2 B'QgB`,
-/// `q = −2 B'Qg (r − A x̃)`, with `A x̃` given as `ax` when the caller has
-/// it (the same numbers). Writes only those entries.
+/// `q = −2 B'Qg (r − A x̃)` (the weights `w`), with `A x̃` given as `ax`
+/// when the caller has it (the same numbers). Writes only those entries.
+#[allow(clippy::too_many_arguments)]
 fn governor_objective(
     d: &ControllerData,
+    w: &GovernorWeights,
     xt: &[f64],
     ax: Option<&[f64]>,
     r: &[f64],
@@ -116,21 +153,17 @@ fn governor_objective(
 ) {
     let (n, m) = (d.n(), d.m());
     for i in 0..m {
-        for j in 0..m {
-            b.hess[(off + i) * vars + off + j] = 2.0 * btqb(d, i, j);
-        }
+        let row = (off + i) * vars + off;
+        b.hess[row..row + m].copy_from_slice(&w.hess[i * m..(i + 1) * m]);
     }
     for i in 0..m {
         let mut s = 0.0;
-        for k in 0..n {
+        for (k, btq) in w.btq[i * n..(i + 1) * n].iter().enumerate() {
             let axk = match ax {
                 Some(ax) => ax[k],
                 None => dot(d.a.row(k), &xt[..n]),
             };
-            let ek = r[k] - axk;
-            for l in 0..n {
-                s += d.b.get(l, i) * d.qg.get(l, k) * ek;
-            }
+            s += btq * (r[k] - axk);
         }
         b.lin[off + i] = -2.0 * s;
     }
@@ -156,13 +189,14 @@ pub fn governor_reduced_dims(d: &ControllerData) -> Dims {
 /// ([`input_row`]).
 pub fn governor_reduced(
     d: &ControllerData,
+    w: &GovernorWeights,
     xt: &[f64],
     r: &[f64],
     alpha: f64,
     b: &mut QpBuffers<'_>,
 ) {
     governor_reduced_rows(d, b.g);
-    governor_reduced_data(d, xt, r, alpha, b);
+    governor_reduced_data(d, w, xt, r, alpha, b);
 }
 
 /// The rows `G` of [`governor_reduced`], `[Fu; Fv B]`: the same at every
@@ -186,55 +220,74 @@ pub fn governor_reduced_rows(d: &ControllerData, g: &mut [f64]) {
 /// right-hand side, which move with `x̃`, `r` and `α`. Leaves `b.g` alone.
 pub fn governor_reduced_data(
     d: &ControllerData,
+    w: &GovernorWeights,
     xt: &[f64],
     r: &[f64],
     alpha: f64,
     b: &mut QpBuffers<'_>,
 ) {
-    let n = d.n();
-    // A x̃ once, not once per row (the rows are most of the step's cost)
-    // nor again for the objective, in a stack buffer of the state's size
-    // (a buffer of `MAX_STATE` entries cleared at every step had cost as
-    // much as the rows of a small system).
-    unrolled!(n, N => governor_reduced_rhs(d, xt, r, alpha, Some(&mut [0.0; N]), b),
-        _ => governor_reduced_rhs(d, xt, r, alpha, [0.0; MAX_STATE].get_mut(..n), b))
+    governor_reduced_objective(d, w, xt, r, b);
+    governor_reduced_rhs(d, xt, alpha, b.h);
 }
 
-/// [`governor_reduced_data`] with `ax` a buffer of `n` entries for `A x̃`
-/// (`None`: `A x̃` again for each row, for states beyond [`MAX_STATE`]).
-fn governor_reduced_rhs(
+/// The objective of [`governor_reduced`], `H` (m × m) and `q` (m): every
+/// entry written, nothing else touched.
+pub fn governor_reduced_objective(
     d: &ControllerData,
+    w: &GovernorWeights,
     xt: &[f64],
     r: &[f64],
-    alpha: f64,
-    ax: Option<&mut [f64]>,
     b: &mut QpBuffers<'_>,
 ) {
+    with_ax(d, xt, |ax| governor_objective(d, w, xt, ax, r, d.m(), 0, b));
+}
+
+/// The right-hand side `h` of [`governor_reduced`]: `(1 − α)` for the
+/// input rows, `(1 − α) − Fv,ᵢ A x̃` for the rows of `Ωv`.
+pub fn governor_reduced_rhs(d: &ControllerData, xt: &[f64], alpha: f64, h: &mut [f64]) {
     let n = d.n();
-    let dims = governor_reduced_dims(d);
-    let ax = ax.map(|ax| {
-        for k in 0..n {
-            ax[k] = dot(d.a.row(k), &xt[..n]);
-        }
-        &*ax
-    });
-    // Every entry of H (m × m) and q is written: no clearing first.
-    governor_objective(d, xt, ax, r, dims.vars, 0, b);
     let pu = d.gu.len();
     for i in 0..pu {
-        b.h[i] = 1.0 - alpha;
+        h[i] = 1.0 - alpha;
     }
     let fv = d.outer.f();
-    match ax {
-        Some(ax) => row_dots(fv.data(), n, ax, |i, fax| b.h[pu + i] = (1.0 - alpha) - fax),
+    with_ax(d, xt, |ax| match ax {
+        Some(ax) => row_dots(fv.data(), n, ax, |i, fax| h[pu + i] = (1.0 - alpha) - fax),
         None => {
             for i in 0..d.outer.facets() {
                 let fv = fv.row(i);
                 let fax: f64 = (0..n).map(|k| fv[k] * dot(d.a.row(k), &xt[..n])).sum();
-                b.h[pu + i] = (1.0 - alpha) - fax;
+                h[pu + i] = (1.0 - alpha) - fax;
             }
         }
-    }
+    });
+}
+
+/// `f(Some(A x̃))`, `A x̃` computed once into a stack buffer of the state's
+/// size (one of `MAX_STATE` entries cleared at every step had cost as much
+/// as the rows of a small system); `f(None)` for states beyond
+/// [`MAX_STATE`] (the caller then forms `A x̃` where it needs it).
+fn with_ax<T>(d: &ControllerData, xt: &[f64], f: impl FnOnce(Option<&[f64]>) -> T) -> T {
+    let n = d.n();
+    let fill = |ax: &mut [f64]| {
+        for k in 0..n {
+            ax[k] = dot(d.a.row(k), &xt[..n]);
+        }
+    };
+    unrolled!(n, N => {
+        let mut ax = [0.0; N];
+        fill(&mut ax);
+        f(Some(&ax))
+    }, _ => {
+        let mut ax = [0.0; MAX_STATE];
+        match ax.get_mut(..n) {
+            Some(ax) => {
+                fill(ax);
+                f(Some(ax))
+            }
+            None => f(None),
+        }
+    })
 }
 
 pub fn governor_full_dims(d: &ControllerData) -> Dims {
@@ -245,11 +298,18 @@ pub fn governor_full_dims(d: &ControllerData) -> Dims {
 }
 
 /// The full governor (7) in `(ũ, α)`; its Hessian is singular in `α`.
-pub fn governor_full(d: &ControllerData, x: &[f64], xt: &[f64], r: &[f64], b: &mut QpBuffers<'_>) {
+pub fn governor_full(
+    d: &ControllerData,
+    w: &GovernorWeights,
+    x: &[f64],
+    xt: &[f64],
+    r: &[f64],
+    b: &mut QpBuffers<'_>,
+) {
     let (n, m) = (d.n(), d.m());
     let vars = m + 1;
     b.clear();
-    governor_objective(d, xt, None, r, vars, 0, b);
+    governor_objective(d, w, xt, None, r, vars, 0, b);
     let pv = d.outer.facets();
     let mut row = 0;
     // (7c) Fv (x − x̃) ≤ α.

@@ -38,6 +38,7 @@ fn full_governor(
     };
     problem::governor_full(
         data,
+        &problem::GovernorWeights::new(data),
         x.as_slice(),
         xt.as_slice(),
         r.as_slice(),

@@ -269,13 +269,14 @@ fn a_factored_solve_is_the_solve() {
 }
 
 /// The standard governor's clipped scalar (one input) against two
-/// independent computations, on random one-variable problems with rows of
-/// both signs, rows without the variable, and intervals from wide to
-/// empty: where the exact simplex finds the rows as written feasible with
-/// room to spare, the clipped scalar answers, and its answer is
-/// clarabel's on the rows relaxed by the room; where the simplex finds
-/// them infeasible, it declines (the control step then relaxes them by
-/// the general path).
+/// independent computations, on random one-variable problems whose rows'
+/// right-hand sides are affine in the step's data, `h = c s − Q p` (as in
+/// (7): `s = 1 − α`, `p = x̃`), with rows of both signs, rows without the
+/// variable, and intervals from wide to empty: where the exact simplex
+/// finds the rows as written feasible with room to spare, the clipped
+/// scalar answers, and its answer is clarabel's on the rows relaxed by
+/// the room; where the simplex finds them infeasible, it declines (the
+/// control step then relaxes them by the general path).
 #[test]
 fn the_clipped_scalar_is_the_relaxed_solve() {
     const ROOM: f64 = 3e-13;
@@ -283,18 +284,27 @@ fn the_clipped_scalar_is_the_relaxed_solve() {
     let (mut answered, mut declined) = (0, 0);
     for trial in 0..4000 {
         let rows = 1 + rng.below(24);
+        let k = rng.below(5);
         let mut g = rng.vector(rows);
+        let mut c = DVector::from_fn(rows, |_, _| rng.range(0.2, 1.5));
         for i in 0..rows {
             if rng.below(6) == 0 {
                 g[i] = 0.0;
             }
+            if rng.below(5) == 0 {
+                c[i] = 0.0;
+            }
         }
-        // Wider or narrower intervals: h shifted down empties some.
-        let shift = [0.6, 0.2, -0.3][trial % 3];
-        let h = DVector::from_fn(rows, |_, _| rng.range(-0.5, 1.5) + shift);
+        let q = rng.matrix(rows, k);
+        let p = rng.vector(k) * 0.5;
+        // Wider or narrower intervals: s shifted down empties some.
+        let s = [1.2, 0.6, 0.1][trial % 3] + rng.range(-0.2, 0.2);
+        let h = &c * s - &q * &p;
         let (hess, lin) = (rng.range(0.1, 3.0), 3.0 * rng.normal());
-        let clipped = ClippedScalar::new(g.as_slice()).expect("finite rows");
-        let answer = clipped.solve(hess, lin, h.as_slice(), ROOM);
+        let q_rows: Vec<f64> = q.transpose().as_slice().to_vec();
+        let mut clipped =
+            ClippedScalar::new(g.as_slice(), c.as_slice(), &q_rows, k).expect("finite rows");
+        let answer = clipped.solve(hess, lin, s, p.as_slice(), ROOM);
         let gm = DMatrix::from_column_slice(rows, 1, g.as_slice());
         let least = least_relaxation_lp(&gm, &h);
         if least > 1e-12 {
@@ -326,22 +336,48 @@ fn the_clipped_scalar_is_the_relaxed_solve() {
             "trial {trial}: {u} vs clarabel {} ({gap:.1e})",
             reference.x[0]
         );
-        // Feasible for the relaxed rows to round-off of one product.
+        // Feasible for the relaxed rows to the round-off of their terms
+        // (each bound is a sum of k + 2 products, the row's terms over g).
         for i in 0..rows {
             let excess = g[i] * u - relaxed[i];
+            let terms = (c[i] * s).abs() + (0..k).map(|j| (q[(i, j)] * p[j]).abs()).sum::<f64>();
+            let bar = 8.0 * (k + 3) as f64 * f64::EPSILON * (terms + ROOM + (g[i] * u).abs());
             assert!(
-                excess <= 1e-15 * (1.0 + relaxed[i].abs()),
-                "trial {trial}: row {i} by {excess:e}"
+                excess <= bar,
+                "trial {trial}: row {i} by {excess:e} (bar {bar:e})"
             );
         }
         answered += 1;
     }
     // Rows it cannot take exactly go to the general path: not finite, or
-    // so small that 1/g overflows (0·∞ would be a NaN bound, skipped).
+    // so small that 1/g overflows (∞ coefficients would make NaN bounds,
+    // skipped).
     for g in [[f64::NAN, 1.0], [1e-320, 1.0], [f64::INFINITY, 1.0]] {
-        assert!(ClippedScalar::new(&g).is_none(), "{g:?}");
+        assert!(
+            ClippedScalar::new(&g, &[1.0, 1.0], &[], 0).is_none(),
+            "{g:?}"
+        );
     }
-    assert!(ClippedScalar::new(&[0.0, -1e-300, 1.0]).is_some());
+    assert!(ClippedScalar::new(&[0.0, -1e-300, 1.0], &[1.0; 3], &[], 0).is_some());
+    // Shapes that disagree, and step data it cannot take.
+    assert!(ClippedScalar::new(&[1.0, -1.0], &[1.0], &[], 0).is_none());
+    let mut pair = ClippedScalar::new(&[1.0, -1.0], &[1.0; 2], &[0.5, -0.5], 1).unwrap();
+    assert_eq!(pair.solve(2.0, -1.0, 1.0, &[0.0], ROOM), Some(0.5));
+    // At a bound, the bound relaxed by the room (outward, at both ends):
+    // ũ ≤ 1 − 0.5·0.4 and −ũ ≤ 1 + 0.5·0.4.
+    let upper = pair.solve(2.0, -10.0, 1.0, &[0.4], ROOM).unwrap();
+    let lower = pair.solve(2.0, 10.0, 1.0, &[0.4], ROOM).unwrap();
+    assert!((upper - (0.8 + ROOM)).abs() <= 4e-16, "{upper}");
+    assert!((lower + (1.2 + ROOM)).abs() <= 4e-16, "{lower}");
+    for (s, p) in [
+        (f64::NAN, 0.0),
+        (1.0, f64::NAN),
+        (1.0, f64::INFINITY),
+        (1.0, 1e305),
+    ] {
+        assert_eq!(pair.solve(2.0, -1.0, s, &[p], ROOM), None, "s {s}, p {p}");
+    }
+    assert_eq!(pair.solve(2.0, -1.0, 1.0, &[0.0, 0.0], ROOM), None);
     println!("{answered} answered, {declined} declined");
     assert!(
         answered > 1000 && declined > 500,

@@ -726,6 +726,7 @@ impl OnlineController {
         let mut a = Assembled::new(problem::governor_reduced_dims(d));
         problem::governor_reduced(
             d,
+            &problem::GovernorWeights::new(d),
             xt.as_slice(),
             r.as_slice(),
             lo.min(1.0),
