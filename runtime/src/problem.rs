@@ -560,26 +560,14 @@ pub fn alpha_interval(
         scratch[k] = x[k] - xt[k];
     }
     let lo = d.outer.gauge(&scratch[..n]);
-    alpha_interval_from(d, lo, d.outer.gauge(&xt[..n]), xt, ut, scratch)
-}
-
-/// [`alpha_interval`] given `α_lo = γ_Ωv(x − x̃)` and `γ_Ωv(x̃)`, which the
-/// control step has already computed.
-pub fn alpha_interval_from(
-    d: &ControllerData,
-    lo: f64,
-    xt_gauge: f64,
-    xt: &[f64],
-    ut: &[f64],
-    scratch: &mut [f64],
-) -> (f64, f64) {
-    let n = d.n();
+    let xt_gauge = d.outer.gauge(&xt[..n]);
     predict(d, xt, ut, scratch);
     alpha_interval_given(d, lo, xt_gauge, ut, d.outer.gauge(&scratch[..n]))
 }
 
-/// [`alpha_interval_from`] given also `γ_Ωv(A x̃ + B ũ)`, the gauge of the
-/// next virtual state, which the control step keeps for its next step.
+/// [`alpha_interval`] given `α_lo = γ_Ωv(x − x̃)`, `γ_Ωv(x̃)` and
+/// `γ_Ωv(A x̃ + B ũ)`, the gauge of the next virtual state, which the
+/// control step has computed (and keeps for its next step).
 pub fn alpha_interval_given(
     d: &ControllerData,
     lo: f64,
