@@ -10,9 +10,8 @@
 //! `ũ` is an affine function of `(p, s)` whose coefficients are found
 //! once, `[q_i, c_i, 1]/|g_i|` (the last for the relaxation's room), and a
 //! step's interval is a maximum of products over the rows of each sign —
-//! the gauge's computation ([`Lanes`]), four rows at a time — where
-//! writing `h` and dividing it row by row had cost more than the rest of
-//! the governor.
+//! the gauge's computation ([`Lanes`]), four rows at a time — one pass
+//! where writing `h` and then dividing it row by row took two.
 //!
 //! The pass decides both: whether the rows as written leave an interval,
 //! and the interval of the rows relaxed by the room. When the rows as
@@ -130,7 +129,10 @@ impl ClippedScalar {
         self.y[..width - 2].copy_from_slice(p);
         self.y[width - 2] = -s;
         let y = &self.y[..];
-        let pass = |set: &Lanes| unrolled!(width, W => maxima::<W>(set, width, y, room), _ => maxima::<0>(set, width, y, room));
+        let pass = |set: &Lanes| {
+            unrolled!(width, W => maxima::<W>(set, width, y, room),
+                _ => maxima::<0>(set, width, y, room))
+        };
         // Finite products (NO_OVERFLOW): no bound is NaN, and the relaxed
         // interval contains the one as written.
         let (hi, hi_room) = pass(&self.upper);
