@@ -6,6 +6,7 @@
 
 use ibt::online::reference::{solve_qp, RefStatus};
 use ibt_runtime::clipped::ClippedScalar;
+use ibt_runtime::problem::{self, GovernorWeights, QpBuffers};
 use ibt_runtime::qp::{inverse_factor, FixedRows, QpError, QpWorkspace};
 use ibt_tests::Rng;
 use nalgebra::{DMatrix, DVector};
@@ -266,6 +267,105 @@ fn a_factored_solve_is_the_solve() {
         optimal > 1000 && refused > 200,
         "{optimal} optimal, {refused} infeasible"
     );
+}
+
+/// The clipped scalar as the control step builds it
+/// (`ClippedScalar::governor`: the rows of (7) with their right-hand sides
+/// as affine functions of `(1 − α, x̃)`, coefficients `(Fv A)_i` formed
+/// once) against the reduced QP as `problem` writes it at the step's data
+/// (`h` from `A x̃`), on every shipped single-input system at random
+/// virtual states, `α` and references (far outside `X` too): where the
+/// exact simplex finds those rows feasible with room to spare the clip
+/// answers clarabel's solution of the rows relaxed by the room, and where
+/// it finds them infeasible the clip declines.
+#[test]
+fn the_governor_clip_is_the_reduced_qp() {
+    const ROOM: f64 = ibt_runtime::control::EXACT_ROOM;
+    let mut systems = 0;
+    for (name, sys) in ibt_tests::shipped_systems() {
+        if sys.b.ncols() != 1 {
+            continue;
+        }
+        let (sys, design) = ibt_tests::shipped(&name);
+        let data = design.controller_data(&sys);
+        let dims = problem::governor_reduced_dims(&data);
+        let mut g = vec![0.0; dims.rows];
+        problem::governor_reduced_rows(&data, &mut g);
+        let mut clipped = ClippedScalar::governor(&data, &g).expect("one input, finite rows");
+        let weights = GovernorWeights::new(&data);
+        let gm = DMatrix::from_column_slice(dims.rows, 1, &g);
+        let mut rng = Rng::new(53);
+        let (mut answered, mut declined) = (0, 0);
+        for trial in 0..300 {
+            let depth = rng.range(0.0, 1.0);
+            let xt = ibt_tests::point_in_outer(&mut rng, &design, depth);
+            let room = 1.0 - data.outer.gauge(xt.as_slice());
+            // Inside the interval (7d) leaves, at its ends, and beyond it.
+            let alpha = match trial % 4 {
+                0 => 0.0,
+                1 => room,
+                2 => room + 0.05,
+                _ => rng.range(0.0, room),
+            }
+            .clamp(0.0, 1.0);
+            let far = rng.range(0.0, 3.0);
+            let r = ibt_tests::point_in_outer(&mut rng, &design, far);
+            let (mut hess, mut lin, mut h) = ([0.0], [0.0], vec![0.0; dims.rows]);
+            let mut buffers = QpBuffers {
+                hess: &mut hess,
+                lin: &mut lin,
+                g: &mut g,
+                h: &mut [],
+            };
+            problem::governor_reduced_objective(
+                &data,
+                &weights,
+                xt.as_slice(),
+                r.as_slice(),
+                &mut buffers,
+            );
+            problem::governor_reduced_rhs(&data, xt.as_slice(), alpha, &mut h);
+            let answer = clipped.solve(hess[0], lin[0], 1.0 - alpha, xt.as_slice(), ROOM);
+            let h = DVector::from_vec(h);
+            let least = least_relaxation_lp(&gm, &h);
+            let what = format!("{name}, trial {trial}");
+            if least > 1e-12 {
+                assert!(
+                    answer.is_none(),
+                    "{what}: answered an empty set (s* = {least:e})"
+                );
+                declined += 1;
+                continue;
+            }
+            if least > -1e-12 {
+                continue; // round-off either way: not judged
+            }
+            let u = answer.unwrap_or_else(|| panic!("{what}: declined a set with s* = {least:e}"));
+            let reference = solve_qp(
+                Some(&DMatrix::from_element(1, 1, hess[0])),
+                &DVector::from_element(1, lin[0]),
+                &gm,
+                &h.add_scalar(ROOM),
+                &DMatrix::zeros(0, 1),
+                &DVector::zeros(0),
+            );
+            assert_eq!(reference.status, RefStatus::Optimal, "{what}");
+            let gap = (u - reference.x[0]).abs() / (1.0 + reference.x[0].abs());
+            assert!(
+                gap <= AGREE,
+                "{what}: {u} vs clarabel {} ({gap:.1e})",
+                reference.x[0]
+            );
+            answered += 1;
+        }
+        println!("{name}: {answered} answered, {declined} declined");
+        assert!(
+            answered > 100 && declined > 20,
+            "{name}: {answered} answered, {declined} declined"
+        );
+        systems += 1;
+    }
+    assert!(systems >= 4, "{systems} single-input systems");
 }
 
 /// The standard governor's clipped scalar (one input) against two
