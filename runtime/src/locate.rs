@@ -174,7 +174,7 @@ impl LocateTree {
                 .get(plane * (N + 1)..)
                 .and_then(|p| p.first_chunk::<N>().zip(p.get(N)))
             else {
-                return false;
+                return false; // a plane past the list (none, once validated): above
             };
             let mut v = -0.0;
             for j in 0..N {

@@ -219,9 +219,9 @@ impl Region {
     }
 
     /// [`Region::violation_within`] for rows of `N` entries, each product
-    /// unrolled and summed as [`dot`] sums it (the same bits): a leaf's
-    /// candidates are tested row after row, each row waiting for nothing
-    /// but the length's dispatch it no longer pays.
+    /// unrolled and summed as [`dot`] sums it (the same bits), without a
+    /// dispatch on the length at every row: a leaf's candidates are tested
+    /// row after row.
     fn violation_fixed<const N: usize>(&self, theta: &[f64], tol: f64) -> Option<f64> {
         let Some(theta) = theta.first_chunk::<N>() else {
             return self.violation_any(theta, tol);
