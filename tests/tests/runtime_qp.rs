@@ -269,6 +269,61 @@ fn a_factored_solve_is_the_solve() {
     );
 }
 
+/// How a clipped scalar's `answer` on the rows `g ũ ≤ h` (objective
+/// `½hess·ũ² + lin·ũ`) stands against two independent computations: the
+/// exact simplex's least relaxation `s*` decides whether the rows as
+/// written leave an interval (room to spare either way, else the case is
+/// not judged), and clarabel solves the rows relaxed by `room`, whose
+/// solution the answer must be. Panics, naming `what`, on a disagreement.
+fn judge_clip(
+    answer: Option<f64>,
+    hess: f64,
+    lin: f64,
+    g: &DMatrix<f64>,
+    h: &DVector<f64>,
+    room: f64,
+    what: &str,
+) -> Judged {
+    let least = least_relaxation_lp(g, h);
+    if least > 1e-12 {
+        assert!(
+            answer.is_none(),
+            "{what}: answered an empty set (s* = {least:e})"
+        );
+        return Judged::Declined;
+    }
+    if least > -1e-12 {
+        return Judged::Unjudged; // round-off either way
+    }
+    let u = answer.unwrap_or_else(|| panic!("{what}: declined a set with s* = {least:e}"));
+    let reference = solve_qp(
+        Some(&DMatrix::from_element(1, 1, hess)),
+        &DVector::from_element(1, lin),
+        g,
+        &h.add_scalar(room),
+        &DMatrix::zeros(0, 1),
+        &DVector::zeros(0),
+    );
+    assert_eq!(reference.status, RefStatus::Optimal, "{what}");
+    let gap = (u - reference.x[0]).abs() / (1.0 + reference.x[0].abs());
+    assert!(
+        gap <= AGREE,
+        "{what}: {u} vs clarabel {} ({gap:.1e})",
+        reference.x[0]
+    );
+    Judged::Answered(u)
+}
+
+/// [`judge_clip`]'s verdict.
+enum Judged {
+    /// The rows leave no interval, and the clip declined.
+    Declined,
+    /// Within round-off of leaving none: either answer is right.
+    Unjudged,
+    /// The clip's answer, clarabel's.
+    Answered(f64),
+}
+
 /// The clipped scalar as the control step builds it
 /// (`ClippedScalar::governor`: the rows of (7) with their right-hand sides
 /// as affine functions of `(1 − α, x̃)`, coefficients `(Fv A)_i` formed
@@ -327,36 +382,19 @@ fn the_governor_clip_is_the_reduced_qp() {
             problem::governor_reduced_rhs(&data, xt.as_slice(), alpha, &mut h);
             let answer = clipped.solve(hess[0], lin[0], 1.0 - alpha, xt.as_slice(), ROOM);
             let h = DVector::from_vec(h);
-            let least = least_relaxation_lp(&gm, &h);
-            let what = format!("{name}, trial {trial}");
-            if least > 1e-12 {
-                assert!(
-                    answer.is_none(),
-                    "{what}: answered an empty set (s* = {least:e})"
-                );
-                declined += 1;
-                continue;
-            }
-            if least > -1e-12 {
-                continue; // round-off either way: not judged
-            }
-            let u = answer.unwrap_or_else(|| panic!("{what}: declined a set with s* = {least:e}"));
-            let reference = solve_qp(
-                Some(&DMatrix::from_element(1, 1, hess[0])),
-                &DVector::from_element(1, lin[0]),
+            match judge_clip(
+                answer,
+                hess[0],
+                lin[0],
                 &gm,
-                &h.add_scalar(ROOM),
-                &DMatrix::zeros(0, 1),
-                &DVector::zeros(0),
-            );
-            assert_eq!(reference.status, RefStatus::Optimal, "{what}");
-            let gap = (u - reference.x[0]).abs() / (1.0 + reference.x[0].abs());
-            assert!(
-                gap <= AGREE,
-                "{what}: {u} vs clarabel {} ({gap:.1e})",
-                reference.x[0]
-            );
-            answered += 1;
+                &h,
+                ROOM,
+                &format!("{name}, trial {trial}"),
+            ) {
+                Judged::Declined => declined += 1,
+                Judged::Unjudged => {}
+                Judged::Answered(_) => answered += 1,
+            }
         }
         println!("{name}: {answered} answered, {declined} declined");
         assert!(
@@ -406,36 +444,15 @@ fn the_clipped_scalar_is_the_relaxed_solve() {
             ClippedScalar::new(g.as_slice(), c.as_slice(), &q_rows, k).expect("finite rows");
         let answer = clipped.solve(hess, lin, s, p.as_slice(), ROOM);
         let gm = DMatrix::from_column_slice(rows, 1, g.as_slice());
-        let least = least_relaxation_lp(&gm, &h);
-        if least > 1e-12 {
-            assert!(
-                answer.is_none(),
-                "trial {trial}: answered an empty set (s* = {least:e})"
-            );
-            declined += 1;
-            continue;
-        }
-        if least > -1e-12 {
-            continue; // round-off either way: not judged
-        }
-        let u =
-            answer.unwrap_or_else(|| panic!("trial {trial}: declined a set with s* = {least:e}"));
+        let u = match judge_clip(answer, hess, lin, &gm, &h, ROOM, &format!("trial {trial}")) {
+            Judged::Declined => {
+                declined += 1;
+                continue;
+            }
+            Judged::Unjudged => continue,
+            Judged::Answered(u) => u,
+        };
         let relaxed = h.add_scalar(ROOM);
-        let reference = solve_qp(
-            Some(&DMatrix::from_element(1, 1, hess)),
-            &DVector::from_element(1, lin),
-            &gm,
-            &relaxed,
-            &DMatrix::zeros(0, 1),
-            &DVector::zeros(0),
-        );
-        assert_eq!(reference.status, RefStatus::Optimal, "trial {trial}");
-        let gap = (u - reference.x[0]).abs() / (1.0 + reference.x[0].abs());
-        assert!(
-            gap <= AGREE,
-            "trial {trial}: {u} vs clarabel {} ({gap:.1e})",
-            reference.x[0]
-        );
         // Feasible for the relaxed rows to the round-off of their terms
         // (each bound is a sum of k + 2 products, the row's terms over g).
         for i in 0..rows {
