@@ -367,35 +367,66 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
 /// "unbounded" for points that span every dimension.
 pub fn facets(points: &[DVector<f64>]) -> Result<HRep, PolytopeError> {
     let n = points.first().map_or(0, |p| p.len());
-    if points.len() > n {
-        let mean = points.iter().fold(DVector::zeros(n), |s, p| s + p) / points.len() as f64;
-        let centred = DMatrix::from_fn(points.len(), n, |k, j| points[k][j] - mean[j]);
-        let svd = centred.svd(false, true);
-        if let Some(v_t) = svd.v_t {
-            let sv = &svd.singular_values;
-            if sv.min() > 0.0 && sv.min() < THIN_HULL_RATIO * sv.max() {
-                // q = D⁻¹ V'(p − m), D the singular values: unit spread.
-                let to_frame = DMatrix::from_fn(n, n, |r, c| v_t[(r, c)] / sv[r]);
-                let framed: Vec<DVector<f64>> =
-                    points.iter().map(|p| &to_frame * (p - &mean)).collect();
-                let HRep { f, h, on_row } = facets_unframed(&framed)?;
-                // a'q ≤ b is (a' D⁻¹V') p ≤ b + (a' D⁻¹V') m.
-                let mut f_p = &f * &to_frame;
-                let mut h_p = h + &f_p * &mean;
-                for i in 0..f_p.nrows() {
-                    let norm = f_p.row(i).norm();
-                    f_p.row_mut(i).scale_mut(1.0 / norm);
-                    h_p[i] /= norm;
-                }
-                return Ok(HRep {
-                    f: f_p,
-                    h: h_p,
-                    on_row,
-                });
-            }
-        }
+    let Some((frame, mean, thin)) = principal_frame(points) else {
+        return facets_unframed(points);
+    };
+    if thin {
+        return facets_framed(points, &frame, &mean);
     }
-    facets_unframed(points)
+    // A full-dimensional hull has more than n facets. Fewer, or no polar
+    // at all, from points not thin by THIN_HULL_RATIO: the polar's walk
+    // lost vertices (seen: simplices of a random 4-state system, spreads
+    // 3.1 to 2.3e-3, came out with 2 or 4 rows, and 6e-7 of Ωv went
+    // missing with them); in their frame they are the unit-spread case.
+    match facets_unframed(points) {
+        Ok(hrep) if hrep.f.nrows() > n => Ok(hrep),
+        _ => facets_framed(points, &frame, &mean),
+    }
+}
+
+/// The principal frame `q = D⁻¹ V'(p − m)` of `points` (D the centred
+/// points' singular values: unit spread along each axis), their mean `m`,
+/// and whether they are thin (the smallest singular value below
+/// [`THIN_HULL_RATIO`] of the largest); `None` when they do not span
+/// every dimension.
+fn principal_frame(points: &[DVector<f64>]) -> Option<(DMatrix<f64>, DVector<f64>, bool)> {
+    let n = points.first().map_or(0, |p| p.len());
+    if points.len() <= n {
+        return None;
+    }
+    let mean = points.iter().fold(DVector::zeros(n), |s, p| s + p) / points.len() as f64;
+    let centred = DMatrix::from_fn(points.len(), n, |k, j| points[k][j] - mean[j]);
+    let svd = centred.svd(false, true);
+    let v_t = svd.v_t?;
+    let sv = &svd.singular_values;
+    if !(sv.min() > 0.0) {
+        return None;
+    }
+    let frame = DMatrix::from_fn(n, n, |r, c| v_t[(r, c)] / sv[r]);
+    Some((frame, mean, sv.min() < THIN_HULL_RATIO * sv.max()))
+}
+
+/// [`facets_unframed`] of the points in the frame `q = T(p − m)`, the rows
+/// mapped back: `a'q ≤ b` is `(a'T) p ≤ b + (a'T) m`.
+fn facets_framed(
+    points: &[DVector<f64>],
+    frame: &DMatrix<f64>,
+    mean: &DVector<f64>,
+) -> Result<HRep, PolytopeError> {
+    let framed: Vec<DVector<f64>> = points.iter().map(|p| frame * (p - mean)).collect();
+    let HRep { f, h, on_row } = facets_unframed(&framed)?;
+    let mut f_p = &f * frame;
+    let mut h_p = h + &f_p * mean;
+    for i in 0..f_p.nrows() {
+        let norm = f_p.row(i).norm();
+        f_p.row_mut(i).scale_mut(1.0 / norm);
+        h_p[i] /= norm;
+    }
+    Ok(HRep {
+        f: f_p,
+        h: h_p,
+        on_row,
+    })
 }
 
 /// Points whose spread along some direction is below this fraction of
@@ -787,6 +818,162 @@ mod tests {
 
     fn points<const N: usize>(rows: &[[f64; N]]) -> Vec<DVector<f64>> {
         rows.iter().map(|r| DVector::from_row_slice(r)).collect()
+    }
+
+    /// IBC cells of a random 4-state system (`Ωv` scaled to `[−1, 1]⁴`):
+    /// simplices, and one six-point cell, spread 3.1 along one axis and
+    /// 2.3e-3 to 3.2e-5 along the narrowest — not thin by
+    /// THIN_HULL_RATIO, yet the polar's walk lost vertices on them and
+    /// they came out with 2 or 4 rows; dropped as cells, 6.4e-7 of `Ωv`
+    /// went missing. A simplex's volume is `|det(p_k − p_0)|/n!`; qhull
+    /// (scipy.spatial.ConvexHull): 6 facets (8 triangles, two pairs in one
+    /// plane) and a volume of 3.1216141e-9 for the six points.
+    #[test]
+    fn elongated_simplices_have_all_their_facets() {
+        let simplices = [
+            [
+                [
+                    1.0,
+                    0.9428022849775309,
+                    -0.9816192641134712,
+                    0.409920820956105,
+                ],
+                [
+                    1.0,
+                    0.9372836151528089,
+                    -0.9832654434957101,
+                    0.4135598779810405,
+                ],
+                [
+                    0.8973086868315902,
+                    0.8777091545472346,
+                    -0.9195556036616571,
+                    0.34877998471254074,
+                ],
+                [
+                    -1.0,
+                    -0.09613115499584847,
+                    0.1765886469997627,
+                    -0.9927184869682801,
+                ],
+                [-1.0, -0.09536370678702755, 0.17833152667571497, -1.0],
+            ],
+            [
+                [
+                    1.0,
+                    0.7279528534916192,
+                    -0.8148009554370945,
+                    0.7160926131766331,
+                ],
+                [
+                    -1.0,
+                    -0.5217844793107996,
+                    0.47611116121833075,
+                    -0.4642882051478882,
+                ],
+                [1.0, 0.5173760374719756, -0.6334502016229859, 1.0],
+                [
+                    0.9989434572801642,
+                    0.5167597536626631,
+                    -0.6324599803944364,
+                    1.0,
+                ],
+                [1.0, 0.5167193817661123, -0.6332123114662913, 1.0],
+            ],
+            [
+                [
+                    -1.0,
+                    -0.9134248219810635,
+                    0.9751270585901909,
+                    -0.42591631626164944,
+                ],
+                [
+                    -0.8179149736954205,
+                    -0.8060587916322229,
+                    0.8631428858293637,
+                    -0.3084178462538044,
+                ],
+                [
+                    -1.0,
+                    -0.925401741412454,
+                    0.9811137845729866,
+                    -0.4186397629629685,
+                ],
+                [
+                    1.0,
+                    0.15628512993048682,
+                    -0.19637167758935445,
+                    0.9136947586511416,
+                ],
+                [
+                    1.0,
+                    0.18773640820127513,
+                    -0.21251427838525994,
+                    0.8906104677074266,
+                ],
+            ],
+        ];
+        for rows in &simplices {
+            let v = points(rows);
+            let hrep = facets(&v).unwrap();
+            assert_eq!(hrep.f.nrows(), 5, "a 4-simplex has 5 facets");
+            for on in &hrep.on_row {
+                assert_eq!(on.len(), 4, "each facet holds 4 of the 5 points");
+            }
+            let edges = DMatrix::from_fn(4, 4, |i, j| v[i + 1][j] - v[0][j]);
+            let exact = edges.determinant().abs() / 24.0;
+            let volume = crate::geometry::lattice::Lattice::new(&hrep.on_row, 4).volume(&v);
+            assert!(
+                (volume - exact).abs() <= 1e-9 * exact,
+                "volume {volume:e}, determinant {exact:e}"
+            );
+        }
+        let v = points(&[
+            [
+                0.49633532281665443,
+                0.5960871020645618,
+                -0.6530746513273182,
+                0.11251144272600856,
+            ],
+            [
+                0.6609590274200976,
+                0.6993259196114038,
+                -0.7583891529820234,
+                0.21391391083431596,
+            ],
+            [
+                0.40291687441435853,
+                0.5229209173394076,
+                -0.5843472882998971,
+                0.05814395166181254,
+            ],
+            [
+                0.5308467021565638,
+                0.6073247352516082,
+                -0.6687553935097764,
+                0.13603488056167146,
+            ],
+            [
+                -1.0,
+                -0.22379924437885543,
+                0.23255621164222418,
+                -0.8689594915580046,
+            ],
+            [
+                -1.0,
+                -0.2648482091966829,
+                0.25668120840362735,
+                -0.8484401184187081,
+            ],
+        ]);
+        let hrep = facets(&v).unwrap();
+        assert_eq!(hrep.f.nrows(), 6, "qhull: 6 facets");
+        let volume = crate::geometry::lattice::Lattice::new(&hrep.on_row, 4).volume(&v);
+        let qhull = 3.1216140976641296e-9;
+        assert!(
+            (volume - qhull).abs() <= 1e-9 * qhull,
+            "volume {volume:e}, qhull {qhull:e}"
+        );
     }
 
     /// An IBC cell of the quadruple tank in other units (states ×1e-3 …
