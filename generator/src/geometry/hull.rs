@@ -399,7 +399,8 @@ fn principal_frame(points: &[DVector<f64>]) -> Option<(DMatrix<f64>, DVector<f64
     let svd = centred.svd(false, true);
     let v_t = svd.v_t?;
     let sv = &svd.singular_values;
-    if !(sv.min() > 0.0) {
+    // NaN or zero: not full-dimensional, or no numbers.
+    if sv.min().is_nan() || sv.min() <= 0.0 {
         return None;
     }
     let frame = DMatrix::from_fn(n, n, |r, c| v_t[(r, c)] / sv[r]);
