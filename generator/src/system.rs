@@ -3,10 +3,10 @@
 //! Every refusal names the key at fault, e.g. ``state.lower: the set does not
 //! contain the origin in its interior``.
 
-use crate::geometry::polytope::{Polytope, PolytopeError};
+use crate::geometry::polytope::{Polytope, PolytopeError, Support};
 use crate::sets::design::half_extent;
 use ibt_runtime::control::Prefilter;
-use nalgebra::{Complex, DMatrix};
+use nalgebra::{Complex, DMatrix, DVector};
 use std::path::Path;
 use thiserror::Error;
 use toml::{Table, Value};
@@ -24,6 +24,14 @@ pub const DEFAULT_MAX_FACETS: usize = 20_000;
 /// `B` (in the units of [`half_extent`]) has full column rank when its
 /// smallest singular value is above this, relative to its largest.
 pub const B_RANK_TOL: f64 = 1e-12;
+/// A governor weight whose eigenvalues, in units where `X` is about the
+/// unit box, spread wider than this is warned about
+/// ([`System::governor_weight_spread`]): it weighs some directions of the
+/// state 1e8 times less than others, and the extended governor's stages
+/// then curve that weakly in them — at 1e10 (the default `Qg = I` in units
+/// where the states span 3e3 and 2e-2) its proximal iterations did not
+/// converge. The shipped systems spread at most 53 (five_state).
+pub const QG_SPREAD_WARN: f64 = 1e8;
 
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SystemError {
@@ -76,6 +84,46 @@ impl System {
     }
     pub fn m(&self) -> usize {
         self.b.ncols()
+    }
+
+    /// How far apart `Qg` weighs the state's directions in units where `X`
+    /// is about the unit box: the spread `λmax/λmin` of the positive
+    /// eigenvalues of `S Qg S`, `S` the half extents of `X` — the same in
+    /// any units, `Qg` transformed with them. `None` when `X` is unbounded
+    /// or `Qg` is zero.
+    pub fn governor_weight_spread(&self) -> Option<f64> {
+        // The half extents unrounded (not half_extent's powers of two).
+        let n = self.n();
+        let mut s = vec![0.0; n];
+        for (i, si) in s.iter_mut().enumerate() {
+            let e = DVector::from_fn(n, |j, _| if j == i { 1.0 } else { 0.0 });
+            match (self.state.support(&e).ok()?, self.state.support(&-e).ok()?) {
+                (Support::Finite(hi), Support::Finite(lo)) => *si = 0.5 * (hi + lo),
+                _ => return None,
+            }
+        }
+        let w = DMatrix::from_fn(n, n, |i, j| s[i] * self.q_gov[(i, j)] * s[j]);
+        let eig = w.symmetric_eigenvalues();
+        let top = eig.max();
+        let low = eig
+            .iter()
+            .copied()
+            .filter(|&e| e > PD_TOL * top)
+            .fold(top, f64::min);
+        (top > 0.0).then_some(top / low)
+    }
+
+    /// A warning when [`System::governor_weight_spread`] is above
+    /// [`QG_SPREAD_WARN`]; `None` otherwise.
+    pub fn governor_weight_warning(&self) -> Option<String> {
+        let spread = self.governor_weight_spread()?;
+        (spread > QG_SPREAD_WARN).then(|| {
+            format!(
+                "governor.q (the identity when the file gives none) weighs the state's \
+                 directions {spread:.1e} apart relative to X: the extended governor may \
+                 not converge (an error at run time); q = \"lqr\" does not depend on units"
+            )
+        })
     }
 
     pub fn from_file(path: &Path) -> Result<System, SystemError> {

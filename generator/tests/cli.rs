@@ -1185,3 +1185,38 @@ fn eval_and_generate_refuse_bad_input() {
     );
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// A governor weight that weighs the states 1e10 apart relative to `X`
+/// (`diag(1, 1e-10)` on the double integrator): the command still runs
+/// (exit 0) and says so on stderr, naming the key and the unit-free
+/// alternative; the shipped file, spread 4, gets no warning.
+#[test]
+fn a_governor_weight_far_apart_is_warned_about() {
+    let dir = std::env::temp_dir().join(format!("ibt-qg-spread-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sys = dir.join("di.toml");
+    std::fs::write(
+        &sys,
+        with_governor("[governor]\nq = [[1.0, 0.0], [0.0, 1e-10]]"),
+    )
+    .unwrap();
+    let far = ibt().arg("sets").arg(&sys).output().unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    let err = String::from_utf8_lossy(&far.stderr);
+    assert!(far.status.success(), "{err}");
+    assert!(
+        err.contains("warning:") && err.contains("governor.q") && err.contains("7.5e9"),
+        "{err}"
+    );
+    let shipped = ibt()
+        .arg("sets")
+        .arg(data("systems/double_integrator.toml"))
+        .output()
+        .unwrap();
+    assert!(shipped.status.success());
+    assert!(
+        !String::from_utf8_lossy(&shipped.stderr).contains("warning"),
+        "{}",
+        String::from_utf8_lossy(&shipped.stderr)
+    );
+}

@@ -284,3 +284,47 @@ fn explicit_tables_do_not_depend_on_units() {
         }
     }
 }
+
+/// The governor weight's spread (what `ibt` warns about above
+/// `QG_SPREAD_WARN`) is the same in any units, `Qg` transformed with them:
+/// on every shipped system (none is warned about) and on the double
+/// integrator with `Qg = diag(1, 1e-10)`, whose spread is, in closed form,
+/// `(1·2.6²)/(1e-10·3²)` (the half extents of `X` are 2.6 and 3), and is.
+#[test]
+fn the_governor_weight_spread_does_not_depend_on_units() {
+    let mut systems: Vec<(System, bool)> = shipped_systems()
+        .into_iter()
+        .map(|(_, s)| (s, false))
+        .collect();
+    let (mut far, _) = ibt_tests::shipped("double_integrator");
+    far.q_gov = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 1e-10]));
+    let exact = 2.6f64.powi(2) / (1e-10 * 3.0f64.powi(2));
+    let spread = far.governor_weight_spread().unwrap();
+    assert!(
+        (spread / exact - 1.0).abs() <= 1e-9,
+        "spread {spread:e}, closed form {exact:e}"
+    );
+    assert!(far.governor_weight_warning().is_some());
+    systems.push((far, true));
+    for (sys, warned) in &systems {
+        let (n, m) = (sys.n(), sys.m());
+        let dx = DVector::from_fn(n, |i, _| 10f64.powi(3 - 2 * i as i32));
+        let du = DVector::from_fn(m, |j, _| 10f64.powi(-3 + j as i32));
+        let other = in_other_units(sys, &dx, &du);
+        let (a, b) = (
+            sys.governor_weight_spread().unwrap(),
+            other.governor_weight_spread().unwrap(),
+        );
+        assert!(
+            (a / b - 1.0).abs() <= 1e-9,
+            "{}: spread {a:e}, in other units {b:e}",
+            sys.name
+        );
+        assert_eq!(
+            sys.governor_weight_warning().is_some(),
+            *warned,
+            "{}",
+            sys.name
+        );
+    }
+}

@@ -10,7 +10,6 @@ use crate::simulate::{law_for, policy, rate, smoothing, PolicyArg};
 use crate::Failure;
 use ibt::online::{Mode, OnlineController};
 use ibt::sim::scenario::{Scenario, Virtual0};
-use ibt::system::System;
 use nalgebra::DVector;
 use serde_json::json;
 use std::hint::black_box;
@@ -98,8 +97,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     if args.points == 0 {
         return Err(Failure::Input("--points must be at least 1".into()));
     }
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
     let mu = smoothing(None, &sys)?;

@@ -7,7 +7,6 @@ use ibt::online::OnlineController;
 use ibt::sim::plot::{self, Run};
 use ibt::sim::scenario::Scenario;
 use ibt::sim::simulate::{simulate, write_csv};
-use ibt::system::System;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -40,8 +39,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     let scenario = match &args.scenario {
         Some(p) => p.clone(),
         None if sys.name == "double_integrator" => PathBuf::from("data/scenarios/paper.toml"),

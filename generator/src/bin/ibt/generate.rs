@@ -2,7 +2,6 @@
 
 use crate::Failure;
 use ibt::explicit::table;
-use ibt::system::System;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -33,8 +32,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     if args.threads == Some(0) {
         return Err(Failure::Input("--threads must be at least 1".into()));
     }

@@ -110,6 +110,17 @@ pub enum Failure {
     Internal(String),
 }
 
+/// The system file at `path` (bad input when it cannot be read or is
+/// refused), with its warnings on stderr.
+pub fn load_system(path: &std::path::Path) -> Result<ibt::system::System, Failure> {
+    let sys = ibt::system::System::from_file(path)
+        .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    if let Some(w) = sys.governor_weight_warning() {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(sys)
+}
+
 /// The offline design of `sys`, with its progress on stderr when that is a
 /// terminal and the outer set takes over a second; a facet limit reached
 /// is bad input (exit 2: the system asks for more than the limit allows),

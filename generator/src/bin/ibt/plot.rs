@@ -29,8 +29,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     let design = crate::design(&sys)?;
     if args.partition && sys.n() < 2 {
         return Err(Failure::Input(

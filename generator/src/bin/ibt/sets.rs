@@ -2,7 +2,6 @@
 
 use crate::Failure;
 use ibt::geometry::polytope::Polytope;
-use ibt::system::System;
 use nalgebra::DMatrix;
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -52,8 +51,7 @@ fn ms(d: Duration) -> f64 {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let mut sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let mut sys = crate::load_system(&args.system)?;
     if let Some(limit) = args.max_facets {
         sys.max_facets = limit;
     }

@@ -102,8 +102,7 @@ pub fn policy(p: PolicyArg) -> AlphaPolicy {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     let table = match (&args.solver, &args.table) {
         (SolverArg::Explicit, Some(path)) => Some(path),
         (SolverArg::Explicit, None) => {

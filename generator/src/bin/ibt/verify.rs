@@ -70,8 +70,7 @@ struct Worst {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let sys = System::from_file(&args.system)
-        .map_err(|e| Failure::Input(format!("{}: {e}", args.system.display())))?;
+    let sys = crate::load_system(&args.system)?;
     let design = crate::design(&sys)?;
     let nu = rate(None, &sys)?;
     let mu = smoothing(None, &sys)?;
