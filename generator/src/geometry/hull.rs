@@ -204,6 +204,52 @@ impl Local {
     }
 }
 
+/// `‖a − b‖∞ ≤ tol`, without forming `a − b`: the walk asks it of every
+/// vertex on a probe's rows, thousands per probe on the polar of a
+/// Cayley polytope, where allocating the difference was most of the time.
+fn within(a: &DVector<f64>, b: &DVector<f64>, tol: f64) -> bool {
+    a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() <= tol)
+}
+
+/// Width of the buckets of [`Nearby`] along the first coordinate, in the
+/// walk's coordinates (the polytope about the unit ball): a thousand times
+/// MERGE_TOL, so that the points within MERGE_TOL of a probe lie in its
+/// bucket or the two beside it.
+const NEARBY_BUCKET: f64 = 1e-6;
+
+/// The walk's vertices by buckets of their first coordinate
+/// ([`NEARBY_BUCKET`]): whether any lies within a distance of a probe,
+/// without a pass over all of them. Coordinates whose bucket index does not
+/// fit (or are not finite) share one bucket, searched at every query.
+#[derive(Default)]
+struct Nearby {
+    buckets: HashMap<i64, Vec<usize>>,
+}
+
+impl Nearby {
+    fn key(x: &DVector<f64>) -> Option<i64> {
+        let k = (x.iter().next().copied().unwrap_or(0.0) / NEARBY_BUCKET).floor();
+        // Well inside i64, so that k ± 1 does not overflow either.
+        (k.abs() < 1e15).then_some(k as i64)
+    }
+
+    fn insert(&mut self, x: &DVector<f64>, id: usize) {
+        let key = Nearby::key(x).unwrap_or(i64::MAX);
+        self.buckets.entry(key).or_default().push(id);
+    }
+
+    /// Whether a point of `points` (by the ids inserted) lies within `tol`
+    /// (max norm, `tol` at most NEARBY_BUCKET) of `w`.
+    fn any_within(&self, points: &[DVector<f64>], w: &DVector<f64>, tol: f64) -> bool {
+        let near = |key: i64| {
+            self.buckets
+                .get(&key)
+                .is_some_and(|ids| ids.iter().any(|&u| within(&points[u], w, tol)))
+        };
+        near(i64::MAX) || Nearby::key(w).is_none_or(|k| near(k - 1) || near(k) || near(k + 1))
+    }
+}
+
 /// The vertices of a bounded, full-dimensional polytope, with their tight
 /// rows (module documentation). Redundant rows do no harm: a strictly
 /// redundant row is never tight, a weakly redundant one is listed where it
@@ -249,6 +295,8 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
         by_row[i].push(0);
     }
     let mut by_tight: HashMap<Vec<usize>, usize> = HashMap::from([(out.incidence[0].clone(), 0)]);
+    let mut nearby = Nearby::default();
+    nearby.insert(&out.vertices[0], 0);
     let mut queue = VecDeque::from([0usize]);
     while let Some(k) = queue.pop_front() {
         let v = out.vertices[k].clone();
@@ -295,12 +343,21 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
             // two probes: rows of rank n meet in one point, and where they
             // are nearly parallel (a cluster of near-duplicate facets) the
             // probes of that point can differ by more than MERGE_TOL.
+            //
+            // The lists are long on the polar of a Cayley polytope (its
+            // vertices are the cells, thousands to a row), and a new vertex
+            // searched them all: most of a 4-state generation. Only when a
+            // known vertex lies within MERGE_TOL at all (`nearby`) are they
+            // searched, in their order, as before.
             let known = by_tight.get(&tw).copied().or_else(|| {
+                if !nearby.any_within(&out.vertices, &w, MERGE_TOL) {
+                    return None;
+                }
                 tw.iter().find_map(|&i| {
                     by_row[i]
                         .iter()
                         .copied()
-                        .find(|&u| (&out.vertices[u] - &w).amax() <= MERGE_TOL)
+                        .find(|&u| within(&out.vertices[u], &w, MERGE_TOL))
                 })
             });
             if let Some(u) = known {
@@ -339,6 +396,7 @@ pub fn vertices(p: &Polytope) -> Result<VRep, PolytopeError> {
                     by_row[i].push(id);
                 }
                 by_tight.insert(tw.clone(), id);
+                nearby.insert(&w, id);
                 out.vertices.push(w);
                 out.incidence.push(tw);
                 queue.push_back(id);
@@ -819,6 +877,49 @@ mod tests {
 
     fn points<const N: usize>(rows: &[[f64; N]]) -> Vec<DVector<f64>> {
         rows.iter().map(|r| DVector::from_row_slice(r)).collect()
+    }
+
+    /// `Nearby` answers as the pass over every point would: points in
+    /// clusters straddling bucket edges (multiples of NEARBY_BUCKET, where
+    /// a neighbour bucket must be searched), probes at and just beyond the
+    /// tolerance, and points too large for a bucket index.
+    #[test]
+    fn nearby_is_the_pass_over_every_point() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let tol = MERGE_TOL;
+        let mut points = Vec::new();
+        let mut nearby = Nearby::default();
+        for k in 0..400 {
+            let edge = (k % 7) as f64 * NEARBY_BUCKET;
+            let x0 = match k % 5 {
+                0 => 1e20 * next(),
+                1 => edge + 0.5 * tol * next(),
+                _ => edge + 3.0 * NEARBY_BUCKET * next(),
+            };
+            let p = DVector::from_vec(vec![x0, next() * 1e-8, next() * 1e-8]);
+            nearby.insert(&p, points.len());
+            points.push(p);
+        }
+        let mut hits = 0;
+        for k in 0..4000 {
+            let base = &points[k % points.len()];
+            let scale = [0.0, 0.9, 1.0, 1.1, 5.0][k % 5] * tol;
+            let w = DVector::from_fn(3, |i, _| base[i] + scale * next());
+            let brute = points.iter().any(|p| within(p, &w, tol));
+            assert_eq!(
+                nearby.any_within(&points, &w, tol),
+                brute,
+                "probe {k}: {w:?}"
+            );
+            hits += usize::from(brute);
+        }
+        assert!(hits > 1000 && hits < 4000, "{hits} probes near a point");
     }
 
     /// IBC cells of a random 4-state system (`Ωv` scaled to `[−1, 1]⁴`):
