@@ -3,10 +3,10 @@
 //! Every refusal names the key at fault, e.g. ``state.lower: the set does not
 //! contain the origin in its interior``.
 
-use crate::geometry::polytope::{Polytope, PolytopeError, Support};
-use crate::sets::design::half_extent;
+use crate::geometry::polytope::{Polytope, PolytopeError};
+use crate::sets::design::{exact_half_extent, half_extent};
 use ibt_runtime::control::Prefilter;
-use nalgebra::{Complex, DMatrix, DVector};
+use nalgebra::{Complex, DMatrix};
 use std::path::Path;
 use thiserror::Error;
 use toml::{Table, Value};
@@ -92,16 +92,9 @@ impl System {
     /// any units, `Qg` transformed with them. `None` when `X` is unbounded
     /// or `Qg` is zero.
     pub fn governor_weight_spread(&self) -> Option<f64> {
-        // The half extents unrounded (not half_extent's powers of two).
+        // Unrounded (not half_extent's powers of two).
+        let s = exact_half_extent(&self.state).ok()?;
         let n = self.n();
-        let mut s = vec![0.0; n];
-        for (i, si) in s.iter_mut().enumerate() {
-            let e = DVector::from_fn(n, |j, _| if j == i { 1.0 } else { 0.0 });
-            match (self.state.support(&e).ok()?, self.state.support(&-e).ok()?) {
-                (Support::Finite(hi), Support::Finite(lo)) => *si = 0.5 * (hi + lo),
-                _ => return None,
-            }
-        }
         let w = DMatrix::from_fn(n, n, |i, j| s[i] * self.q_gov[(i, j)] * s[j]);
         let eig = w.symmetric_eigenvalues();
         let top = eig.max();

@@ -210,6 +210,12 @@ pub fn to_dvector(v: &[f64]) -> DVector<f64> {
 /// two (an exact scaling): the unit of that coordinate in which `p` is
 /// about the unit box.
 pub fn half_extent(p: &Polytope) -> Result<DVector<f64>, PolytopeError> {
+    Ok(exact_half_extent(p)?.map(pow2))
+}
+
+/// The half extent of `p` along each coordinate, `(max x_i − min x_i)/2`,
+/// by two support LPs each.
+pub fn exact_half_extent(p: &Polytope) -> Result<DVector<f64>, PolytopeError> {
     let n = p.dim();
     let mut e = DVector::zeros(n);
     for i in 0..n {
@@ -218,7 +224,7 @@ pub fn half_extent(p: &Polytope) -> Result<DVector<f64>, PolytopeError> {
         let hi = p.support(&d)?;
         let lo = p.support(&-&d)?;
         match (hi, lo) {
-            (Support::Finite(h), Support::Finite(l)) => e[i] = pow2(0.5 * (h + l)),
+            (Support::Finite(h), Support::Finite(l)) => e[i] = 0.5 * (h + l),
             _ => return Err(PolytopeError::Unbounded),
         }
     }
