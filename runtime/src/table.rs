@@ -36,8 +36,10 @@ pub const MAGIC: [u8; 8] = *b"IBTTABLE";
 /// Version 2 added the point-location tree; version 3 centres the laws in
 /// `θ` (a `centre` per region), drops the affine `κ`, which the runtime
 /// never evaluated, and stores each hyperplane once (regions' rows and the
-/// tree's splits are indices into one plane list).
-pub const FORMAT_VERSION: u32 = 3;
+/// tree's splits are indices into one plane list); version 4 marks the
+/// regions whose `κ` is evaluated as the affine law `c`, `ρ` and `w`
+/// compose (`affine`).
+pub const FORMAT_VERSION: u32 = 4;
 pub const HEADER_LEN: usize = 40;
 /// Loading refuses tables beyond these (a corrupted count must not make
 /// the decoder reserve gigabytes).
@@ -138,6 +140,8 @@ pub struct WireRegion {
     pub rho_offset: Vec<f64>,
     pub w_law: WireMatrix,
     pub w_offset: Vec<f64>,
+    /// `κ` by its affine law ([`Region::affine`]).
+    pub affine: bool,
 }
 
 /// A check the generator ran, as it reported it.
@@ -179,7 +183,9 @@ pub struct Body {
 
 /// One region `{θ : H θ ≤ h}` (rows of unit norm) with its laws in
 /// `δ = θ − centre`: `c = c_law'δ + c_offset`, `ρ = rho_law δ + rho_offset`,
-/// and `w(y) = w_law y + w_offset` at `y = ρ/c` on the face of `Ωv`.
+/// and `w(y) = w_law y + w_offset` at `y = ρ/c` on the face of `Ωv` — what
+/// the file stores — and the law they compose, `κ = kappa_law δ +
+/// kappa_offset` ([`composed_kappa`], found at loading).
 /// Centred because the laws of thin cells have slopes of 1e6: `law·θ +
 /// offset` loses `1e6·ε·‖θ‖ ≈ 1e-9` to cancellation, `law·δ` only
 /// `1e6·ε·‖δ‖` with `δ` within the region's size.
@@ -194,6 +200,17 @@ pub struct Region {
     pub rho_offset: Vec<f64>,
     pub w_law: Matrix,
     pub w_offset: Vec<f64>,
+    /// `κ`'s slope in `δ` (m × n) and its value at the centre.
+    pub kappa_law: Matrix,
+    pub kappa_offset: Vec<f64>,
+    /// `κ` is evaluated by `kappa_law` (else as the convex combination,
+    /// [`Table::eval`]): the generator marks the regions whose laws satisfy
+    /// the IBC LP's rows `Fv ρ ≤ c`, `Fo(θ − ρ) ≤ 1 − c` at every vertex (a
+    /// maximum of affine functions of `θ`: held at the vertices, held on
+    /// the whole region), where the combination's pulls onto `Ωv` and `Ωo`
+    /// change nothing and the two forms agree. On thin cells the steep laws miss those rows
+    /// by 1e-9 at some vertex, and there only the pulls keep `κ ∈ U`.
+    pub affine: bool,
 }
 
 impl Region {
@@ -245,6 +262,87 @@ impl Region {
             *out = centred_dot(self.rho_law.row(i), theta, &self.centre) + self.rho_offset[i];
         }
     }
+    /// `κ` at `θ` by the composed affine law, where `c` (clamped) is `c`,
+    /// into `kappa` (length m); `gain` is `K`. Exact at the ends, as the
+    /// convex combination is: where `c = 1`, `ρ = θ` and `κ = w(θ)`;
+    /// where `c = 0`, `κ = −Kθ`. No allocation.
+    pub fn affine_kappa(&self, theta: &[f64], c: f64, gain: &Matrix, kappa: &mut [f64]) {
+        for (j, out) in kappa.iter_mut().enumerate().take(self.kappa_offset.len()) {
+            *out = affine_kappa_entry(
+                (theta, c),
+                (self.kappa_law.row(j), self.kappa_offset[j], &self.centre),
+                (self.w_law.row(j), self.w_offset[j]),
+                gain.row(j),
+            );
+        }
+    }
+}
+
+/// Entry `j` of [`Region::affine_kappa`] from row `j` of each law:
+/// `(θ, c)`, the composed law's row, offset and centre, `w`'s row and
+/// offset, `K`'s row — for the generator too, whose checks evaluate what
+/// the runtime does.
+pub fn affine_kappa_entry(
+    (theta, c): (&[f64], f64),
+    (law, offset, centre): (&[f64], f64, &[f64]),
+    (w_law, w_offset): (&[f64], f64),
+    gain: &[f64],
+) -> f64 {
+    if c >= 1.0 - C_END {
+        in_order_dot(w_law, theta) + w_offset
+    } else if c <= C_END {
+        -in_order_dot(gain, theta)
+    } else {
+        centred_dot(law, theta, centre) + offset
+    }
+}
+
+/// The law a region's `c`, `ρ` and `w` compose, `κ = kappa_law δ +
+/// kappa_offset` in `δ = θ − centre`: `κ = c·w(ρ/c) − K(θ − ρ)`
+/// (DESIGN.md §1, control (9)) is `(W + K)ρ + w₀c − Kθ`, affine where
+/// `c`, `ρ` and `w` are, so its slope is `(W + K)R + w₀c_law' − K` and its
+/// value at the centre `(W + K)r₀ + w₀c₀ − K·centre`. One function for
+/// the generator, whose checks run on these numbers, and for loading,
+/// which computes them again from the file: the same bits. `k` is m × n,
+/// `rho_law` n × n, `w_law` m × n, the vectors of matching lengths.
+// Index loops mirror the formula (rows j of K and W, coordinates i, l).
+#[allow(clippy::needless_range_loop)]
+pub fn composed_kappa(
+    k: &Matrix,
+    centre: &[f64],
+    (c_law, c_offset): (&[f64], f64),
+    (rho_law, rho_offset): (&Matrix, &[f64]),
+    (w_law, w_offset): (&Matrix, &[f64]),
+) -> (Matrix, Vec<f64>) {
+    let (m, n) = (k.rows(), k.cols());
+    let mut slope = Vec::with_capacity(m * n);
+    let mut offset = Vec::with_capacity(m);
+    for j in 0..m {
+        for i in 0..n {
+            let mut s = w_offset[j] * c_law[i] - k.get(j, i);
+            for l in 0..n {
+                s += (w_law.get(j, l) + k.get(j, l)) * rho_law.get(l, i);
+            }
+            slope.push(s);
+        }
+        let mut s = w_offset[j] * c_offset;
+        for l in 0..n {
+            s += (w_law.get(j, l) + k.get(j, l)) * rho_offset[l] - k.get(j, l) * centre[l];
+        }
+        offset.push(s);
+    }
+    // m·n entries by construction.
+    let slope = Matrix::from_row_major(m, n, slope).unwrap_or_else(|| Matrix::zeros(m, n));
+    (slope, offset)
+}
+
+/// `Σ aᵢ bᵢ`, summed in order from 0 (as the exported C code's `dot`).
+fn in_order_dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        s += x * y;
+    }
+    s
 }
 
 /// `max_i (products_i − g_i)` when no row exceeds `tol`, else `None`
@@ -420,6 +518,18 @@ impl Table {
             if rows == 0 {
                 return Err(TableError::Inconsistent("region without rows"));
             }
+            let rho_law = r.rho_law.into_matrix("region ρ law", Some(n), n)?;
+            let w_law = r.w_law.into_matrix("region w law", Some(m), n)?;
+            let (kappa_law, kappa_offset) = composed_kappa(
+                &data.k,
+                &r.centre,
+                (&r.c_law, r.c_offset),
+                (&rho_law, &r.rho_offset),
+                (&w_law, &r.w_offset),
+            );
+            // Finite parts can compose to an overflow.
+            finite(kappa_law.data(), "region κ law")?;
+            finite(&kappa_offset, "region κ law")?;
             regions.push(Region {
                 h: Matrix::from_row_major(rows, n, h)
                     .ok_or(TableError::Inconsistent("region H"))?,
@@ -427,10 +537,13 @@ impl Table {
                 centre: r.centre,
                 c_law: r.c_law,
                 c_offset: r.c_offset,
-                rho_law: r.rho_law.into_matrix("region ρ law", Some(n), n)?,
+                rho_law,
                 rho_offset: r.rho_offset,
-                w_law: r.w_law.into_matrix("region w law", Some(m), n)?,
+                w_law,
                 w_offset: r.w_offset,
+                kappa_law,
+                kappa_offset,
+                affine: r.affine,
             });
         }
         if !body.tree.planes.is_empty() {
@@ -524,7 +637,8 @@ impl Table {
     }
 
     /// `c` and `κ` on region `k` at `θ`, into `kappa` (length m), with
-    /// `scratch` of length 2n: the convex combination
+    /// `scratch` of length 2n: on a region marked [`Region::affine`], its
+    /// composed law ([`Region::affine_kappa`]); elsewhere the convex combination
     /// `c·w(θv) + (1 − c)(−K θo)`, `θv = ρ/c` pulled back onto `Ωv` and
     /// `θo = (θ − ρ)/(1 − c)` onto `Ωo` — `κ ∈ U` whatever the round-off of
     /// the stored laws (which are steep on thin cells) — and `ρ` exact at
@@ -536,6 +650,10 @@ impl Table {
         let (n, m) = (self.n(), self.m());
         let r = &self.regions[k];
         let c = r.c(theta).clamp(0.0, 1.0);
+        if r.affine {
+            r.affine_kappa(theta, c, &self.data.k, kappa);
+            return c;
+        }
         let (rho, part) = scratch.split_at_mut(n);
         if c >= 1.0 - C_END {
             rho[..n].copy_from_slice(&theta[..n]);
@@ -593,6 +711,9 @@ mod tests {
                     rho_offset: vec![0.0; n],
                     w_law: Matrix::zeros(1, n),
                     w_offset: vec![0.0],
+                    kappa_law: Matrix::zeros(1, n),
+                    kappa_offset: vec![0.0],
+                    affine: false,
                 };
                 let theta: Vec<f64> = (0..n).map(|_| next()).collect();
                 let tol = [0.0, 0.3, f64::INFINITY][trial % 3];

@@ -577,6 +577,56 @@ fn cell_faces_on_facets_of_the_sets_hold_their_points() {
     println!("{}", assert_law_is_online(&text, sys, d, &e, 2000));
 }
 
+/// On the regions marked affine (`law::choose_forms`) the composed law the
+/// controller evaluates is the convex combination, which the other
+/// regions keep, at random points inside each region: on every shipped
+/// system and on the needle above, where the steep laws of thin cells miss
+/// the IBC rows and the affine form alone differs by 1e-9 (and left `U`
+/// by 1.05e-9 when every region took it). The bound, 1e-11·max|gu|, is ten
+/// times what `AFFINE_TOL` lets through at a vertex times `|K θo|`.
+#[test]
+fn affine_regions_are_the_convex_combination() {
+    let text = ibt_tests::random_system_toml_reaching(&mut Rng::new(1), 3, 1, 1);
+    let needle = System::from_toml(&text, "needle").expect("a valid system");
+    let mut systems = vec![("needle".to_string(), needle)];
+    systems.extend(shipped_systems());
+    let mut rng = Rng::new(41);
+    for (name, sys) in &systems {
+        let d = Design::compute(sys).expect("the sets");
+        let e = Explicit::build(sys, &d).expect("explicit law");
+        let sets = ibt::explicit::law::Sets::of(&d);
+        let gu = sys.input.g().amax();
+        let (mut affine, mut worst) = (0, 0.0f64);
+        for r in e.regions.iter().filter(|r| r.affine) {
+            affine += 1;
+            let convex = ibt::explicit::law::Region {
+                affine: false,
+                ..r.clone()
+            };
+            for _ in 0..8 {
+                let weights: Vec<f64> = r.vertices.iter().map(|_| rng.uniform()).collect();
+                let total: f64 = weights.iter().sum();
+                let p = r
+                    .vertices
+                    .iter()
+                    .zip(&weights)
+                    .fold(DVector::zeros(sys.n()), |s, (v, w)| s + v * (w / total));
+                let dk = (r.kappa(&p, sets) - convex.kappa(&p, sets)).amax() / gu;
+                worst = worst.max(dk);
+            }
+        }
+        println!(
+            "{name}: {affine} of {} regions affine, worst |Δκ|/max|gu| {worst:.2e}",
+            e.regions.len()
+        );
+        assert!(affine > 0, "{name}: no region is affine");
+        assert!(
+            worst <= 1e-11,
+            "{name}: an affine region's κ is {worst:.2e}·max|gu| off the convex combination"
+        );
+    }
+}
+
 /// The worst differences between the explicit law `e` and the online
 /// controller at `points`, from every region holding each point: raw
 /// (`|Δc|`, `‖Δκ‖∞/max|gu|`) and beyond the slope allowance (see
@@ -891,7 +941,14 @@ fn partition_checks_refuse_a_wrong_law() {
         .iter()
         .position(|r| !e.ibc.cells[e.ibc.pieces[r.ibc_piece].cell].outer.is_empty())
         .expect("a region outside Ωo");
-    pushed[outer].w_offset[0] += 2.0 * sys.input.g().amax();
+    // w₀ enters κ as w₀·c: the composed law moves with it.
+    let push = 2.0 * sys.input.g().amax();
+    let r = &mut pushed[outer];
+    r.w_offset[0] += push;
+    r.kappa_offset[0] += push * r.c_offset;
+    for i in 0..r.c_law.len() {
+        r.kappa_law[(0, i)] += push * r.c_law[i];
+    }
     assert!(failed(&pushed).contains(&"κ ∈ U at every region vertex"));
     let dropped = &e.regions[1..];
     assert!(failed(dropped).contains(&"regions cover Ωv (volumes)"));

@@ -1,10 +1,11 @@
 //! The C export, compiled by the system C compiler and run against the
-//! Rust runtime on 10,000 points of `Ωv` per system: the same region, and
+//! Rust runtime on 10,000 points of `Ωv` per system and one inside every
+//! region (both forms of `κ`): the same region, and
 //! `c` and `κ` to the last bit (the C adds in the runtime's order and is
 //! compiled without floating-point contraction).
 
 use ibt::explicit::export;
-use ibt_tests::{point_in_outer, shipped_table, Rng};
+use ibt_tests::{loaded_table, point_in_outer, shipped, Rng};
 use std::process::{Command, Stdio};
 
 /// Reads points (IBT_N numbers a line) on stdin; prints
@@ -33,7 +34,8 @@ int main(void) {
 fn c_export_is_the_runtime_law() {
     let base = std::env::temp_dir().join(format!("ibt-export-{}", std::process::id()));
     for name in ["double_integrator", "two_input", "triple_integrator"] {
-        let (_, d, t) = shipped_table(name);
+        let (sys, d) = shipped(name);
+        let (e, _, t) = loaded_table(&sys, &d);
         let dir = base.join(name);
         std::fs::create_dir_all(&dir).unwrap();
         let (h, c) = export::c_files(&t);
@@ -63,12 +65,27 @@ fn c_export_is_the_runtime_law() {
             String::from_utf8_lossy(&cc.stderr)
         );
         let mut rng = Rng::new(17);
-        let points: Vec<Vec<f64>> = (0..10_000)
+        let mut points: Vec<Vec<f64>> = (0..10_000)
             .map(|_| {
                 let g = rng.uniform();
                 point_in_outer(&mut rng, &d, g).as_slice().to_vec()
             })
             .collect();
+        // And a point inside every region (the mean of its vertices), so
+        // that both forms of κ are evaluated: the triple integrator has
+        // regions of each.
+        points.extend(e.regions.iter().map(|r| {
+            let mean = r.vertices.iter().sum::<nalgebra::DVector<f64>>() / r.vertices.len() as f64;
+            mean.as_slice().to_vec()
+        }));
+        if name == "triple_integrator" {
+            let affine = t.regions.iter().filter(|r| r.affine).count();
+            assert!(
+                affine > 0 && affine < t.regions.len(),
+                "{name}: {affine} of {} regions affine: one form of κ goes untested",
+                t.regions.len()
+            );
+        }
         let input: String = points
             .iter()
             .map(|p| {

@@ -6,8 +6,9 @@
 //!   table's tree ([`ibt_runtime::Table::locate`], sequential search as
 //!   its fallback), `-1` if none;
 //! - `double ibt_eval(int region, const double theta[IBT_N], double
-//!   kappa[IBT_M])`: `κ(θ)` into `kappa` in the convex-combination form of
-//!   [`ibt_runtime::Table::eval`], returning `c`.
+//!   kappa[IBT_M])`: `κ(θ)` into `kappa` as [`ibt_runtime::Table::eval`]
+//!   evaluates it (the composed affine law on the regions marked affine,
+//!   the convex combination on the others), returning `c`.
 //!
 //! Every number is printed in Rust's shortest round-trip form, which a C
 //! compiler reads back to the same double; the loops add in the runtime's
@@ -139,6 +140,24 @@ fn source(t: &Table) -> String {
         "w_offset",
         regions.iter().flat_map(|r| r.w_offset.clone()),
     );
+    s.push_str(
+        "/* Regions marked affine: kappa = kappa_law d + kappa_offset (m x n per region). */\n",
+    );
+    ints(
+        &mut s,
+        "affine",
+        regions.iter().map(|r| usize::from(r.affine)),
+    );
+    doubles(
+        &mut s,
+        "kappa_law",
+        regions.iter().flat_map(|r| data(&r.kappa_law)),
+    );
+    doubles(
+        &mut s,
+        "kappa_offset",
+        regions.iter().flat_map(|r| r.kappa_offset.clone()),
+    );
     s.push_str("/* K, and the sets Omega_v = {Fv x <= 1}, Omega_o = {Fo x <= 1}. */\n");
     doubles(&mut s, "gain_k", data(&t.data.k));
     doubles(&mut s, "outer_f", data(t.data.outer.f()));
@@ -254,6 +273,15 @@ double ibt_eval(int region, const double theta[IBT_N], double kappa[IBT_M]) {
     c = dot(c_law + r * IBT_N, d, IBT_N) + c_offset[r];
     if (c < 0.0) c = 0.0;
     if (c > 1.0) c = 1.0;
+    if (affine[r]) {
+        /* The composed law, exact at the ends: w(theta) where c = 1, -K theta where c = 0. */
+        for (j = 0; j < IBT_M; j++)
+            kappa[j] = c >= 1.0 - IBT_C_END
+                           ? dot(w_law + (r * IBT_M + j) * IBT_N, theta, IBT_N) + w_offset[r * IBT_M + j]
+                       : c <= IBT_C_END ? -dot(gain_k + j * IBT_N, theta, IBT_N)
+                       : dot(kappa_law + (r * IBT_M + j) * IBT_N, d, IBT_N) + kappa_offset[r * IBT_M + j];
+        return c;
+    }
     /* rho exact at the ends, as online: theta where c = 1, 0 where c = 0. */
     for (i = 0; i < IBT_N; i++)
         rho[i] = c >= 1.0 - IBT_C_END ? theta[i]

@@ -17,7 +17,7 @@ use crate::geometry::clip::VertexPolytope;
 use crate::geometry::hull;
 use crate::geometry::lattice::Lattice;
 use crate::geometry::polytope::{from_rows, Polytope};
-use crate::sets::design::Design;
+use crate::sets::design::{to_matrix, Design};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -45,10 +45,13 @@ pub const REFINE_VOLUME_TOL: f64 = 1e-9;
 /// One region of the explicit law, in `δ = θ − centre`: `c = c_law'δ + c_offset`,
 /// `ρ = rho_law δ + rho_offset`, `w(y) = w_law y + w_offset` for
 /// `y = ρ/c` on the face, and `κ = kappa_law δ + kappa_offset` — exact in
-/// exact arithmetic, but its coefficients carry the steep slopes of thin
-/// cells (`c` going from 0 to 1 across 3e-6 where `Ωo` touches `∂Ωv`); at
-/// such a vertex it left `U` by 4e-7, so `κ` is evaluated by
-/// [`Region::kappa`] and the affine form serves reports and merging.
+/// exact arithmetic, and composed by the runtime's own arithmetic
+/// ([`ibt_runtime::table::composed_kappa`]), as loading composes it. Where
+/// the laws satisfy the IBC LP's rows at every vertex ([`choose_forms`])
+/// the controller evaluates `κ` by it; elsewhere — the thin cells (`c`
+/// going from 0 to 1 across 3e-6 where `Ωo` touches `∂Ωv`), whose steep
+/// laws miss those rows by 1e-9 at some vertex, where the affine form
+/// left `U` by 1e-9 — as the convex combination ([`Region::kappa`]).
 #[derive(Debug, Clone)]
 pub struct Region {
     /// The IBC piece it refines.
@@ -66,6 +69,8 @@ pub struct Region {
     pub w_offset: DVector<f64>,
     pub kappa_law: DMatrix<f64>,
     pub kappa_offset: DVector<f64>,
+    /// `κ` by `kappa_law` ([`choose_forms`]).
+    pub affine: bool,
     pub volume: f64,
 }
 
@@ -80,7 +85,7 @@ pub struct Sets<'a> {
 
 /// `c` at or below this is 0 and at or above `1 − C_END` is 1: the parts
 /// of the convex combination that vanish there are left out (as online).
-pub const C_END: f64 = 1e-12;
+pub use ibt_runtime::table::C_END;
 
 impl<'a> Sets<'a> {
     /// `K`, `Fv` and `Fo` of a design.
@@ -108,8 +113,32 @@ impl Region {
     /// `c = 1` leaves `θ − ρ ∈ 0·Ωo`, so `ρ = θ`, and `c = 0` leaves `ρ = 0`
     /// (a steep least-norm law read `ρ` 1e-10 off `θ` at a vertex of `Ωv`
     /// where its neighbour read it exactly: a jump of 4.9e-9 in `κ`).
+    ///
+    /// On a region marked [`Region::affine`], the composed law instead
+    /// (the runtime's [`ibt_runtime::table::Region::affine_kappa`], each
+    /// product summed in the same order: the same bits).
     pub fn kappa(&self, theta: &DVector<f64>, sets: Sets<'_>) -> DVector<f64> {
         let c = self.c(theta).clamp(0.0, 1.0);
+        if self.affine {
+            // Rows of the laws as slices: columns of their transposes.
+            let (law, w, k) = (
+                self.kappa_law.transpose(),
+                self.w_law.transpose(),
+                sets.k.transpose(),
+            );
+            return DVector::from_fn(self.kappa_offset.len(), |j, _| {
+                ibt_runtime::table::affine_kappa_entry(
+                    (theta.as_slice(), c),
+                    (
+                        law.column(j).as_slice(),
+                        self.kappa_offset[j],
+                        self.centre.as_slice(),
+                    ),
+                    (w.column(j).as_slice(), self.w_offset[j]),
+                    k.column(j).as_slice(),
+                )
+            });
+        }
         let rho = if c >= 1.0 - C_END {
             theta.clone()
         } else if c <= C_END {
@@ -132,6 +161,34 @@ impl Region {
         }
         kappa
     }
+}
+
+/// The excess of the IBC LP's rows (10) by a region's laws, `Fv ρ ≤ c·1`
+/// and `Fo(θ − ρ) ≤ (1 − c)·1` (in units of the sets), allowed at its
+/// vertices for `κ` to be evaluated by its composed affine law.
+pub const AFFINE_TOL: f64 = 1e-12;
+
+/// Marks the regions whose `κ` the controller evaluates by the composed
+/// affine law ([`Region::affine`]): those whose laws satisfy the IBC LP's
+/// rows at every vertex to [`AFFINE_TOL`]. The rows' excess is a maximum
+/// of affine functions of `θ` on a region, so its largest value there is
+/// at a vertex: the convex combination's pulls of `θv = ρ/c` onto `Ωv` and
+/// of `θo = (θ − ρ)/(1 − c)` onto `Ωo` then move `c·θv` and `(1 − c)·θo`
+/// by at most that excess, and the two forms of `κ` agree to it times the
+/// laws' size (`|Kθo|`, `|W θv|`: `max|gu|` or less). Where the steep laws
+/// of thin cells miss the rows (by 1e-9 at a vertex of the needle of
+/// `tests/tests/explicit.rs`), only the pulls keep `κ ∈ U`: the region keeps
+/// the convex combination. Returns how many regions are affine.
+pub fn choose_forms(regions: &mut [Region], sets: Sets<'_>) -> usize {
+    regions.par_iter_mut().for_each(|r| {
+        r.affine = r.vertices.iter().all(|v| {
+            let (c, rho) = (r.c(v), r.rho(v));
+            let outer = (sets.fv * &rho).add_scalar(-c).max();
+            let inner = (sets.fo * (v - &rho)).add_scalar(c - 1.0).max();
+            outer.max(inner) <= AFFINE_TOL
+        });
+    });
+    regions.iter().filter(|r| r.affine).count()
 }
 
 /// The regions of `κ` over `Ωv`. `outer` is the vertex list of `Ωv` that
@@ -218,6 +275,29 @@ impl Drop for Done<'_> {
     }
 }
 
+/// `κ`'s affine law on a region of IBC `piece` whose face law is
+/// `w(y) = w_law y + w_offset`, `k` the LQR gain: by the runtime's
+/// arithmetic ([`ibt_runtime::table::composed_kappa`]), the bits the
+/// loaded table holds.
+fn composed(
+    k: &DMatrix<f64>,
+    piece: &IbcPiece,
+    w_law: &DMatrix<f64>,
+    w_offset: &DVector<f64>,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let (law, offset) = ibt_runtime::table::composed_kappa(
+        &to_matrix(k),
+        piece.centre.as_slice(),
+        (piece.c_law.as_slice(), piece.c_offset),
+        (&to_matrix(&piece.rho_law), piece.rho_offset.as_slice()),
+        (&to_matrix(w_law), w_offset.as_slice()),
+    );
+    (
+        DMatrix::from_row_slice(k.nrows(), k.ncols(), law.data()),
+        DVector::from_vec(offset),
+    )
+}
+
 /// The regions of IBC piece `index`: its intersections with the
 /// vertex-LP pieces of its face, each with its composed law.
 fn piece_regions(
@@ -234,6 +314,11 @@ fn piece_regions(
     let (r_law, r_off) = (&piece.rho_law, &piece.rho_offset);
     if cell.outer.is_empty() {
         // Ωo: c = 0, κ = −Kθ.
+        let (w_law, w_offset) = (
+            DMatrix::zeros(k.nrows(), k.ncols()),
+            DVector::zeros(k.nrows()),
+        );
+        let (kappa_law, kappa_offset) = composed(k, piece, &w_law, &w_offset);
         return Ok(vec![Region {
             ibc_piece: index,
             region: piece.region.clone(),
@@ -243,21 +328,19 @@ fn piece_regions(
             c_offset: gamma0,
             rho_law: r_law.clone(),
             rho_offset: r_off.clone(),
-            w_law: DMatrix::zeros(k.nrows(), k.ncols()),
-            w_offset: DVector::zeros(k.nrows()),
-            kappa_law: -k,
-            kappa_offset: -(k * &piece.centre),
+            w_law,
+            w_offset,
+            kappa_law,
+            kappa_offset,
+            affine: false,
             volume: piece.volume,
         }]);
     }
     let face = &faces[&cell.outer];
     let (y0, coframe) = (&face.origin, &face.coframe);
-    // s·c = S(ρ − y₀c) = P δ + p (S the face's coframe).
-    let sc_law = coframe * (r_law - y0 * gamma.transpose());
-    let sc_off = coframe * (r_off - y0 * gamma0);
     let (_, radius) = piece.region.chebyshev_ball()?;
     let mut regions = Vec::new();
-    // κ = W (sc) + w₀ c − K (δ + θ̄) + K ρ on the piece of w.
+    // κ = c·w(ρ/c) − K(θ − ρ) on the piece of w.
     let push = |regions: &mut Vec<Region>,
                 region: Polytope,
                 vertices: Vec<DVector<f64>>,
@@ -266,6 +349,7 @@ fn piece_regions(
         // w(y) = W S (y − y₀) + w₀.
         let w_law = &vp.law * coframe;
         let w_offset = &vp.offset - &w_law * y0;
+        let (kappa_law, kappa_offset) = composed(k, piece, &w_law, &w_offset);
         regions.push(Region {
             ibc_piece: index,
             region,
@@ -277,8 +361,9 @@ fn piece_regions(
             rho_offset: r_off.clone(),
             w_law,
             w_offset,
-            kappa_law: &vp.law * &sc_law + &vp.offset * gamma.transpose() - k + k * r_law,
-            kappa_offset: &vp.law * &sc_off + &vp.offset * gamma0 + k * (r_off - &piece.centre),
+            kappa_law,
+            kappa_offset,
+            affine: false,
             volume,
         })
     };

@@ -113,6 +113,7 @@ impl Explicit {
             progress,
         )?;
         planes::share(&mut regions, &sigma);
+        law::choose_forms(&mut regions, law::Sets::of(d));
         let tree = locate::tree(&regions, &d.outer_vertices.vertices)?;
         let elapsed = start.elapsed();
         let merged = law::merged_count(&regions, &sigma, &vertex.input_scale)?;

@@ -54,6 +54,7 @@ fn shared_rows(e: &Explicit, d: &Design) -> (Vec<f64>, Vec<WireRegion>, Vec<i32>
             rho_offset: vec(&r.rho_offset),
             w_law: wire(&r.w_law),
             w_offset: vec(&r.w_offset),
+            affine: r.affine,
         })
         .collect();
     // The tree splits on the regions' facets: the same planes.

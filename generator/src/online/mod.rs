@@ -569,7 +569,7 @@ impl OnlineController {
     }
 
     /// The same controller with `c` and `κ` from the explicit law `table`
-    /// (sequential point location, the convex-combination form of κ);
+    /// (its point location and its evaluation of κ);
     /// the governor stays this controller's.
     pub fn with_law(mut self, table: std::sync::Arc<ibt_runtime::Table>) -> OnlineController {
         self.law = Some(table);

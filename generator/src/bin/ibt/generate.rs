@@ -59,6 +59,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     // A table that cannot be written is the output path's fault: bad input.
     let bytes = table::write(&args.output, &body).map_err(Failure::Input)?;
     let (min, mean, max) = crate::facet_stats(&facets);
+    // The regions whose κ the runtime evaluates as one affine map.
+    let affine = e.regions.iter().filter(|r| r.affine).count();
     if args.json {
         let out = json!({
             "system": sys.name,
@@ -67,6 +69,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "ibc_pieces": e.ibc.pieces.len(),
             "regions": e.regions.len(),
             "regions_merged": e.merged,
+            "regions_affine": affine,
             "facets_per_region": {"min": min, "mean": mean, "max": max},
             "bytes": bytes,
             "generation_ms": e.elapsed.as_secs_f64() * 1e3,
@@ -78,7 +81,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
         );
     } else {
         println!(
-            "{}: {} IBC cells, {} pieces, {} regions ({} after merging neighbours with the same law; facets per region {min}–{max}, mean {mean:.1}), {bytes} bytes in {} [{:.1} ms]",
+            "{}: {} IBC cells, {} pieces, {} regions ({affine} evaluated by an affine κ, {} after merging neighbours with the same law; facets per region {min}–{max}, mean {mean:.1}), {bytes} bytes in {} [{:.1} ms]",
             sys.name,
             e.ibc.cells.len(),
             e.ibc.pieces.len(),
