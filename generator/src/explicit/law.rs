@@ -474,7 +474,7 @@ fn piece_regions(
                 continue;
             }
         }
-        let volume = Lattice::new(&on_row, n).volume(&vertices);
+        let volume = cut_volume(&region, &vertices, &on_row);
         covered += volume;
         push(&mut regions, region, vertices, volume, vp);
     }
@@ -486,6 +486,34 @@ fn piece_regions(
         )));
     }
     Ok(regions)
+}
+
+/// The volume of a cut region from the cut's incidence (`on_row`: per
+/// row of `region`, the vertices on it) when its face lattice is thin (the
+/// diamond property, [`Lattice::check`]), else by
+/// [`hull::polytope_volume`], from the incidence of the vertices on the
+/// rows themselves. A cut through a pyramid's apex (four rows meeting at a
+/// vertex of an IBC piece of a random 3-state system) left a vertex off
+/// one of its facets: the lattice's volume came out 20 % short
+/// (1.097e-5 for 1.372e-5, the hull of the same vertices), and the piece
+/// failed its coverage check.
+fn cut_volume(region: &Polytope, vertices: &[DVector<f64>], on_row: &[Vec<usize>]) -> f64 {
+    let n = region.dim();
+    let lattice = Lattice::new(on_row, n);
+    if lattice.check().is_ok() {
+        return lattice.volume(vertices);
+    }
+    let mut incidence = vec![Vec::new(); vertices.len()];
+    for (i, on) in on_row.iter().enumerate() {
+        for &k in on {
+            incidence[k].push(i);
+        }
+    }
+    let vrep = hull::VRep {
+        vertices: vertices.to_vec(),
+        incidence,
+    };
+    hull::polytope_volume(region, &vrep)
 }
 
 /// A vertex of an IBC piece lies on one of its rows (unit norm) when
@@ -680,4 +708,61 @@ pub fn merged_count(
         }
     }
     Ok(groups.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A square pyramid (base `[0, 1]²`, apex `(½, ½, 1)`, volume 1/3)
+    /// whose incidence leaves the apex off one side, as the cut through the
+    /// apex of `r31_115`'s piece did: the lattice of that incidence gives
+    /// another volume, [`cut_volume`] the pyramid's — and with the full
+    /// incidence the lattice's own.
+    #[test]
+    fn a_cut_missing_an_incidence_keeps_its_volume() {
+        let p = |x: f64, y: f64, z: f64| DVector::from_vec(vec![x, y, z]);
+        let vertices = vec![
+            p(0.0, 0.0, 0.0),
+            p(1.0, 0.0, 0.0),
+            p(1.0, 1.0, 0.0),
+            p(0.0, 1.0, 0.0),
+            p(0.5, 0.5, 1.0),
+        ];
+        let row = |a: [f64; 3], b: f64| {
+            let a = DVector::from_vec(a.to_vec());
+            let norm = a.norm();
+            (a / norm, b / norm)
+        };
+        let region = from_rows(
+            3,
+            &[
+                row([0.0, 0.0, -1.0], 0.0),
+                row([0.0, -2.0, 1.0], 0.0),
+                row([2.0, 0.0, 1.0], 2.0),
+                row([0.0, 2.0, 1.0], 2.0),
+                row([-2.0, 0.0, 1.0], 0.0),
+            ],
+        );
+        let full = vec![
+            vec![0, 1, 2, 3],
+            vec![0, 1, 4],
+            vec![1, 2, 4],
+            vec![2, 3, 4],
+            vec![0, 3, 4],
+        ];
+        let mut short = full.clone();
+        short[1] = vec![0, 1];
+        let third = 1.0 / 3.0;
+        assert!((Lattice::new(&full, 3).volume(&vertices) - third).abs() < 1e-14);
+        let lattice_short = Lattice::new(&short, 3).volume(&vertices);
+        assert!(
+            (lattice_short - third).abs() > 1e-3,
+            "the short incidence's lattice gives {lattice_short}"
+        );
+        for on_row in [&full, &short] {
+            let v = cut_volume(&region, &vertices, on_row);
+            assert!((v - third).abs() < 1e-14, "cut volume {v}");
+        }
+    }
 }
