@@ -921,7 +921,7 @@ fn explicit_law_is_the_online_controller_on_every_shipped_system() {
 }
 
 /// The checks fail on a law that is wrong: κ pushed out of U on one
-/// region, and a region dropped.
+/// region (and so apart from its neighbours'), and a region dropped.
 #[test]
 fn partition_checks_refuse_a_wrong_law() {
     let (sys, d) = shipped("double_integrator");
@@ -950,6 +950,8 @@ fn partition_checks_refuse_a_wrong_law() {
         r.kappa_law[(0, i)] += push * r.c_law[i];
     }
     assert!(failed(&pushed).contains(&"κ ∈ U at every region vertex"));
+    // And its neighbours see the jump at their shared vertices.
+    assert!(failed(&pushed).contains(&"κ continuous across shared facets"));
     let dropped = &e.regions[1..];
     assert!(failed(dropped).contains(&"regions cover Ωv (volumes)"));
 }

@@ -17,6 +17,7 @@
 
 use super::ibc::IbcPartition;
 use super::law::{Region, Sets};
+use crate::geometry::boxes::BoxIndex;
 use crate::sets::certificate::Certificate;
 use crate::sets::design::Design;
 use crate::system::System;
@@ -34,7 +35,9 @@ pub const VERTEX_EXCESS_TOL: f64 = 1e-9;
 pub const CONTINUITY_TOL: f64 = 1e-9;
 /// A vertex of one region belongs to another when it violates none of its
 /// rows by more than this, as a distance in coordinates scaled by `Ωv`'s
-/// extent (where `Ωv` fills `[−1, 1]ⁿ`).
+/// extent (where `Ωv` fills `[−1, 1]ⁿ`) — sought only among the regions
+/// whose bounding box it is within [`crate::geometry::boxes::BOX_MARGIN`]
+/// of (the others are farther from it than that).
 pub const SHARED_TOL: f64 = 1e-9;
 
 /// The data the closed-loop checks need.
@@ -85,10 +88,20 @@ pub fn c_star(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) ->
 /// [`c_star`], with the steepest of the laws it took, `max ‖γ ⊙ σ‖₁` (the
 /// change of `c` per unit of `max|Δθ ⊘ σ|`).
 fn c_star_and_slope(ibc: &IbcPartition, theta: &DVector<f64>, sigma: &DVector<f64>) -> (f64, f64) {
+    c_star_among(ibc, 0..ibc.pieces.len(), theta, sigma)
+}
+
+/// [`c_star_and_slope`] with the pieces near `θ` sought among `candidates`
+/// only (a superset of them: a [`BoxIndex`] query).
+fn c_star_among(
+    ibc: &IbcPartition,
+    candidates: impl Iterator<Item = usize>,
+    theta: &DVector<f64>,
+    sigma: &DVector<f64>,
+) -> (f64, f64) {
     let slope = |p: &super::ibc::IbcPiece| p.c_law.component_mul(sigma).abs().sum();
-    let near: Vec<&super::ibc::IbcPiece> = ibc
-        .pieces
-        .iter()
+    let near: Vec<&super::ibc::IbcPiece> = candidates
+        .map(|k| &ibc.pieces[k])
         .filter(|p| p.region.scaled_within(theta, sigma, SHARED_TOL))
         .collect();
     let pieces = if near.is_empty() {
@@ -207,6 +220,10 @@ fn closed_loop_excess(
 ) -> (f64, f64, f64) {
     let worst = |a: (f64, f64, f64), b: (f64, f64, f64)| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2));
     let none = (f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let pieces = BoxIndex::new(
+        ibc.pieces.iter().map(|p| p.vertices.as_slice()),
+        &data.sigma,
+    );
     // Regions in parallel: a maximum does not depend on the order.
     regions
         .par_iter()
@@ -225,7 +242,8 @@ fn closed_loop_excess(
                 // of 1e5) would turn a 1e-8 excess into a false increase of c.
                 let gauge = (data.fv * &next).max().max(1.0);
                 let next = next / gauge;
-                let (c_next, steepest) = c_star_and_slope(ibc, &next, &data.sigma);
+                let (c_next, steepest) =
+                    c_star_among(ibc, pieces.candidates(&next), &next, &data.sigma);
                 let room = steepest * POINT_ROUNDOFF * next.component_div(&data.sigma).amax();
                 c_increase = c_increase.max(c_next - r.c(v) - room);
             }
@@ -240,6 +258,7 @@ fn closed_loop_excess(
 /// facet shows at its vertices (the laws are affine on the facet).
 fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> (f64, f64) {
     let gu = data.gu.amax();
+    let boxes = BoxIndex::new(regions.iter().map(|r| r.vertices.as_slice()), &data.sigma);
     // Regions in parallel: a maximum does not depend on the order.
     regions
         .par_iter()
@@ -248,7 +267,8 @@ fn continuity_gap(regions: &[Region], data: &CheckData<'_>) -> (f64, f64) {
             let (mut c_gap, mut k_gap) = (0.0f64, 0.0f64);
             for v in &r.vertices {
                 let (c, kappa) = (r.c(v), r.kappa(v, data.sets));
-                for (b, q) in regions.iter().enumerate() {
+                for b in boxes.candidates(v) {
+                    let q = &regions[b];
                     if a == b || !q.region.scaled_within(v, &data.sigma, SHARED_TOL) {
                         continue;
                     }
