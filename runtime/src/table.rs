@@ -208,8 +208,9 @@ pub struct Region {
     /// the IBC LP's rows `Fv ρ ≤ c`, `Fo(θ − ρ) ≤ 1 − c` at every vertex (a
     /// maximum of affine functions of `θ`: held at the vertices, held on
     /// the whole region), where the combination's pulls onto `Ωv` and `Ωo`
-    /// change nothing and the two forms agree. On thin cells the steep laws miss those rows
-    /// by 1e-9 at some vertex, and there only the pulls keep `κ ∈ U`.
+    /// change nothing and the two forms agree. On thin cells the steep
+    /// laws miss those rows by 1e-9 at some vertex, and there only the
+    /// pulls keep `κ ∈ U`.
     pub affine: bool,
 }
 

@@ -178,8 +178,8 @@ pub const AFFINE_TOL: f64 = 1e-12;
 /// laws' size (`|Kθo|`, `|W θv|`: `max|gu|` or less). Where the steep laws
 /// of thin cells miss the rows (by 1e-9 at a vertex of the needle of
 /// `tests/tests/explicit.rs`), only the pulls keep `κ ∈ U`: the region keeps
-/// the convex combination. Returns how many regions are affine.
-pub fn choose_forms(regions: &mut [Region], sets: Sets<'_>) -> usize {
+/// the convex combination.
+pub fn choose_forms(regions: &mut [Region], sets: Sets<'_>) {
     regions.par_iter_mut().for_each(|r| {
         r.affine = r.vertices.iter().all(|v| {
             let (c, rho) = (r.c(v), r.rho(v));
@@ -188,7 +188,6 @@ pub fn choose_forms(regions: &mut [Region], sets: Sets<'_>) -> usize {
             outer.max(inner) <= AFFINE_TOL
         });
     });
-    regions.iter().filter(|r| r.affine).count()
 }
 
 /// The regions of `κ` over `Ωv`. `outer` is the vertex list of `Ωv` that
