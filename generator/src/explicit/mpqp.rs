@@ -10,7 +10,8 @@
 //! `z₀`; a basic solution of the KKT conditions `W z₀ + G_T' μ = 0, μ ≥ 0`
 //! over the tight rows `T` gives a support `B` with independent rows and
 //! positive multipliers; the law of `B`,
-//! `z(θ) = W⁻¹G_B'(G_B W⁻¹ G_B')⁻¹ (h_B + S_B θ)`, is optimal exactly where
+//! `z(θ) = W⁻¹G_B'(G_B W⁻¹ G_B')⁻¹ (h_B + S_B θ)` (computed by the
+//! null-space method, `least_norm_on_rows`), is optimal exactly where
 //! it is feasible and its multipliers are non-negative — a polytope in `θ`,
 //! the critical region. The neighbours are explored from points just
 //! beyond each of its facets that lie inside `K`. The union is checked by
@@ -81,6 +82,11 @@ pub const MIN_STEP_RATIO: f64 = 100.0;
 pub const NUDGE: f64 = 0.1;
 /// Times a seed on a boundary is moved before it is given up.
 pub const MAX_NUDGES: usize = 3;
+/// Two pieces have the same law when their slopes and offsets agree to
+/// this, relative to their size (the domain is of unit size in its
+/// coordinates, so slope and offset are of the law's size): round-off of
+/// one KKT solve.
+pub const SAME_LAW_TOL: f64 = 1e-12;
 /// Cap on the pieces of one cell.
 pub const MAX_PIECES: usize = 10_000;
 
@@ -144,10 +150,11 @@ impl LeastNorm {
         let z_e = if equalities.is_empty() {
             DVector::zeros(n)
         } else {
-            let gram = (&ge * ge.transpose()).try_inverse().ok_or_else(|| {
+            let (q1, r1) = row_space(&ge)?;
+            let a = r1.transpose().solve_lower_triangular(&he).ok_or_else(|| {
                 ExplicitError::Numerical("the cell's face rows are dependent".into())
             })?;
-            ge.transpose() * (gram * he)
+            q1 * a
         };
         let null = null_space(&self.g, &equalities, n);
         if null.ncols() == 0 {
@@ -252,10 +259,6 @@ impl LeastNorm {
         cell_vertices: &[DVector<f64>],
     ) -> Result<(Polytope, DMatrix<f64>, DVector<f64>), ExplicitError> {
         let (n, p) = (self.g.ncols(), self.s.ncols());
-        let winv =
-            self.weight.clone().try_inverse().ok_or_else(|| {
-                ExplicitError::Numerical("the selection's weight is singular".into())
-            })?;
         let rows: Vec<usize> = support
             .inequalities
             .iter()
@@ -263,29 +266,18 @@ impl LeastNorm {
             .copied()
             .collect();
         let gb = DMatrix::from_fn(rows.len(), n, |r, j| self.g[(rows[r], j)]);
-        let hb = DVector::from_fn(rows.len(), |r, _| self.h[rows[r]]);
-        let sb = DMatrix::from_fn(rows.len(), p, |r, j| self.s[(rows[r], j)]);
-        // KKT on the support: W z + G_B'μ = 0, G_B z = h_B + S_B θ, so
-        // μ = −(G_B W⁻¹ G_B')⁻¹ (h_B + S_B θ) and z = −W⁻¹ G_B' μ.
-        let (mu_law, mu_off, law, offset) = if rows.is_empty() {
-            (
-                DMatrix::zeros(0, p),
-                DVector::zeros(0),
-                DMatrix::zeros(n, p),
-                DVector::zeros(n),
-            )
-        } else {
-            let gram = &gb * &winv * gb.transpose();
-            let gram_inv = gram.try_inverse().ok_or_else(|| {
-                ExplicitError::Numerical("the selection's support is dependent".into())
-            })?;
-            let mu_law = -(&gram_inv * &sb);
-            let mu_off = -(&gram_inv * &hb);
-            let back = -(&winv * gb.transpose());
-            let law = &back * &mu_law;
-            let offset = &back * &mu_off;
-            (mu_law, mu_off, law, offset)
-        };
+        // KKT on the support, W z + G_B'μ = 0 and G_B z = h_B + S_B θ, for
+        // the offset (right-hand side h_B) and each column of the law (S_B).
+        let mut rhs = DMatrix::zeros(rows.len(), p + 1);
+        for (r, &i) in rows.iter().enumerate() {
+            rhs[(r, 0)] = self.h[i];
+            for j in 0..p {
+                rhs[(r, j + 1)] = self.s[(i, j)];
+            }
+        }
+        let (z, mu) = least_norm_on_rows(&self.weight, &gb, &rhs)?;
+        let (offset, law) = (z.column(0).into_owned(), z.columns(1, p).into_owned());
+        let (mu_off, mu_law) = (mu.column(0).into_owned(), mu.columns(1, p).into_owned());
         // Rows: the cell; μ(θ) ≥ 0 on the inequalities of the support;
         // G z(θ) ≤ h + S θ on every row not in the support (the rows of
         // the support hold with equality).
@@ -645,7 +637,28 @@ pub fn explore(
             volume,
         });
     }
+    // One law on every piece that together cover the domain (no less
+    // volume, no seed given up): the law holds on the whole of it — one
+    // piece, however the pieces overlap. Seen where the input saturates on
+    // a face of Ωv: w constant, split only by the dual vertices that give
+    // λ*, of which two, on nearly parallel facets, agreed to 1e-8 across
+    // the face, so that each one's piece spanned it and the volumes added
+    // up to 1.7 times the face's. Less volume is a hole: the check below.
     let total: f64 = pieces.iter().map(|p| p.volume).sum();
+    let covered = total >= domain_volume * (1.0 - VOLUME_TOL);
+    if covered
+        && given_up == 0
+        && pieces.len() > 1
+        && pieces.iter().all(|p| same_law(p, &pieces[0]))
+    {
+        let first = pieces.swap_remove(0);
+        return Ok(vec![Piece {
+            region: domain.clone(),
+            vertices: domain_vertices.to_vec(),
+            volume: domain_volume,
+            ..first
+        }]);
+    }
     if (total - domain_volume).abs() > VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE) {
         return Err(ExplicitError::Numerical(format!(
             "{} pieces cover {total:.12e} of a domain of volume {domain_volume:.12e} \
@@ -670,6 +683,19 @@ fn beyond(
     Ok(region.intersect(&cut)?)
 }
 
+/// Whether `a` and `b` have the same law ([`SAME_LAW_TOL`], relative to
+/// the larger of their sizes: the laws are in the user's units of `z`).
+fn same_law(a: &Piece, b: &Piece) -> bool {
+    let size = [&a.law, &b.law]
+        .iter()
+        .map(|l| l.amax())
+        .chain([a.offset.amax(), b.offset.amax()])
+        .fold(f64::MIN_POSITIVE, f64::max);
+    a.law.shape() == b.law.shape()
+        && (&a.law - &b.law).amax() <= SAME_LAW_TOL * size
+        && (&a.offset - &b.offset).amax() <= SAME_LAW_TOL * size
+}
+
 /// The largest extent of the cell along a coordinate (two LPs each).
 fn cell_diameter(cell: &Polytope) -> Result<f64, ExplicitError> {
     let mut d: f64 = 0.0;
@@ -682,6 +708,68 @@ fn cell_diameter(cell: &Polytope) -> Result<f64, ExplicitError> {
         }
     }
     Ok(d)
+}
+
+/// `G_B' = Q₁R₁` (thin QR, `Q₁` orthonormal n × k, `R₁` k × k upper
+/// triangular) of rows that must be independent: a diagonal of `R₁` below
+/// INDEPENDENT_TOL of its row's norm is an error.
+fn row_space(gb: &DMatrix<f64>) -> Result<(DMatrix<f64>, DMatrix<f64>), ExplicitError> {
+    let (k, n) = gb.shape();
+    let dependent = || ExplicitError::Numerical("the selection's support is dependent".into());
+    if k > n {
+        return Err(dependent());
+    }
+    let qr = gb.transpose().qr();
+    let (q1, r1) = (qr.q(), qr.r());
+    for r in 0..k {
+        // |R_rr|: row r's distance from the span of the rows before it.
+        let pivot = r1[(r, r)].abs();
+        if pivot.is_nan() || pivot <= INDEPENDENT_TOL * gb.row(r).norm() {
+            return Err(dependent());
+        }
+    }
+    Ok((q1, r1))
+}
+
+/// For each column `r` of `rhs`, `z = argmin ½ z'Wz s.t. G_B z = r` and
+/// its multipliers `μ` (`W z + G_B'μ = 0`), by the null-space method on
+/// `G_B' = Q₁R₁`: `Q₁'z = R₁'⁻¹r`, the rest of `z` from the reduced
+/// weight, `μ = −R₁⁻¹Q₁'W z`. Its error grows with the condition of `G_B`;
+/// the normal equations `(G_B W⁻¹ G_B')⁻¹` it replaces grew with its
+/// square, and left `w` 8e-10 past an input bound whose row was in the
+/// support (a random 3-state, 2-input system), which the pieces' rows
+/// then carried as overlaps of 4e-9.
+fn least_norm_on_rows(
+    weight: &DMatrix<f64>,
+    gb: &DMatrix<f64>,
+    rhs: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>), ExplicitError> {
+    let (k, n) = gb.shape();
+    let cols = rhs.ncols();
+    if k == 0 {
+        return Ok((DMatrix::zeros(n, cols), DMatrix::zeros(0, cols)));
+    }
+    let (q1, r1) = row_space(gb)?;
+    let dependent = || ExplicitError::Numerical("the selection's support is dependent".into());
+    let a = r1
+        .transpose()
+        .solve_lower_triangular(rhs)
+        .ok_or_else(dependent)?;
+    let mut z = &q1 * a;
+    let null = null_space(gb, &(0..k).collect::<Vec<_>>(), n);
+    if null.ncols() > 0 {
+        // min over b of (z_p + N b)'W(z_p + N b): N'WN b = −N'W z_p.
+        let reduced = null.transpose() * weight * &null;
+        let pull = -(null.transpose() * (weight * &z));
+        let b = reduced.cholesky().ok_or_else(|| {
+            ExplicitError::Numerical("the selection's weight is not positive definite".into())
+        })?;
+        z += &null * b.solve(&pull);
+    }
+    let mu = -r1
+        .solve_upper_triangular(&(q1.transpose() * (weight * &z)))
+        .ok_or_else(dependent)?;
+    Ok((z, mu))
 }
 
 /// The rows of `candidates`, in order, that are independent of `base` and
@@ -782,5 +870,130 @@ fn spanning_rows(g: &DMatrix<f64>, rows: &[usize]) -> Vec<usize> {
             }
         }
         chosen.push(i);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The defining conditions on random problems: `G_B z = r` and
+    /// `W z + G_B'μ = 0` for every column, with `W ≻ 0` and `k ≤ n`
+    /// independent rows (a fixed pseudo-random sequence).
+    #[test]
+    fn least_norm_satisfies_its_kkt_conditions() {
+        let mut state = 0x853c_49e6_748f_ea9bu64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for trial in 0..200 {
+            let n = 1 + trial % 5;
+            let k = trial % (n + 1);
+            let root = DMatrix::from_fn(n, n, |_, _| next());
+            let weight = &root * root.transpose() + DMatrix::identity(n, n) * 0.1;
+            let gb = DMatrix::from_fn(k, n, |_, _| next());
+            let rhs = DMatrix::from_fn(k, 3, |_, _| 10.0 * next());
+            let (z, mu) = least_norm_on_rows(&weight, &gb, &rhs).unwrap();
+            let scale = 1.0 + z.amax() + mu.amax();
+            assert!((&gb * &z - &rhs).amax() <= 1e-10 * scale, "trial {trial}");
+            let stationary = &weight * &z + gb.transpose() * &mu;
+            assert!(stationary.amax() <= 1e-10 * scale, "trial {trial}");
+        }
+    }
+
+    /// `[−1, 1]²`, its vertices and its volume.
+    fn square() -> (Polytope, Vec<DVector<f64>>, f64) {
+        let f = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]);
+        let vertices = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)]
+            .iter()
+            .map(|&(a, b)| DVector::from_vec(vec![a, b]))
+            .collect();
+        (
+            Polytope::new(f, DVector::from_element(4, 1.0)).unwrap(),
+            vertices,
+            4.0,
+        )
+    }
+
+    /// What [`explore`] asks of its closure at a seed.
+    type Found = Result<Option<(Polytope, DMatrix<f64>, DVector<f64>)>, ExplicitError>;
+
+    /// The square's halves `x ≤ 0` (seeds left of the axis) and `x ≥ 0`,
+    /// with constant laws `left` and `right`.
+    fn halves(seed: &DVector<f64>, left: f64, right: f64) -> Found {
+        let side = if seed[0] < 0.0 { 1.0 } else { -1.0 };
+        let (domain, _, _) = square();
+        let half = Polytope::new(
+            DMatrix::from_row_slice(1, 2, &[side, 0.0]),
+            DVector::zeros(1),
+        )?;
+        let value = if seed[0] < 0.0 { left } else { right };
+        Ok(Some((
+            domain.intersect(&half)?,
+            DMatrix::zeros(1, 2),
+            DVector::from_element(1, value),
+        )))
+    }
+
+    /// Pieces of one law are one piece, the whole domain; pieces of two
+    /// laws stay apart; a piece that leaves part of the domain uncovered
+    /// is still a hole, never merged over.
+    #[test]
+    fn pieces_of_one_law_are_one_piece() {
+        let (domain, vertices, volume) = square();
+        let one = explore(&domain, &vertices, volume, &[], |s| halves(s, 0.5, 0.5)).unwrap();
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0].volume, volume);
+        assert!(vertices.iter().all(|v| one[0].region.violation(v) <= 1e-12));
+        assert_eq!(one[0].offset[0], 0.5);
+        let two = explore(&domain, &vertices, volume, &[], |s| halves(s, 0.25, 0.5)).unwrap();
+        assert_eq!(two.len(), 2);
+        let total: f64 = two.iter().map(|p| p.volume).sum();
+        assert!((total - volume).abs() <= 1e-12);
+        // The right half's two quadrants, of one law; seeds to the left
+        // find no piece: half the square is a hole, not one piece.
+        let hole = explore(&domain, &vertices, volume, &[], |s| {
+            if s[0] < 0.0 {
+                return Ok(None);
+            }
+            let side = if s[1] < 0.0 { 1.0 } else { -1.0 };
+            let rows = DMatrix::from_row_slice(2, 2, &[-1.0, 0.0, 0.0, side]);
+            let quadrant = domain.intersect(&Polytope::new(rows, DVector::zeros(2))?)?;
+            Ok(Some((
+                quadrant,
+                DMatrix::zeros(1, 2),
+                DVector::from_element(1, 0.5),
+            )))
+        });
+        assert!(hole.is_err());
+    }
+
+    /// Closed forms: `min ½‖z‖² s.t. z₀ = 2` is `z = (2, 0, 0)`, `μ = −2`;
+    /// and on nearly parallel rows `z₀ = 5`, `z₀ + δz₁ = 5 + 3δ`
+    /// (`δ = 1e-6`), `z = (5, 3)` — whose `z₀` the normal equations
+    /// `(G_B W⁻¹G_B')⁻¹`, of condition 1/δ², missed by 2.4e-4 (numpy).
+    #[test]
+    fn least_norm_closed_forms() {
+        let (z, mu) = least_norm_on_rows(
+            &DMatrix::identity(3, 3),
+            &DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]),
+            &DMatrix::from_row_slice(1, 1, &[2.0]),
+        )
+        .unwrap();
+        assert!((z.column(0) - DVector::from_vec(vec![2.0, 0.0, 0.0])).amax() <= 1e-15);
+        assert!((mu[(0, 0)] + 2.0).abs() <= 1e-15);
+        let d = 1e-6;
+        let weight = DMatrix::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        let gb = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 1.0, d]);
+        let rhs = DMatrix::from_row_slice(2, 1, &[5.0, 5.0 + 3.0 * d]);
+        let (z, _) = least_norm_on_rows(&weight, &gb, &rhs).unwrap();
+        assert!((z[(0, 0)] - 5.0).abs() <= 1e-14, "{z}");
+        assert!((z[(1, 0)] - 3.0).abs() <= 1e-8, "{z}");
+        // Dependent rows are refused, not solved.
+        let twice = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        assert!(least_norm_on_rows(&weight, &twice, &rhs).is_err());
     }
 }
