@@ -28,7 +28,7 @@
 
 use crate::clipped::ClippedScalar;
 use crate::governor::{solve_relaxed, ExtendedGovernor};
-use crate::matrix::dot;
+use crate::matrix::{copy_short, dot};
 use crate::problem::{self, GovernorWeights, QpBuffers};
 use crate::qp::{QpData, QpError, QpWorkspace};
 use crate::steady_state::{SteadyStateError, SteadyStates};
@@ -360,11 +360,11 @@ impl<'t> Controller<'t> {
         if !xt.iter().chain(prev.unwrap_or(&[])).all(|v| v.is_finite()) {
             return Err(StepError::NonFinite("virtual state"));
         }
-        self.xt.copy_from_slice(xt);
+        copy_short(&mut self.xt, xt);
         self.xt_gauge = None;
         self.has_prev = prev.is_some();
         if let Some(p) = prev {
-            self.ut.copy_from_slice(p);
+            copy_short(&mut self.ut, p);
         }
         Ok(())
     }
@@ -408,7 +408,7 @@ impl<'t> Controller<'t> {
             (c, Some(k))
         };
         // 5. u and the new virtual state.
-        self.ut.copy_from_slice(&self.ut_new);
+        copy_short(&mut self.ut, &self.ut_new);
         for j in 0..m {
             self.u[j] = self.ut[j] + alpha * self.kappa[j];
         }
@@ -446,10 +446,10 @@ impl<'t> Controller<'t> {
         let d = &table.data;
         let n = d.n();
         match self.steady.as_mut() {
-            None => self.reference.copy_from_slice(xref_next),
+            None => copy_short(&mut self.reference, xref_next),
             Some(s) => {
                 let xs = s.project(xref_next).map_err(StepError::Prefilter)?;
-                self.reference.copy_from_slice(xs);
+                copy_short(&mut self.reference, xs);
             }
         }
         match self.extended.as_mut() {
@@ -467,7 +467,7 @@ impl<'t> Controller<'t> {
                 // The QP in ũ (its rate term reads the previous ũ, which
                 // is replaced only once the step has succeeded).
                 self.governor(lo.min(1.0))?;
-                self.xt_used.copy_from_slice(&self.xt);
+                copy_short(&mut self.xt_used, &self.xt);
                 Ok((lo, xt_gauge))
             }
             Some(ext) => {
@@ -481,8 +481,8 @@ impl<'t> Controller<'t> {
                     self.settings.rate,
                     self.settings.smoothing,
                 )?;
-                self.ut_new.copy_from_slice(ext.virtual_input());
-                self.xt_used.copy_from_slice(ext.virtual_state());
+                copy_short(&mut self.ut_new, ext.virtual_input());
+                copy_short(&mut self.xt_used, ext.virtual_state());
                 for i in 0..n {
                     self.theta[i] = x[i] - self.xt_used[i];
                 }
@@ -541,7 +541,7 @@ impl<'t> Controller<'t> {
             EXACT_ROOM,
             None,
         )?;
-        self.ut_new.copy_from_slice(&self.qp.solution()[..m]);
+        copy_short(&mut self.ut_new, &self.qp.solution()[..m]);
         Ok(())
     }
 }

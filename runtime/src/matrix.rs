@@ -93,6 +93,21 @@ macro_rules! unrolled {
 }
 pub(crate) use unrolled;
 
+/// `dst.copy_from_slice(src)` for the step's short vectors: with the
+/// length a compile-time constant up to 8 the copy is a few moves, where
+/// `copy_from_slice` of a run-time length called `memmove` (3 % of the
+/// standard step). Panics, as `copy_from_slice` does, on different lengths.
+#[inline]
+pub fn copy_short(dst: &mut [f64], src: &[f64]) {
+    assert_eq!(dst.len(), src.len(), "copy_short: lengths differ");
+    unrolled!(src.len(), N => {
+        let (Some(d), Some(s)) = (dst.first_chunk_mut::<N>(), src.first_chunk::<N>()) else {
+            return dst.copy_from_slice(src);
+        };
+        *d = *s;
+    }, _ => dst.copy_from_slice(src))
+}
+
 /// `a · b` over the shorter of the two, summed in order from `−0.0`. The
 /// step's dot products are short (the state's or the input's length) and
 /// many: up to 8 entries the length is a const parameter and the sum
@@ -364,6 +379,18 @@ pub fn psd_root(a: &[f64], n: usize, tol: f64, out: &mut [f64], work: &mut [f64]
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fixed-length copies are the plain copy, at every length they
+    /// cover and beyond.
+    #[test]
+    fn short_copies_are_the_plain_copy() {
+        for len in 0..=12 {
+            let src: Vec<f64> = (0..len).map(|i| i as f64 * 1.5 - 4.0).collect();
+            let mut dst = alloc::vec![f64::NAN; len];
+            copy_short(&mut dst, &src);
+            assert_eq!(dst, src, "length {len}");
+        }
+    }
 
     /// The unrolled dot products are the plain in-order sum bit for bit,
     /// at every length they cover and beyond, for unequal lengths, and
