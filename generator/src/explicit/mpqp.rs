@@ -637,20 +637,22 @@ pub fn explore(
             volume,
         });
     }
-    // One law on every piece that together cover the domain (no less
-    // volume, no seed given up): the law holds on the whole of it — one
-    // piece, however the pieces overlap. Seen where the input saturates on
-    // a face of Ωv: w constant, split only by the dual vertices that give
-    // λ*, of which two, on nearly parallel facets, agreed to 1e-8 across
-    // the face, so that each one's piece spanned it and the volumes added
-    // up to 1.7 times the face's. Less volume is a hole: the check below.
     let total: f64 = pieces.iter().map(|p| p.volume).sum();
-    let covered = total >= domain_volume * (1.0 - VOLUME_TOL);
-    if covered
-        && given_up == 0
-        && pieces.len() > 1
-        && pieces.iter().all(|p| same_law(p, &pieces[0]))
-    {
+    if (total - domain_volume).abs() > VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE) {
+        return Err(ExplicitError::Numerical(format!(
+            "{} pieces cover {total:.12e} of a domain of volume {domain_volume:.12e} \
+             ({given_up} seeds on boundaries given up)",
+            pieces.len()
+        )));
+    }
+    // Pieces of one law that partition the domain (the volumes just
+    // checked) are one piece: where the input saturates on a face of Ωv,
+    // `w` is constant and its pieces differ only in which dual vertex of
+    // (17) gives λ*. Only after the check: overlapping pieces (seen: two
+    // such dual vertices, on nearly parallel facets of Ωv, that agree to
+    // 1e-8 across a face, each one's piece spanning it, 1.7 times its
+    // volume in all) could hide a hole of another law, and stay an error.
+    if pieces.len() > 1 && pieces.iter().all(|p| same_law(p, &pieces[0])) {
         let first = pieces.swap_remove(0);
         return Ok(vec![Piece {
             region: domain.clone(),
@@ -658,13 +660,6 @@ pub fn explore(
             volume: domain_volume,
             ..first
         }]);
-    }
-    if (total - domain_volume).abs() > VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE) {
-        return Err(ExplicitError::Numerical(format!(
-            "{} pieces cover {total:.12e} of a domain of volume {domain_volume:.12e} \
-             ({given_up} seeds on boundaries given up)",
-            pieces.len()
-        )));
     }
     Ok(pieces)
 }
@@ -939,8 +934,8 @@ mod tests {
     }
 
     /// Pieces of one law are one piece, the whole domain; pieces of two
-    /// laws stay apart; a piece that leaves part of the domain uncovered
-    /// is still a hole, never merged over.
+    /// laws stay apart; pieces of one law that leave part of the domain
+    /// uncovered are still a hole, never merged over.
     #[test]
     fn pieces_of_one_law_are_one_piece() {
         let (domain, vertices, volume) = square();
