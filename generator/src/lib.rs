@@ -26,3 +26,17 @@ pub mod online;
 pub mod sets;
 pub mod sim;
 pub mod system;
+
+/// For the unit tests: a fixed pseudo-random sequence uniform in `[0, 1)`
+/// (a linear congruential generator: no dependency, the same numbers on
+/// every machine).
+#[cfg(test)]
+pub(crate) fn test_uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}

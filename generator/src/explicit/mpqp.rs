@@ -877,13 +877,8 @@ mod tests {
     /// independent rows (a fixed pseudo-random sequence).
     #[test]
     fn least_norm_satisfies_its_kkt_conditions() {
-        let mut state = 0x853c_49e6_748f_ea9bu64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut uniform = crate::test_uniform(0x853c_49e6_748f_ea9b);
+        let mut next = || uniform() * 2.0 - 1.0;
         for trial in 0..200 {
             let n = 1 + trial % 5;
             let k = trial % (n + 1);

@@ -100,13 +100,7 @@ mod tests {
     /// every size, points inside, on the edges and outside the range.
     #[test]
     fn candidates_are_the_boxes_that_hold_the_point() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::test_uniform(0x9e37_79b9_7f4a_7c15);
         let sigma = DVector::from_vec(vec![2.0, 0.5, 3.0]);
         let lists: Vec<Vec<DVector<f64>>> = (0..300)
             .map(|k| {

@@ -168,13 +168,8 @@ mod tests {
     /// is verified from scratch.
     #[test]
     fn random_degenerate_cones_get_a_verified_basis() {
-        let mut state = 7u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut uniform = crate::test_uniform(7);
+        let mut next = || uniform() * 2.0 - 1.0;
         for _ in 0..200 {
             let p = 3;
             // A basis with R = B·Y, Y upper triangular with positive diagonal
