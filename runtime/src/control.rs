@@ -377,11 +377,11 @@ impl<'t> Controller<'t> {
         let (n, m) = (d.n(), d.m());
         check_inputs(n, x, xref_next)?;
         // 1–2. The governor: x̃ (standard: the current one) and ũ.
-        let (lo, xt_gauge) = self.select_virtual(x, xref_next)?;
+        let (lo, xt_gauge, next_gauge) = self.select_virtual(x, xref_next)?;
         // 3. α, with the next virtual state and its gauge (kept for the
         // next step).
         problem::predict(d, &self.xt_used, &self.ut_new, &mut self.xt_next);
-        let next_gauge = d.outer.gauge(&self.xt_next);
+        let next_gauge = next_gauge.unwrap_or_else(|| d.outer.gauge(&self.xt_next));
         let (alpha_lo, alpha_hi) =
             problem::alpha_interval_given(d, lo, xt_gauge, &self.ut_new, next_gauge);
         // θ still holds x − x̃.
@@ -438,10 +438,15 @@ impl<'t> Controller<'t> {
     }
 
     /// Steps 1–2, the governor: `x̃` (standard: the current one) into
-    /// `xt_used` and `ũ` into `ut_new`; returns `γ_Ωv(x − x̃)` and
-    /// `γ_Ωv(x̃)`, with `x − x̃` left in `theta`. `x` and `xref_next` are
-    /// checked by the caller.
-    fn select_virtual(&mut self, x: &[f64], xref_next: &[f64]) -> Result<(f64, f64), StepError> {
+    /// `xt_used` and `ũ` into `ut_new`; returns `γ_Ωv(x − x̃)`, `γ_Ωv(x̃)`
+    /// and, when the governor computed it already, `γ_Ωv(A x̃ + B ũ)`, with
+    /// `x − x̃` left in `theta`. `x` and `xref_next` are checked by the
+    /// caller.
+    fn select_virtual(
+        &mut self,
+        x: &[f64],
+        xref_next: &[f64],
+    ) -> Result<(f64, f64, Option<f64>), StepError> {
         let table = self.table;
         let d = &table.data;
         let n = d.n();
@@ -468,7 +473,7 @@ impl<'t> Controller<'t> {
                 // is replaced only once the step has succeeded).
                 self.governor(lo.min(1.0))?;
                 copy_short(&mut self.xt_used, &self.xt);
-                Ok((lo, xt_gauge))
+                Ok((lo, xt_gauge, None))
             }
             Some(ext) => {
                 let prev = (self.has_prev && self.settings.rate > 0.0).then_some(&self.ut[..]);
@@ -486,7 +491,16 @@ impl<'t> Controller<'t> {
                 for i in 0..n {
                     self.theta[i] = x[i] - self.xt_used[i];
                 }
-                Ok((d.outer.gauge(&self.theta), d.outer.gauge(&self.xt_used)))
+                // The free optimum's check computed the gauges at this
+                // (x̃, ũ), from the same numbers.
+                Ok(match ext.free_gauges() {
+                    Some([lo, xt_gauge, next_gauge]) => (lo, xt_gauge, Some(next_gauge)),
+                    None => (
+                        d.outer.gauge(&self.theta),
+                        d.outer.gauge(&self.xt_used),
+                        None,
+                    ),
+                })
             }
         }
     }

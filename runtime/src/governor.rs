@@ -137,9 +137,11 @@ struct Stage {
     proj: Vec<f64>,
     factor: Vec<f64>,
     /// The directions this stage fixes for the next: the plan's `fixed`
-    /// rows `first..first + fresh`.
+    /// rows `first..first + fresh`, the strongly curved `curved` of them
+    /// first.
     first: usize,
     fresh: usize,
+    curved: usize,
 }
 
 /// What the stages of one configuration share at every step: the stage
@@ -158,6 +160,11 @@ struct Plan {
     fixed: Vec<f64>,
     /// The slabs' rows `±e` (2 per fixed direction, after the base rows).
     slabs: Vec<f64>,
+    /// The free optimum ([`ExtendedGovernor::build_free_map`]): `(x̃, ũ)`
+    /// in the user's units as a linear map of `w = (r, x̃_pred, ũ_prev)`,
+    /// (n + m) × (2n + m); `free_ok` when it was built.
+    free: Vec<f64>,
+    free_ok: bool,
 }
 
 /// The workspace of the extended governor.
@@ -204,6 +211,18 @@ pub struct ExtendedGovernor {
     z: Vec<f64>,
     centre: Vec<f64>,
     answer: Vec<f64>,
+    /// Scratch of [`ExtendedGovernor::build_free_map`]: a stage's rows on
+    /// its directions (stage rows × vars) and the inverse factor of their
+    /// normal equations (vars²).
+    free_rows: Vec<f64>,
+    free_factor: Vec<f64>,
+    /// Whether a solve may take the free optimum (on unless switched off
+    /// for a comparison), and whether the last one did.
+    free_path: bool,
+    took_free: bool,
+    /// The gauges the free optimum's check computed: `γ_Ωv(x − x̃)`,
+    /// `γ_Ωv(x̃)` and `γ_Ωv(A x̃ + B ũ)`.
+    free_gauges: [f64; 3],
 }
 
 impl ExtendedGovernor {
@@ -244,6 +263,7 @@ impl ExtendedGovernor {
             stage: (0..MAX_STAGES).map(|_| stage()).collect(),
             fixed: vec![0.0; vars * vars],
             slabs: vec![0.0; 2 * vars * vars],
+            free: vec![0.0; (n + m) * (2 * n + m)],
             ..Plan::default()
         };
         ExtendedGovernor {
@@ -271,7 +291,32 @@ impl ExtendedGovernor {
             z: vec![0.0; vars],
             centre: vec![0.0; vars],
             answer: vec![0.0; vars],
+            free_rows: vec![0.0; stage_rows * vars],
+            free_factor: vec![0.0; vars * vars],
+            free_path: true,
+            took_free: false,
+            free_gauges: [0.0; 3],
         }
+    }
+
+    /// Whether solves may take the free optimum when it satisfies the rows
+    /// of (11) (the default), or must always run the stages: for comparing
+    /// the two (they agree to round-off: the optimum is unique).
+    pub fn set_free_path(&mut self, on: bool) {
+        self.free_path = on;
+    }
+
+    /// Whether the last solve took the free optimum.
+    pub fn took_free_path(&self) -> bool {
+        self.took_free
+    }
+
+    /// When the last solve took the free optimum, the gauges its check
+    /// computed at the answer: `γ_Ωv(x − x̃)`, `γ_Ωv(x̃)` and
+    /// `γ_Ωv(A x̃ + B ũ)` — what the control step needs for `α`, the same
+    /// numbers it would compute.
+    pub fn free_gauges(&self) -> Option<[f64; 3]> {
+        self.took_free.then_some(self.free_gauges)
     }
 
     /// The selected virtual state `x̃` of the last solve.
@@ -350,6 +395,10 @@ impl ExtendedGovernor {
         let (n, m, base) = (self.n, self.m, self.base);
         // The rows of (11) were written once (new) and the slabs' with the
         // plan; only h moves.
+        self.took_free = self.free_path && self.free_optimum(d, plan, x, xt_pred, r, prev);
+        if self.took_free {
+            return Ok(());
+        }
         problem::governor_extended_rhs(d, x, &mut self.h[..base]);
         self.rows = base;
         self.relaxed = 0.0;
@@ -382,6 +431,146 @@ impl ExtendedGovernor {
             *a = z * s;
         }
         Ok(())
+    }
+
+    /// The free optimum at this step's data, taken (into `answer`) when it
+    /// satisfies the rows of (11) relaxed by EXACT_ROOM, as the stages'
+    /// first solve relaxes them; returns whether it was taken.
+    ///
+    /// The lexicographic optimum of the stages over the rows of (11) is
+    /// unique in `(x̃, ũ)` (the stages fix every direction of it, or there
+    /// is no free map): when the optimum of the stages without the rows
+    /// (the free optimum) satisfies them, it is that optimum, and the
+    /// stages would find it too, at the cost of two or three QPs on every
+    /// row. No stage sees `α`: the rows admit the free optimum when some
+    /// `α` satisfies them there, and `α_lo = γ_Ωv(x − x̃)` does exactly
+    /// when `α_lo ≤ α_hi` (DESIGN.md §3, the closed form of the interval
+    /// that the control step takes `α` from; (11c) holds at `α_lo` by the
+    /// gauge's definition, and (11d)–(11f) are `α ≤ α_hi`).
+    fn free_optimum(
+        &mut self,
+        d: &ControllerData,
+        plan: &Plan,
+        x: &[f64],
+        xt_pred: &[f64],
+        r: &[f64],
+        prev: Option<&[f64]>,
+    ) -> bool {
+        if !plan.free_ok {
+            return false;
+        }
+        let (n, m) = (self.n, self.m);
+        let inputs = 2 * n + m;
+        for (j, map) in plan.free.chunks_exact(inputs).enumerate() {
+            let mut s = dot(&map[..n], r) + dot(&map[n..2 * n], xt_pred);
+            if let Some(p) = prev {
+                s += dot(&map[2 * n..], p);
+            }
+            self.answer[j] = s;
+        }
+        let (xt, ut) = self.answer[..n + m].split_at(n);
+        for i in 0..n {
+            self.work[i] = x[i] - xt[i];
+        }
+        let lo = d.outer.gauge(&self.work[..n]);
+        let xt_gauge = d.outer.gauge(xt);
+        problem::predict(d, xt, ut, &mut self.work[..n]);
+        let next_gauge = d.outer.gauge(&self.work[..n]);
+        let (lo, hi) = problem::alpha_interval_given(d, lo, xt_gauge, ut, next_gauge);
+        // False for a NaN as well: the stages then report it.
+        let admitted = lo <= hi + EXACT_ROOM;
+        if !admitted {
+            return false;
+        }
+        self.free_gauges = [lo, xt_gauge, next_gauge];
+        self.answer[n + m] = lo.min(1.0);
+        true
+    }
+
+    /// Builds `plan.free`, the free optimum as a linear map: the
+    /// lexicographic least-squares optimum of the plan's stages with none
+    /// of the rows of (11), column `i` at the data `w = e_i` (`w = (r,
+    /// x̃_pred, ũ_prev)`; targets are linear in `w`). Each stage moves the
+    /// point along its own directions `E` alone, by the least squares of
+    /// its rows there: its rows lie in the span of its directions and the
+    /// earlier stages', which stay fixed. Built only when the stages fix
+    /// every direction of `(x̃, ũ)` (the optimum is then unique and does not
+    /// depend on the proximal centre) and every direction is strongly
+    /// curved (CURVED_TOL: the normal equations are then conditioned as
+    /// the proximal QPs' Hessians are); otherwise every step runs the
+    /// stages.
+    fn build_free_map(&mut self, plan: &mut Plan) {
+        let (n, m) = (self.n, self.m);
+        let inputs = 2 * n + m;
+        plan.free_ok = false;
+        let stages = &plan.stage[..plan.stages];
+        let fixed: usize = stages.iter().map(|s| s.fresh).sum();
+        if fixed != n + m || stages.iter().any(|s| s.curved != s.fresh) {
+            return;
+        }
+        for i in 0..inputs {
+            self.z.fill(0.0);
+            // A stage whose rows earlier stages fixed already moves nothing.
+            for stage in stages.iter().filter(|s| s.fresh > 0) {
+                if !self.free_stage(stage, &plan.fixed, i) {
+                    return;
+                }
+            }
+            for j in 0..n + m {
+                plan.free[j * inputs + i] = self.z[j] * self.scale[j];
+            }
+        }
+        plan.free_ok = plan.free.iter().all(|x| x.is_finite());
+    }
+
+    /// One stage of the free optimum at the data `w = e_i`, from `z` (ẑ):
+    /// `z += E'y` with `y` the least squares of `(M̂E') y ≈ t − M̂z` by its
+    /// normal equations. `target`, `hess`, `lin` and `lin_prox` serve as
+    /// scratch (the plan is being built: no step's data is in them).
+    fn free_stage(&mut self, stage: &Stage, fixed: &[f64], i: usize) -> bool {
+        let (n, m, v, w) = (self.n, self.m, self.vars, self.n.max(self.m));
+        let f = stage.fresh;
+        let e = &fixed[stage.first * v..(stage.first + f) * v];
+        let a = &mut self.free_rows;
+        for k in 0..stage.rows {
+            let row = &stage.lsq[k * v..(k + 1) * v];
+            let start = match stage.source[k] {
+                Some(Source::Reference) => Some((0, n)),
+                Some(Source::Prediction) => Some((n, n)),
+                Some(Source::Previous) => Some((2 * n, m)),
+                None => None,
+            };
+            let t = match start {
+                Some((s, len)) if (s..s + len).contains(&i) => stage.coef[k * w + i - s],
+                _ => 0.0,
+            };
+            self.target[k] = t - dot(row, &self.z);
+            for (c, dir) in e.chunks_exact(v).enumerate() {
+                a[k * v + c] = dot(row, dir);
+            }
+        }
+        let rows = stage.rows;
+        for p in 0..f {
+            for q in 0..f {
+                self.hess[p * f + q] = (0..rows).map(|k| a[k * v + p] * a[k * v + q]).sum();
+            }
+            self.lin[p] = (0..rows).map(|k| a[k * v + p] * self.target[k]).sum();
+        }
+        let l = &mut self.free_factor[..f * f];
+        if inverse_factor(&self.hess[..f * f], f, l).is_err() {
+            return false;
+        }
+        // y = L⁻ᵀ L⁻¹ g.
+        for p in 0..f {
+            self.lin_prox[p] = (0..=p).map(|q| l[p * f + q] * self.lin[q]).sum();
+        }
+        for p in 0..f {
+            let y: f64 = (p..f).map(|q| l[q * f + p] * self.lin_prox[q]).sum();
+            for j in 0..v {
+                self.z[j] += y * e[p * v + j];
+            }
+        }
+        true
     }
 
     /// Builds the plan of slot `slot` (0: no rate term, 1: with it) for
@@ -418,6 +607,7 @@ impl ExtendedGovernor {
             self.stage_hessian(stage);
             stage.first = nfixed;
             let curved = stage_directions(stage, v, &mut plan.fixed, nfixed, &mut self.work);
+            stage.curved = curved;
             built = self.prox_hessian(stage, &plan.fixed[nfixed * v..(nfixed + curved) * v]);
             if built.is_err() {
                 break;
@@ -445,6 +635,7 @@ impl ExtendedGovernor {
             built = Err(StepError::Solver(QpError::BadProblem));
         }
         if built.is_ok() {
+            self.build_free_map(&mut plan);
             plan.built_for = Some((rate.to_bits(), mu.to_bits()));
         }
         self.plans[slot] = plan;

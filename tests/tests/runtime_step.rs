@@ -513,3 +513,230 @@ fn runtime_step_refuses_bad_input() {
     )
     .is_err());
 }
+
+/// The lexicographic optimum of the extended governor's stages computed
+/// here with none of the rows of (11), independently of the runtime: in
+/// `z = (x̃, ũ)`, stage 1 `‖A x̃ + B ũ − r‖²_Qg`, plus
+/// `ν‖B(ũ − ũ_prev)‖²_Qg` with the rate term and `μ‖x̃ − x̃_pred‖²_Qg` when
+/// smoothed, then, when `μ = 0`, `‖x̃ − x̃_pred‖²_Qg` over the first
+/// stage's optimal set, by pseudo-inverses and null spaces (SVD).
+/// `Qg ≻ 0`.
+fn free_optimum_by_svd(
+    sys: &ibt::system::System,
+    (x_pred, r, prev): (&DVector<f64>, &DVector<f64>, Option<&DVector<f64>>),
+    (rate, mu): (f64, f64),
+) -> DVector<f64> {
+    use nalgebra::DMatrix;
+    let (n, m) = (sys.a.nrows(), sys.b.ncols());
+    let l = sys
+        .q_gov
+        .clone()
+        .cholesky()
+        .expect("Qg ≻ 0")
+        .l()
+        .transpose();
+    let (mut rows, mut targets) = (Vec::new(), Vec::new());
+    let push = |rows: &mut Vec<DMatrix<f64>>, t: &mut Vec<DVector<f64>>, x, u, target| {
+        let mut row = DMatrix::zeros(n, n + m);
+        row.view_mut((0, 0), (n, n)).copy_from(&(&l * x));
+        row.view_mut((0, n), (n, m)).copy_from(&(&l * u));
+        rows.push(row);
+        t.push(&l * target);
+    };
+    push(
+        &mut rows,
+        &mut targets,
+        sys.a.clone(),
+        sys.b.clone(),
+        r.clone(),
+    );
+    if let Some(p) = prev {
+        let s = rate.sqrt();
+        push(
+            &mut rows,
+            &mut targets,
+            DMatrix::zeros(n, n),
+            &sys.b * s,
+            &sys.b * p * s,
+        );
+    }
+    let nearest = |w: f64| (DMatrix::identity(n, n) * w.sqrt(), x_pred * w.sqrt());
+    let stack = |rows: &[DMatrix<f64>], t: &[DVector<f64>]| {
+        let k = rows.iter().map(|r| r.nrows()).sum();
+        let mut m1 = DMatrix::zeros(k, n + m);
+        let mut t1 = DVector::zeros(k);
+        let mut at = 0;
+        for (row, ti) in rows.iter().zip(t) {
+            m1.view_mut((at, 0), (row.nrows(), n + m)).copy_from(row);
+            t1.rows_mut(at, row.nrows()).copy_from(ti);
+            at += row.nrows();
+        }
+        (m1, t1)
+    };
+    let pinv = |a: &DMatrix<f64>| a.clone().pseudo_inverse(1e-12 * a.norm()).unwrap();
+    if mu > 0.0 {
+        let (x, t) = nearest(mu);
+        push(&mut rows, &mut targets, x, DMatrix::zeros(n, m), t);
+        let (m1, t1) = stack(&rows, &targets);
+        return pinv(&m1) * t1;
+    }
+    let (m1, t1) = stack(&rows, &targets);
+    let z1 = pinv(&m1) * &t1;
+    // The null space of M1: the right singular vectors past its rank (of
+    // M1 padded with zero rows: nalgebra's SVD is thin).
+    let padded = m1.clone().resize_vertically(m1.nrows().max(n + m), 0.0);
+    let svd = padded.svd(false, true);
+    let vt = svd.v_t.unwrap();
+    let rank = svd
+        .singular_values
+        .iter()
+        .filter(|&&s| s > 1e-12 * m1.norm())
+        .count();
+    if rank == n + m {
+        return z1;
+    }
+    let null = vt.rows(rank, n + m - rank).transpose();
+    let (x, t2) = nearest(1.0);
+    let mut m2 = DMatrix::zeros(n, n + m);
+    m2.view_mut((0, 0), (n, n)).copy_from(&(&l * x));
+    let t2 = &l * t2;
+    let y = pinv(&(&m2 * &null)) * (t2 - &m2 * &z1);
+    z1 + null * y
+}
+
+/// The extended governor takes the optimum of its stages without the rows
+/// of (11) (the free optimum, a precomputed linear map of `r`, `x̃_pred`
+/// and `ũ_prev`) whenever some `α` makes those rows hold there, and runs
+/// the stages otherwise. On shipped and random systems, over every
+/// configuration (`μ`, the rate term), random states, predictions and
+/// references near and far: whenever it is taken, the answer is the free
+/// optimum computed independently (SVD, [`free_optimum_by_svd`]), it
+/// satisfies the rows (an `α` in `[γ_Ωv(x − x̃), α_hi]`), and a governor
+/// that always runs the stages gives the same `(x̃, ũ)`; whenever it is
+/// declined, the independent free optimum indeed violates the rows for
+/// every `α`. Both cases occur on every system.
+#[test]
+fn the_extended_governor_takes_the_free_optimum_exactly_when_it_is_feasible() {
+    use ibt_runtime::governor::ExtendedGovernor;
+    let configs = [
+        (0.0, 0.0, false),
+        (2.0, 0.0, true),
+        (0.5, 1.0, true),
+        (0.0, 3.0, false),
+    ];
+    let mut systems: Vec<(String, ibt::system::System, ibt::sets::design::Design)> = [
+        "double_integrator",
+        "two_input",
+        "four_state",
+        "triple_integrator",
+        "unstable",
+    ]
+    .iter()
+    .map(|name| {
+        let (sys, d) = ibt_tests::shipped(name);
+        (name.to_string(), sys, d)
+    })
+    .collect();
+    let mut rng = ibt_tests::Rng::new(77);
+    for (n, m) in [(2, 1), (3, 2), (3, 1), (4, 2)] {
+        loop {
+            let text = ibt_tests::random_system_toml(&mut rng, n, m);
+            let Ok(sys) = ibt::system::System::from_toml(&text, "random") else {
+                continue;
+            };
+            let d =
+                ibt::sets::design::Design::compute(&sys).unwrap_or_else(|e| panic!("{text}\n{e}"));
+            systems.push((format!("random {n}x{m}"), sys, d));
+            break;
+        }
+    }
+    for (name, sys, d) in &systems {
+        let data = d.controller_data(sys);
+        let size = ibt::sim::simulate::half_extents(&sys.input);
+        let mut free = ExtendedGovernor::new(&data);
+        let mut staged = ExtendedGovernor::new(&data);
+        staged.set_free_path(false);
+        let gauge = |y: &DVector<f64>| {
+            let f = d.outer.f() * y;
+            (0..f.len())
+                .map(|i| f[i] / d.outer.g()[i])
+                .fold(0.0, f64::max)
+        };
+        let (fu, gu) = (sys.input.f(), sys.input.g());
+        let (mut taken, mut declined, mut worst) = ([0; 4], 0, 0.0f64);
+        for call in 0..400 {
+            let (rate, mu, with_prev) = configs[call % configs.len()];
+            let t = 0.6 * rng.uniform();
+            let pred = ibt_tests::point_in_outer(&mut rng, d, t);
+            let t = 0.3 * rng.uniform();
+            let x = &pred + ibt_tests::point_in_outer(&mut rng, d, t);
+            // References from next to the prediction to far outside X.
+            let far = [0.05, 0.5, 3.0][call % 3];
+            let t = far * rng.uniform();
+            let r = &pred + ibt_tests::point_in_outer(&mut rng, d, t);
+            let prev = rng.vector(sys.b.ncols()).component_mul(&size) * 0.8;
+            let prev = with_prev.then_some(&prev);
+            let args = (x.as_slice(), pred.as_slice(), r.as_slice());
+            let p = prev.map(|p| p.as_slice());
+            let (x_, pred_, r_) = args;
+            free.solve(&data, x_, pred_, r_, p, rate, mu)
+                .unwrap_or_else(|e| panic!("{name} call {call}: {e}"));
+            staged
+                .solve(&data, x_, pred_, r_, p, rate, mu)
+                .unwrap_or_else(|e| panic!("{name} call {call}, staged: {e}"));
+            let expect = free_optimum_by_svd(sys, (&pred, &r, prev), (rate, mu));
+            let n = sys.a.nrows();
+            let (xt, ut) = (
+                expect.rows(0, n).into_owned(),
+                expect.rows(n, sys.b.ncols()).into_owned(),
+            );
+            let lo = gauge(&(&x - &xt));
+            let input = (fu * &ut).component_div(gu).max().max(0.0);
+            let hi = 1.0
+                - gauge(&xt)
+                    .max(input)
+                    .max(gauge(&(&sys.a * &xt + &sys.b * &ut)));
+            // x̃ in gauge units, each ũ_j relative to U's extent.
+            let differ = |xa: &[f64], ua: &[f64], xb: &DVector<f64>, ub: &DVector<f64>| {
+                let dx = gauge(&(DVector::from_column_slice(xa) - xb))
+                    .max(gauge(&(xb - DVector::from_column_slice(xa))));
+                let du = (DVector::from_column_slice(ua) - ub)
+                    .component_div(&size)
+                    .amax();
+                dx.max(du)
+            };
+            let sx = DVector::from_column_slice(staged.virtual_state());
+            let su = DVector::from_column_slice(staged.virtual_input());
+            let vs_staged = differ(free.virtual_state(), free.virtual_input(), &sx, &su);
+            assert!(
+                vs_staged <= 1e-9,
+                "{name} call {call}: free path and stages differ by {vs_staged:.2e} (taken: {})",
+                free.took_free_path()
+            );
+            worst = worst.max(vs_staged);
+            if free.took_free_path() {
+                taken[call % configs.len()] += 1;
+                let vs_svd = differ(free.virtual_state(), free.virtual_input(), &xt, &ut);
+                assert!(
+                    vs_svd <= 1e-9,
+                    "{name} call {call}: not the free optimum ({vs_svd:.2e})"
+                );
+                assert!(
+                    lo <= hi + 1e-9,
+                    "{name} call {call}: taken where infeasible ({lo} > {hi})"
+                );
+            } else {
+                declined += 1;
+                assert!(
+                    lo > hi - 1e-9,
+                    "{name} call {call}: declined where feasible ({lo} ≤ {hi})"
+                );
+            }
+        }
+        println!("{name}: free optimum taken {taken:?} (by configuration), declined {declined} of 400; free vs staged worst {worst:.1e}");
+        assert!(
+            taken.iter().all(|&t| t >= 5) && declined >= 30,
+            "{name}: taken {taken:?}, declined {declined}"
+        );
+    }
+}
