@@ -19,7 +19,7 @@
 
 use super::ExplicitError;
 use crate::geometry::hull;
-use crate::geometry::polytope::Polytope;
+use crate::geometry::polytope::{Polytope, PolytopeError};
 use crate::lp::qp::{self, QpStatus};
 use crate::lp::{Lp, LpStatus};
 use nalgebra::{DMatrix, DVector};
@@ -89,6 +89,10 @@ pub const MAX_NUDGES: usize = 3;
 pub const SAME_LAW_TOL: f64 = 1e-12;
 /// Cap on the pieces of one cell.
 pub const MAX_PIECES: usize = 10_000;
+/// Most pieces of one law whose union's volume is computed by
+/// inclusion–exclusion (at most `2^k − 1` intersections; empty ones are
+/// not extended).
+pub const UNION_MAX_PIECES: usize = 12;
 
 /// The parametric problem.
 #[derive(Debug, Clone)]
@@ -638,21 +642,31 @@ pub fn explore(
         });
     }
     let total: f64 = pieces.iter().map(|p| p.volume).sum();
-    if (total - domain_volume).abs() > VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE) {
+    let tol = VOLUME_TOL * domain_volume.max(f64::MIN_POSITIVE);
+    let one_law = pieces.len() > 1 && pieces.iter().all(|p| same_law(p, &pieces[0]));
+    // Pieces of one law that overlap (seen: two dual vertices of (17), on
+    // nearly parallel facets of Ωv, that agree to 1e-8 across a face, each
+    // one's piece spanning it, 1.7 times its volume in all) still cover
+    // the domain when their union's volume is the domain's: no hole of
+    // another law is left, and the law is theirs everywhere.
+    let union = if total > domain_volume + tol && one_law && pieces.len() <= UNION_MAX_PIECES {
+        union_volume(&pieces, tol, margin)?
+    } else {
+        total
+    };
+    if (union - domain_volume).abs() > tol {
         return Err(ExplicitError::Numerical(format!(
             "{} pieces cover {total:.12e} of a domain of volume {domain_volume:.12e} \
-             ({given_up} seeds on boundaries given up)",
+             (their union {union:.12e}; {given_up} seeds on boundaries given up)",
             pieces.len()
         )));
     }
-    // Pieces of one law that partition the domain (the volumes just
-    // checked) are one piece: where the input saturates on a face of Ωv,
-    // `w` is constant and its pieces differ only in which dual vertex of
-    // (17) gives λ*. Only after the check: overlapping pieces (seen: two
-    // such dual vertices, on nearly parallel facets of Ωv, that agree to
-    // 1e-8 across a face, each one's piece spanning it, 1.7 times its
-    // volume in all) could hide a hole of another law, and stay an error.
-    if pieces.len() > 1 && pieces.iter().all(|p| same_law(p, &pieces[0])) {
+    // Pieces of one law that cover the domain (the volumes just checked)
+    // are one piece: where the input saturates on a face of Ωv, `w` is
+    // constant and its pieces differ only in which dual vertex of (17)
+    // gives λ*. Only after the check: pieces that overlap and leave a hole
+    // of another law stay an error.
+    if one_law {
         let first = pieces.swap_remove(0);
         return Ok(vec![Piece {
             region: domain.clone(),
@@ -662,6 +676,75 @@ pub fn explore(
         }]);
     }
     Ok(pieces)
+}
+
+/// The volume of the union of the pieces' regions, by inclusion–exclusion
+/// over their intersections ([`overlaps`]).
+fn union_volume(pieces: &[Piece], tol: f64, margin: f64) -> Result<f64, ExplicitError> {
+    let mut sum = 0.0;
+    for (i, piece) in pieces.iter().enumerate() {
+        let first = (&piece.region, &piece.vertices[..]);
+        sum += piece.volume + overlaps(pieces, i + 1, first, 1.0, (tol, margin))?;
+    }
+    Ok(sum)
+}
+
+/// The inclusion–exclusion terms of `common` (an intersection of pieces,
+/// with its vertices, whose term has the sign `sign`) met with each piece
+/// from `from` on, and of those met with further pieces, depth first. An
+/// intersection of volume below `tol` (empty, or thinner than round-off)
+/// is not extended: every intersection with more pieces lies within it.
+/// Sets that are [`apart`] meet in no volume, and no LP is asked —
+/// neighbours meet so, and their thin intersections are where LPs fail.
+fn overlaps(
+    pieces: &[Piece],
+    from: usize,
+    (common, vertices): (&Polytope, &[DVector<f64>]),
+    sign: f64,
+    (tol, margin): (f64, f64),
+) -> Result<f64, ExplicitError> {
+    let mut sum = 0.0;
+    for (j, piece) in pieces.iter().enumerate().skip(from) {
+        if apart((common, vertices), (&piece.region, &piece.vertices), margin) {
+            continue;
+        }
+        let both = common.intersect(&piece.region)?;
+        let found = both
+            .minimal()
+            .and_then(|m| hull::vertices(&m).map(|v| (m, v)));
+        let (both, vrep) = match found {
+            Ok(found) => found,
+            // Empty, or thinner than round-off: of no volume.
+            Err(PolytopeError::Empty | PolytopeError::NotFullDimensional(_)) => continue,
+            Err(e) => return Err(e.into()),
+        };
+        let volume = hull::polytope_volume(&both, &vrep);
+        if volume > tol {
+            sum -= sign * volume;
+            sum += overlaps(pieces, j + 1, (&both, &vrep.vertices), -sign, (tol, margin))?;
+        }
+    }
+    Ok(sum)
+}
+
+/// Whether one of the two sets has a facet with all of the other's
+/// vertices on its far side, to `margin` (a distance): they then meet in
+/// a face at most, or in a sliver thinner than `margin`.
+fn apart(
+    (a, va): (&Polytope, &[DVector<f64>]),
+    (b, vb): (&Polytope, &[DVector<f64>]),
+    margin: f64,
+) -> bool {
+    let beyond = |p: &Polytope, vertices: &[DVector<f64>]| {
+        (0..p.rows()).any(|i| {
+            let f = p.f().row(i);
+            let room = margin * f.norm();
+            vertices
+                .iter()
+                .all(|v| f.dot(&v.transpose()) >= p.g()[i] - room)
+        })
+    };
+    beyond(a, vb) || beyond(b, va)
 }
 
 /// `region` cut to the side of the facet through `mid` with outward
@@ -959,6 +1042,58 @@ mod tests {
             )))
         });
         assert!(hole.is_err());
+    }
+
+    /// The square cut by the rows `rows · θ ≤ rhs` (2 entries each).
+    fn square_cut(rows: &[f64], rhs: &[f64]) -> Result<Polytope, ExplicitError> {
+        let (domain, _, _) = square();
+        let cut = Polytope::new(
+            DMatrix::from_row_slice(rhs.len(), 2, rows),
+            DVector::from_column_slice(rhs),
+        )?;
+        Ok(domain.intersect(&cut)?)
+    }
+
+    /// Pieces of one law that overlap: `x ≥ −0.2` and `x ≤ 0.2` (each
+    /// one's centre outside the other, so neither is cut back), 4.8 in
+    /// all on a square of 4. Their union, by inclusion–exclusion, is the
+    /// square: one piece. With `y ≥ −0.5` on the second and no piece at
+    /// all in `x < −0.2, y < −0.5`, 4.2 in all, the union is 3.6: a hole,
+    /// an error that says so.
+    #[test]
+    fn overlapping_pieces_of_one_law_cover_by_their_union() {
+        let (domain, vertices, volume) = square();
+        let law = |region| {
+            Ok(Some((
+                region,
+                DMatrix::zeros(1, 2),
+                DVector::from_element(1, 0.5),
+            )))
+        };
+        let one = explore(&domain, &vertices, volume, &[], |s| {
+            if s[0] >= 0.0 {
+                law(square_cut(&[-1.0, 0.0], &[0.2])?)
+            } else {
+                law(square_cut(&[1.0, 0.0], &[0.2])?)
+            }
+        })
+        .unwrap();
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0].volume, volume);
+        let hole = explore(&domain, &vertices, volume, &[], |s| {
+            if s[0] < -0.2 && s[1] < -0.5 {
+                Ok(None)
+            } else if s[0] >= 0.0 {
+                law(square_cut(&[-1.0, 0.0], &[0.2])?)
+            } else {
+                law(square_cut(&[1.0, 0.0, 0.0, -1.0], &[0.2, 0.5])?)
+            }
+        });
+        let message = hole.unwrap_err().to_string();
+        assert!(
+            message.contains("cover 4.2") && message.contains("union 3.6"),
+            "{message}"
+        );
     }
 
     /// Closed forms: `min ½‖z‖² s.t. z₀ = 2` is `z = (2, 0, 0)`, `μ = −2`;
