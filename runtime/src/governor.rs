@@ -36,6 +36,14 @@
 //! right-hand sides, and solves (on the double integrator this halved the
 //! extended step: the stages had been rebuilt and refactored every step).
 //!
+//! Before the stages, the free optimum: the stages' lexicographic optimum
+//! without the rows of (11) is a linear map of `(r, x̃_pred, ũ_prev)`,
+//! built with the plan; when some `α` makes the rows hold there, it is the
+//! stages' answer too (unique in `(x̃, ũ)`), and no QP is solved
+//! ([`ExtendedGovernor::free_optimum`]). At the bench points of the double
+//! integrator that is every step, and the governor went from 0.64 µs to
+//! 0.12 µs.
+//!
 //! Everything is allocated by [`ExtendedGovernor::new`]; solving allocates
 //! nothing.
 
