@@ -970,6 +970,14 @@ fn bench_times_both_side_by_side() {
                 "{key}: {g}"
             );
         }
+        // The extended governors take their free optimum at some steps of
+        // the paper's scenarios (where the prediction may be kept) and not
+        // at all (a reference far outside X); standard IBT has none.
+        let free = g["free_optimum_steps"].as_u64();
+        match g["governor"].as_str() {
+            Some("standard") => assert!(g["free_optimum_steps"].is_null(), "{g}"),
+            _ => assert!(free.is_some_and(|f| f > 0 && f < total as u64), "{g}"),
+        }
     }
     // One scenario given: that one alone; a missing one is bad input.
     let one = data("scenarios/steps.toml");

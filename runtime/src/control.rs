@@ -343,6 +343,13 @@ impl<'t> Controller<'t> {
         })
     }
 
+    /// Whether the last step's extended governor took its free optimum
+    /// (no QP: [`ExtendedGovernor::took_free_path`]); `None` in standard
+    /// mode.
+    pub fn took_free_optimum(&self) -> Option<bool> {
+        self.extended.as_ref().map(|e| e.took_free_path())
+    }
+
     /// The current virtual state `x̃`.
     pub fn virtual_state(&self) -> &[f64] {
         &self.xt

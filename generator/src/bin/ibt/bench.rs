@@ -226,6 +226,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
     for (name, mode, mu) in crate::simulate::governors(mu) {
         let online = controller(mode, mu)?;
         let (mut explicit_ns, mut online_ns) = (Vec::new(), Vec::new());
+        // Steps whose extended governor took its free optimum (no QP).
+        let mut free_steps = 0;
         scenario_steps = 0;
         for path in &scenarios {
             let sc = Scenario::from_file(path, &sys.a, &sys.b)
@@ -254,6 +256,7 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 );
                 states.push((x.clone(), xt, prev.replace(ut)));
                 x = &sys.a * &x + &sys.b * &u;
+                free_steps += usize::from(runtime.took_free_optimum() == Some(true));
             }
             // The online step at the runtime's states, after its loop (the
             // runtime's caches as a deployed loop keeps them).
@@ -269,7 +272,8 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             scenario_steps += sc.steps;
         }
         if scenario_steps > 0 {
-            along.push((name, (q(&mut explicit_ns), q(&mut online_ns))));
+            let free = (mode == Mode::Extended).then_some(free_steps);
+            along.push((name, (q(&mut explicit_ns), q(&mut online_ns)), free));
         }
     }
     type Pair = (serde_json::Value, serde_json::Value);
@@ -310,9 +314,9 @@ pub fn run(args: &Args) -> Result<(), Failure> {
             "smoothing": mu,
             "scenarios": scenarios.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
             "scenario_steps": scenario_steps,
-            "along_scenarios": along.iter().map(|(name, step)| json!({
+            "along_scenarios": along.iter().map(|(name, step, free)| json!({
                 "governor": name, "explicit_step_ns": step.0, "online_step_ns": step.1,
-                "ratio_median": ratio(step),
+                "ratio_median": ratio(step), "free_optimum_steps": free,
             })).collect::<Vec<_>>(),
         });
         println!(
@@ -378,8 +382,11 @@ pub fn run(args: &Args) -> Result<(), Failure> {
                 scenarios.len()
             );
             let labels = ["step: standard", "step: extended", "step: smoothed"];
-            for ((_, pair), label) in along.iter().zip(labels) {
+            for ((_, pair, free), label) in along.iter().zip(labels) {
                 line(label, pair, ratio(pair));
+                if let Some(free) = free {
+                    println!("    free optimum (no QP) at {free} of {scenario_steps} steps");
+                }
             }
         }
     }
