@@ -1228,3 +1228,90 @@ fn a_governor_weight_far_apart_is_warned_about() {
         String::from_utf8_lossy(&shipped.stderr)
     );
 }
+
+/// A table one of whose generator checks failed (`ibt generate` writes it,
+/// for inspection, and exits 1) is not certified: every command that runs,
+/// verifies, times, evaluates or exports its law refuses it (exit 1, the
+/// check named) — the law of the same body with its checks passing is
+/// accepted by each — and `ibt inspect` still reads it and shows the
+/// failed check.
+#[test]
+fn a_table_whose_check_failed_is_refused() {
+    use ibt::explicit::{table, Explicit};
+    let dir = temp_dir("uncertified");
+    let system = data("systems/double_integrator.toml");
+    let sys = ibt::system::System::from_file(&system).unwrap();
+    let d = ibt::sets::design::Design::compute(&sys).unwrap();
+    let e = Explicit::build(&sys, &d).unwrap();
+    let mut body = table::body(&sys, &d, &e);
+    let good = dir.join("good.ibt");
+    table::write(&good, &body).unwrap();
+    let failed = body.checks[3].name.clone();
+    body.checks[3].ok = false;
+    let bad = dir.join("bad.ibt");
+    table::write(&bad, &body).unwrap();
+    let points = dir.join("points.csv");
+    std::fs::write(&points, "0,0\n1.0,0.5\n").unwrap();
+    let scenario = data("scenarios/steps.toml");
+    let runs = |t: &std::path::Path| -> Vec<Vec<std::ffi::OsString>> {
+        vec![
+            vec![
+                "simulate".into(),
+                system.clone().into(),
+                "--scenario".into(),
+                scenario.clone().into(),
+                "--solver".into(),
+                "explicit".into(),
+                "--table".into(),
+                t.into(),
+            ],
+            vec![
+                "verify".into(),
+                system.clone().into(),
+                t.into(),
+                "--points".into(),
+                "10".into(),
+            ],
+            vec![
+                "bench".into(),
+                system.clone().into(),
+                t.into(),
+                "--points".into(),
+                "5".into(),
+            ],
+            vec![
+                "eval".into(),
+                t.into(),
+                "--points".into(),
+                points.clone().into(),
+            ],
+            vec![
+                "export".into(),
+                t.into(),
+                "--format".into(),
+                "c".into(),
+                "-o".into(),
+                dir.join("c").into(),
+            ],
+        ]
+    };
+    for args in runs(&bad) {
+        let out = ibt().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("not certified") && err.contains(&failed) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    for args in runs(&good) {
+        let out = ibt().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+    }
+    let out = ibt().arg("inspect").arg(&bad).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains(&failed), "{text}");
+}

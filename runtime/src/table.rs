@@ -400,6 +400,19 @@ pub struct Table {
 pub const C_END: f64 = 1e-12;
 
 impl Table {
+    /// The first of the generator's checks that failed when the table was
+    /// written (`ibt generate` writes such a table, so that it can be
+    /// inspected, and exits 1), or `"no check recorded"` for a table that
+    /// records none; `None` when every check passed. A table with a failed
+    /// check is not certified: the `ibt` commands that run or export a law
+    /// refuse it, and so should a deployment.
+    pub fn failed_check(&self) -> Option<&str> {
+        if self.checks.is_empty() {
+            return Some("no check recorded");
+        }
+        self.checks.iter().find(|c| !c.ok).map(|c| c.name.as_str())
+    }
+
     /// The file's bytes for `body`.
     pub fn encode(body: &Body) -> Result<Vec<u8>, TableError> {
         let payload = postcard::to_allocvec(body).map_err(|_| TableError::Decode)?;

@@ -20,7 +20,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let (t, _) = crate::inspect::load(&args.table)?;
+    let (t, _) = crate::inspect::load_certified(&args.table)?;
     let text = std::fs::read_to_string(&args.points)
         .map_err(|e| Failure::Input(format!("{}: {e}", args.points.display())))?;
     let (n, m) = (t.n(), t.m());

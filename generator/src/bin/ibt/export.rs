@@ -30,7 +30,7 @@ fn write_atomic(path: &Path, text: &str) -> Result<(), Failure> {
 }
 
 pub fn run(args: &Args) -> Result<(), Failure> {
-    let (table, _) = crate::inspect::load(&args.table)?;
+    let (table, _) = crate::inspect::load_certified(&args.table)?;
     let Format::C = args.format;
     std::fs::create_dir_all(&args.output)
         .map_err(|e| Failure::Input(format!("cannot create {}: {e}", args.output.display())))?;

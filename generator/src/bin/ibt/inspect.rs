@@ -28,6 +28,22 @@ pub fn load(path: &Path) -> Result<(Table, usize), Failure> {
     Ok((table, bytes.len()))
 }
 
+/// [`load`], refusing a table that is not certified (one of the
+/// generator's checks failed when it was written): for the commands that
+/// run, verify, time or export its law. An internal failure (exit 1), as
+/// the failed check was; `ibt inspect` still reads the table.
+pub fn load_certified(path: &Path) -> Result<(Table, usize), Failure> {
+    let (table, bytes) = load(path)?;
+    if let Some(check) = table.failed_check() {
+        return Err(Failure::Internal(format!(
+            "{}: not certified: the generator's check \"{check}\" failed when it was written \
+             (`ibt inspect` lists the checks); the law is not used",
+            path.display()
+        )));
+    }
+    Ok((table, bytes))
+}
+
 pub fn run(args: &Args) -> Result<(), Failure> {
     let (t, bytes) = load(&args.table)?;
     let facets: Vec<usize> = t.regions.iter().map(|r| r.h.rows()).collect();

@@ -290,7 +290,8 @@ pub fn failure(e: SimError, scenario: &std::path::Path) -> Failure {
     }
 }
 
-/// The table at `path`, refused unless it was built for this system: the
+/// The table at `path`, refused unless it is certified
+/// ([`crate::inspect::load_certified`]) and was built for this system: the
 /// same A, B, K and sets, and the same governor weight `Qg` (the runtime's
 /// governor reads the table's, so a system file with another `[governor]
 /// q` would run, or be verified against, a governor it does not describe).
@@ -298,7 +299,7 @@ pub fn law_for(
     path: &std::path::Path,
     data: &ibt_runtime::ControllerData,
 ) -> Result<std::sync::Arc<ibt_runtime::Table>, Failure> {
-    let (t, _) = crate::inspect::load(path)?;
+    let (t, _) = crate::inspect::load_certified(path)?;
     let d = &t.data;
     let same = d.a == data.a
         && d.b == data.b
