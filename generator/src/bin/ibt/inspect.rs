@@ -35,9 +35,13 @@ pub fn load(path: &Path) -> Result<(Table, usize), Failure> {
 pub fn load_certified(path: &Path) -> Result<(Table, usize), Failure> {
     let (table, bytes) = load(path)?;
     if let Some(check) = table.failed_check() {
+        let what = if table.checks.is_empty() {
+            "it records no generator check".to_string()
+        } else {
+            format!("the generator's check \"{check}\" failed when it was written")
+        };
         return Err(Failure::Internal(format!(
-            "{}: not certified: the generator's check \"{check}\" failed when it was written \
-             (`ibt inspect` lists the checks); the law is not used",
+            "{}: not certified: {what} (`ibt inspect` lists the checks); its law is not used",
             path.display()
         )));
     }
