@@ -190,6 +190,10 @@ pub enum StepError {
     SteadyStates(SteadyStateError),
     /// The steady-state pre-filter's QP stopped.
     Prefilter(QpError),
+    /// The table is not certified: one of the generator's checks failed
+    /// when it was written (or it records none; [`Table::failed_check`]).
+    /// At construction only.
+    NotCertified,
 }
 
 impl core::fmt::Display for StepError {
@@ -212,6 +216,10 @@ impl core::fmt::Display for StepError {
             }
             StepError::SteadyStates(e) => write!(f, "steady-state pre-filter: {e}"),
             StepError::Prefilter(e) => write!(f, "steady-state pre-filter: {e}"),
+            StepError::NotCertified => write!(
+                f,
+                "the table is not certified: a check of the generator failed when it was written"
+            ),
         }
     }
 }
@@ -284,12 +292,17 @@ pub struct Controller<'t> {
 impl<'t> Controller<'t> {
     /// A controller on `table` whose virtual state starts at `xt0` (the
     /// origin, or the initial state: Lemma III.3). Allocates every buffer
-    /// the steps need.
+    /// the steps need. A table that is not certified (a check of the
+    /// generator failed when it was written) is refused: its law is not
+    /// known to be the online controller's.
     pub fn new(
         table: &'t Table,
         settings: Settings,
         xt0: &[f64],
     ) -> Result<Controller<'t>, StepError> {
+        if table.failed_check().is_some() {
+            return Err(StepError::NotCertified);
+        }
         let d = &table.data;
         let (n, m) = (d.n(), d.m());
         if xt0.len() != n {

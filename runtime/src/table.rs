@@ -405,7 +405,7 @@ impl Table {
     /// inspected, and exits 1), or `"no check recorded"` for a table that
     /// records none; `None` when every check passed. A table with a failed
     /// check is not certified: the `ibt` commands that run or export a law
-    /// refuse it, and so should a deployment.
+    /// refuse it, and so does [`crate::control::Controller::new`].
     pub fn failed_check(&self) -> Option<&str> {
         if self.checks.is_empty() {
             return Some("no check recorded");

@@ -740,3 +740,34 @@ fn the_extended_governor_takes_the_free_optimum_exactly_when_it_is_feasible() {
         );
     }
 }
+
+/// A table that is not certified — one of the generator's checks failed
+/// when it was written, or it records none — is refused by
+/// `Controller::new` in every mode, with its own error; the same table
+/// with its checks passing is accepted.
+#[test]
+fn the_controller_refuses_a_table_that_is_not_certified() {
+    use ibt_runtime::control::Mode;
+    let (_, _, t) = shipped_table("double_integrator");
+    assert_eq!(t.failed_check(), None);
+    let mut failed = t.clone();
+    failed.checks[2].ok = false;
+    assert_eq!(failed.failed_check(), Some(t.checks[2].name.as_str()));
+    let mut none = t.clone();
+    none.checks.clear();
+    assert!(none.failed_check().is_some());
+    for mode in [Mode::Standard, Mode::Extended] {
+        let settings = Settings {
+            mode,
+            ..Settings::default()
+        };
+        let z = [0.0, 0.0];
+        assert!(Controller::new(&t, settings, &z).is_ok());
+        for bad in [&failed, &none] {
+            assert_eq!(
+                Controller::new(bad, settings, &z).err(),
+                Some(StepError::NotCertified)
+            );
+        }
+    }
+}
